@@ -1,0 +1,102 @@
+"""Pick-and-drag actions and their bounds (SPEC section 2).
+
+An action is u = (x, y, l, theta), the canonical order of this project:
+
+- x, y: the grasp point in pixel coordinates of the 50x50 mask, in [0, 50]. x runs along the
+  columns (left to right), y along the rows (top to bottom); pixel (row r, column c) covers
+  [c, c + 1) x [r, r + 1), so its centre is (c + 0.5, r + 0.5).
+- l: drag length in metres, in [0.01, 0.15].
+- theta: drag direction in the table (world) plane, in [0, 2 pi), measured from the world +x
+  axis towards +y. The camera is set up so that image x grows with world x and image y grows
+  towards world -y (the far side of the table is the top of the image).
+
+The reference code stores actions as (x, y, theta, l, valid); `from_reference` converts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+IMAGE_SIZE = 50
+ACTION_DIM = 4
+ACTION_NAMES = ("x", "y", "l", "theta")
+ACTION_LOW = np.array([0.0, 0.0, 0.01, 0.0], dtype=np.float64)
+ACTION_HIGH = np.array([50.0, 50.0, 0.15, 2 * np.pi], dtype=np.float64)
+ACTION_SCALE = ACTION_HIGH - ACTION_LOW  # [50, 50, 0.14, 2 pi]; the decoder's Sigmoid is scaled by it
+
+TWO_PI = 2 * np.pi
+
+
+class ActionError(ValueError):
+    """An action array of the wrong shape, with NaN, or outside the bounds."""
+
+
+def validate_actions(u: np.ndarray, name: str = "action", atol: float = 1e-6) -> np.ndarray:
+    """Check an action array of shape (..., 4) and return it as float64.
+
+    Raises ActionError naming the bad element and value for wrong shapes, non-finite values
+    and values outside [ACTION_LOW, ACTION_HIGH] (theta may equal 2 pi within atol).
+    """
+    u = np.asarray(u, dtype=np.float64)
+    if u.ndim == 0 or u.shape[-1] != ACTION_DIM:
+        raise ActionError(f"{name} must have shape (..., 4) as (x, y, l, theta), got {u.shape}")
+    bad = ~np.isfinite(u)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ActionError(f"{name} has a non-finite {ACTION_NAMES[idx[-1]]} at index {idx}: {u[idx]}")
+    for j, field in enumerate(ACTION_NAMES):
+        col = u[..., j]
+        low_bad = col < ACTION_LOW[j] - atol
+        high_bad = col > ACTION_HIGH[j] + atol
+        if low_bad.any() or high_bad.any():
+            idx = tuple(int(i) for i in np.argwhere(low_bad | high_bad)[0])
+            raise ActionError(
+                f"{name} {field}={col[idx]:.6g} at index {idx} is outside "
+                f"[{ACTION_LOW[j]:.6g}, {ACTION_HIGH[j]:.6g}]"
+            )
+    return u
+
+
+def wrap_angle(theta: np.ndarray) -> np.ndarray:
+    """Map angles into [0, 2 pi)."""
+    return np.mod(theta, TWO_PI)
+
+
+def from_reference(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reference rows (x, y, theta, l, valid) -> canonical actions (N, 4) and valid flags (N,)."""
+    rows = np.asarray(rows, dtype=np.float64)
+    if rows.ndim != 2 or rows.shape[1] != 5:
+        raise ActionError(f"reference actions must have shape (N, 5) as (x, y, theta, l, valid), got {rows.shape}")
+    u = rows[:, [0, 1, 3, 2]].copy()
+    u[:, 3] = wrap_angle(u[:, 3])
+    return u, rows[:, 4] > 0.5
+
+
+def to_reference(u: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Canonical actions (N, 4) and valid flags (N,) -> reference rows (x, y, theta, l, valid)."""
+    u = np.asarray(u, dtype=np.float64)
+    return np.column_stack([u[:, 0], u[:, 1], u[:, 3], u[:, 2], np.asarray(valid, dtype=np.float64)])
+
+
+def flip_horizontal(u: np.ndarray) -> np.ndarray:
+    """Action of a mask mirrored left-right: x -> 50 - x, theta -> pi - theta (mod 2 pi)."""
+    u = np.array(u, dtype=np.float64, copy=True)
+    u[..., 0] = IMAGE_SIZE - u[..., 0]
+    u[..., 3] = wrap_angle(np.pi - u[..., 3])
+    return u
+
+
+def flip_vertical(u: np.ndarray) -> np.ndarray:
+    """Action of a mask mirrored top-bottom: y -> 50 - y, theta -> 2 pi - theta (mod 2 pi)."""
+    u = np.array(u, dtype=np.float64, copy=True)
+    u[..., 1] = IMAGE_SIZE - u[..., 1]
+    u[..., 3] = wrap_angle(-u[..., 3])
+    return u
+
+
+def translate(u: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    """Action of a mask shifted by dx columns and dy rows: the grasp point moves along."""
+    u = np.array(u, dtype=np.float64, copy=True)
+    u[..., 0] += dx
+    u[..., 1] += dy
+    return u
