@@ -22,7 +22,9 @@ ACTION_DIM = 4
 ACTION_NAMES = ("x", "y", "l", "theta")
 ACTION_LOW = np.array([0.0, 0.0, 0.01, 0.0], dtype=np.float64)
 ACTION_HIGH = np.array([50.0, 50.0, 0.15, 2 * np.pi], dtype=np.float64)
-ACTION_SCALE = ACTION_HIGH - ACTION_LOW  # [50, 50, 0.14, 2 pi]; the decoder's Sigmoid is scaled by it
+ACTION_SCALE = (
+    ACTION_HIGH - ACTION_LOW
+)  # [50, 50, 0.14, 2 pi]; the decoder's Sigmoid is scaled by it
 
 TWO_PI = 2 * np.pi
 
@@ -43,7 +45,9 @@ def validate_actions(u: np.ndarray, name: str = "action", atol: float = 1e-6) ->
     bad = ~np.isfinite(u)
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ActionError(f"{name} has a non-finite {ACTION_NAMES[idx[-1]]} at index {idx}: {u[idx]}")
+        raise ActionError(
+            f"{name} has a non-finite {ACTION_NAMES[idx[-1]]} at index {idx}: {u[idx]}"
+        )
     for j, field in enumerate(ACTION_NAMES):
         col = u[..., j]
         low_bad = col < ACTION_LOW[j] - atol
@@ -66,7 +70,9 @@ def from_reference(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Reference rows (x, y, theta, l, valid) -> canonical actions (N, 4) and valid flags (N,)."""
     rows = np.asarray(rows, dtype=np.float64)
     if rows.ndim != 2 or rows.shape[1] != 5:
-        raise ActionError(f"reference actions must have shape (N, 5) as (x, y, theta, l, valid), got {rows.shape}")
+        raise ActionError(
+            f"reference actions must have shape (N, 5) as (x, y, theta, l, valid), got {rows.shape}"
+        )
     u = rows[:, [0, 1, 3, 2]].copy()
     u[:, 3] = wrap_angle(u[:, 3])
     return u, rows[:, 4] > 0.5
@@ -75,7 +81,9 @@ def from_reference(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def to_reference(u: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Canonical actions (N, 4) and valid flags (N,) -> reference rows (x, y, theta, l, valid)."""
     u = np.asarray(u, dtype=np.float64)
-    return np.column_stack([u[:, 0], u[:, 1], u[:, 3], u[:, 2], np.asarray(valid, dtype=np.float64)])
+    return np.column_stack(
+        [u[:, 0], u[:, 1], u[:, 3], u[:, 2], np.asarray(valid, dtype=np.float64)]
+    )
 
 
 def flip_horizontal(u: np.ndarray) -> np.ndarray:

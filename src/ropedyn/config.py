@@ -1,0 +1,284 @@
+"""Typed run configuration: model, training, and the named presets.
+
+Defaults are the paper's values (SPEC sections 1 and 3, Zhang et al. ICRA 2021, eq. 1-6); each
+field says where its value comes from. `paper` reproduces the reference design exactly,
+`default` is this project's fast CPU design (docs/models.md), `tiny` is for tests.
+A config round-trips through JSON with `to_dict` / `from_dict`; `with_overrides` applies the
+command line's `section.field=value` changes and validates again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+IMAGE_LOSSES = ("bce", "mse")
+DYNAMICS_KINDS = ("image", "latent")
+ORDERS = ("two-stage", "joint")
+DEVICES = ("auto", "cpu", "cuda")
+PRESET_NAMES = ("paper", "default", "tiny")
+# Fields that describe where and how visibly a run executes, not what it computes: a resumed
+# run may change them without counting as a different run.
+RUNTIME_FIELDS = ("train.device", "train.progress", "train.num_threads", "train.tensorboard")
+
+
+def _fail(owner: str, name: str, value: Any, why: str) -> None:
+    raise ValueError(f"{owner}.{name}={value!r}: {why}")
+
+
+def _positive(owner: str, obj: Any, names: tuple[str, ...]) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
+            _fail(owner, name, value, "must be a positive number")
+
+
+def _choice(owner: str, obj: Any, name: str, options: tuple[str, ...]) -> None:
+    if getattr(obj, name) not in options:
+        _fail(owner, name, getattr(obj, name), f"must be one of {', '.join(options)}")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture and loss of a latent dynamics model (SPEC sections 1 and 3)."""
+
+    latent_state: int = 80
+    """p, size of the latent state g (SPEC 1/3: 80; the paper's ablation: below 50 fails)."""
+    latent_action: int = 80
+    """q, size of the latent action a (SPEC 1/3: 80; below 10 fails)."""
+    encoder_channels: tuple[int, ...] = (32, 64, 128, 128, 128)
+    """Widths of the state encoder's five 3x3 convs (SPEC 3); the pooling pattern is fixed."""
+    decoder_channels: tuple[int, ...] = (128, 128, 128, 64, 32)
+    """State decoder: channels of the reshaped 3x3 map, then of four transposed convs (SPEC 3)."""
+    action_hidden: int = 80
+    """Hidden width of the action encoder and decoder MLPs (SPEC 3: FC 4->80->80, 80->80->4)."""
+    dynamics: str = "image"
+    """'image': K, L from the image through a conv branch (SPEC 3, paper eq. 3-4); 'latent':
+    K(g) = K0 + U(g) V^T and L(g, a) = L0 + P(g, a) Q^T, low rank, from the latent (ours)."""
+    dynamics_channels: tuple[int, ...] = (32, 64, 128, 256, 512, 512, 512)
+    """Widths of the dynamics image branch's seven 3x3 convs (SPEC 3; 'image' dynamics only)."""
+    head_hidden: int = 6400
+    """Hidden width of the K and L heads (SPEC 3: 6400); of the trunks for 'latent' dynamics."""
+    dynamics_action_hidden: int = 80
+    """Width of the dynamics model's own action branch (SPEC 3: FC 4->80->80; 'image' only)."""
+    head_output_relu: bool = True
+    """The K and L heads end in ReLU, so K, L >= 0 (SPEC 3: 'FC 6400->6400 ReLU, reshape')."""
+    rank: int = 8
+    """Rank of the state-dependent corrections U V^T and P Q^T ('latent' dynamics only)."""
+    normalize_action_input: bool = True
+    """Feed (u - ACTION_LOW) / ACTION_SCALE, in [0, 1], to the action networks instead of raw
+    units (ours: keeps l, metres, from vanishing beside x, y, pixels; see docs/models.md)."""
+    image_loss: str = "bce"
+    """'bce': summed binary cross-entropy (reference code); 'mse': summed squared error (paper eq. 5-6)."""
+    w_action: float = 450.0
+    """lambda_1, weight of L_action (SPEC 1: 450)."""
+    w_dyn: float = 900.0
+    """lambda_2, weight of L_dyn, the L2 norm of the batch's latent residual (SPEC 1: 900)."""
+    w_pred: float = 10.0
+    """lambda_3, weight of L_pred, the image loss of the predicted next mask (SPEC 1: 10)."""
+
+    def __post_init__(self) -> None:
+        owner = "model_config"
+        _positive(owner, self, ("latent_state", "latent_action", "action_hidden", "head_hidden"))
+        _positive(owner, self, ("dynamics_action_hidden", "rank"))
+        for name, n in (("encoder_channels", 5), ("decoder_channels", 5), ("dynamics_channels", 7)):
+            value = tuple(getattr(self, name))
+            if len(value) != n or not all(isinstance(c, int) and c > 0 for c in value):
+                _fail(owner, name, value, f"must be {n} positive integers")
+            object.__setattr__(self, name, value)  # lists from JSON become tuples
+        _choice(owner, self, "dynamics", DYNAMICS_KINDS)
+        _choice(owner, self, "image_loss", IMAGE_LOSSES)
+        for name in ("w_action", "w_dyn", "w_pred"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+                _fail(owner, name, value, "must be a number >= 0")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation schedule (SPEC 1 training order, SPEC 3 hyperparameters)."""
+
+    order: str = "two-stage"
+    """'two-stage': autoencoders, then dynamics with them frozen (paper's choice); 'joint'."""
+    epochs_autoencoder: int = 500
+    """Maximum epochs of the autoencoder stage (SPEC 3: 500)."""
+    epochs_dynamics: int = 500
+    """Maximum epochs of the dynamics stage (SPEC 3: 500)."""
+    epochs_joint: int = 500
+    """Maximum epochs of joint training (ablation; the paper gives no number, ours)."""
+    patience: int = 0
+    """Stop a stage after this many epochs without validation improvement; 0 runs every epoch
+    (the reference schedule). The best validation weights are kept either way."""
+    min_delta: float = 0.0
+    """Relative improvement of the validation loss that counts as improving."""
+    batch_size: int = 32
+    """SPEC 3: 32."""
+    lr: float = 1e-3
+    """Adam learning rate (SPEC 3: 1e-3)."""
+    window: int = 1
+    """Transitions per training sample; each is a one-step prediction from the true mask."""
+    augment: bool = True
+    """Random translations and flips of training windows (SPEC 4, as the paper)."""
+    seed: int = 0
+    """The one seed of a run: initialisation, shuffling and augmentation."""
+    device: str = "auto"
+    """'auto' picks CUDA when available, else CPU."""
+    num_threads: int = 0
+    """torch CPU threads; 0 leaves torch's default."""
+    progress: bool = True
+    """Show a progress bar (only on a terminal)."""
+    tensorboard: bool = True
+    """Write TensorBoard scalars to RUN_DIR/tb."""
+
+    def __post_init__(self) -> None:
+        owner = "train"
+        _choice(owner, self, "order", ORDERS)
+        _choice(owner, self, "device", DEVICES)
+        _positive(owner, self, ("batch_size", "lr", "window"))
+        for name in ("epochs_autoencoder", "epochs_dynamics", "epochs_joint", "patience"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                _fail(owner, name, value, "must be an integer >= 0")
+        if not isinstance(self.num_threads, int) or self.num_threads < 0:
+            _fail(owner, "num_threads", self.num_threads, "must be an integer >= 0")
+        if not 0.0 <= self.min_delta < 1.0:
+            _fail(owner, "min_delta", self.min_delta, "must lie in [0, 1)")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
+            _fail(owner, "seed", self.seed, "must be an integer")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a training run needs besides the data file and the run folder."""
+
+    model: str = "lld"
+    """Registry name (ropedyn.models.registry.MODEL_NAMES)."""
+    preset: str = "paper"
+    """The preset this config started from; recorded for the reader."""
+    model_config: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def __post_init__(self) -> None:
+        from ropedyn.models.registry import MODEL_NAMES  # lazy: keeps this module torch-free
+
+        if self.model not in MODEL_NAMES:
+            _fail("run", "model", self.model, f"must be one of {', '.join(MODEL_NAMES)}")
+        _choice("run", self, "preset", PRESET_NAMES)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-compatible dict (tuples become lists)."""
+        return _to_plain(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunConfig:
+        """Inverse of to_dict; unknown or missing keys are errors naming the key."""
+        return _from_dict(cls, d, "run")
+
+    def with_overrides(self, overrides: dict[str, Any]) -> RunConfig:
+        """Copy with 'section.field' (or top-level 'model') keys replaced, then validated."""
+        d = self.to_dict()
+        for key, value in overrides.items():
+            *path, leaf = key.split(".")
+            node = d
+            for part in path:
+                if not isinstance(node.get(part), dict):
+                    raise ValueError(f"unknown config key {key!r}")
+                node = node[part]
+            if leaf not in node:
+                raise ValueError(f"unknown config key {key!r}")
+            node[leaf] = value
+        return RunConfig.from_dict(d)
+
+
+def _to_plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _to_plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_to_plain(v) for v in value]
+    return value
+
+
+def _from_dict(cls: type, d: dict[str, Any], owner: str) -> Any:
+    if not isinstance(d, dict):
+        raise ValueError(f"{owner} must be a mapping, got {type(d).__name__}")
+    known = {f.name: f for f in fields(cls)}
+    unknown = sorted(set(d) - set(known))
+    if unknown:
+        raise ValueError(f"{owner}: unknown key(s) {', '.join(unknown)}")
+    missing = sorted(set(known) - set(d))
+    if missing:
+        raise ValueError(f"{owner}: missing key(s) {', '.join(missing)}")
+    nested = {"model_config": ModelConfig, "train": TrainConfig}
+    kwargs = {}
+    for name, value in d.items():
+        if cls is RunConfig and name in nested:
+            value = _from_dict(nested[name], value, name)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def config_differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two to_dict() results, runtime fields excluded."""
+    out = []
+    for key in sorted(set(a) | set(b)):
+        name = f"{prefix}{key}"
+        va, vb = a.get(key), b.get(key)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += config_differences(va, vb, f"{name}.")
+        elif va != vb and name not in RUNTIME_FIELDS:
+            out.append(f"{name}: {va!r} != {vb!r}")
+    return out
+
+
+def get_preset(name: str) -> RunConfig:
+    """The named preset: 'paper' (SPEC 3 exactly), 'default' (fast on a CPU), 'tiny' (tests)."""
+    if name == "paper":
+        return RunConfig(preset="paper")
+    if name == "default":
+        # Chosen by measurement, docs/models.md "Models and presets".
+        model = ModelConfig(
+            encoder_channels=(16, 32, 32, 32, 32),
+            decoder_channels=(32, 32, 32, 16, 8),
+            action_hidden=80,
+            dynamics="latent",
+            head_hidden=128,
+            rank=4,
+            head_output_relu=False,
+        )
+        train = TrainConfig(
+            epochs_autoencoder=60,
+            epochs_dynamics=60,
+            epochs_joint=60,
+            patience=4,
+            min_delta=1e-3,
+            batch_size=64,
+            lr=2e-3,
+            augment=True,
+        )
+        return RunConfig(preset="default", model_config=model, train=train)
+    if name == "tiny":
+        model = ModelConfig(
+            latent_state=8,
+            latent_action=8,
+            encoder_channels=(4, 4, 8, 8, 8),
+            decoder_channels=(8, 8, 8, 4, 4),
+            action_hidden=8,
+            dynamics="latent",
+            dynamics_channels=(4, 4, 4, 4, 4, 4, 4),
+            head_hidden=16,
+            dynamics_action_hidden=8,
+            rank=2,
+            head_output_relu=False,
+        )
+        train = TrainConfig(
+            epochs_autoencoder=2,
+            epochs_dynamics=2,
+            epochs_joint=2,
+            batch_size=8,
+            augment=False,
+            progress=False,
+            tensorboard=False,
+        )
+        return RunConfig(preset="tiny", model_config=model, train=train)
+    raise ValueError(f"preset={name!r}: must be one of {', '.join(PRESET_NAMES)}")

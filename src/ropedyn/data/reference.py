@@ -1,0 +1,182 @@
+"""`ropedyn import-reference DIR --out FILE.h5`: read the reference dataset layout (SPEC 4).
+
+The layout is a folder of 50x50 grey images `img_00000.jpg`, `img_00001.jpg`, ... and
+`simplified_clean_actions_all_size50.npy` with rows (x, y, theta, l, valid); row i is the
+action taken at image i, leading to image i + 1. The folder becomes one episode; invalid
+transitions stay in the data with valid False, as everywhere in this project.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from ropedyn.actions import IMAGE_SIZE, from_reference, to_reference
+from ropedyn.data.format import (
+    DatasetError,
+    RopeData,
+    actions_in_bounds,
+    describe_bad_action,
+    save_dataset,
+)
+
+ACTIONS_FILE = "simplified_clean_actions_all_size50.npy"
+IMAGE_NAME = re.compile(r"img_(\d{5})\.jpg")
+DEFAULT_THRESHOLD = 0.3  # the reference preprocessing binarised at > 0.3
+
+
+def image_name(i: int) -> str:
+    return f"img_{i:05d}.jpg"
+
+
+def list_images(directory: Path) -> list[Path]:
+    """The image files of a reference folder in index order; a gap in the sequence is an error."""
+    found = {int(m.group(1)): p for p in directory.iterdir() if (m := IMAGE_NAME.fullmatch(p.name))}
+    if not found:
+        raise DatasetError(f"{directory} has no images named like {image_name(0)}")
+    last = max(found)
+    if len(found) != last + 1:
+        missing = next(i for i in range(last + 1) if i not in found)
+        raise DatasetError(
+            f"{directory}: {image_name(missing)} is missing from the image sequence "
+            f"({len(found)} images up to {image_name(last)})"
+        )
+    return [found[i] for i in range(last + 1)]
+
+
+def read_mask(path: Path, threshold: float = DEFAULT_THRESHOLD, resize: bool = False) -> np.ndarray:
+    """One image -> (50, 50) uint8 mask: grey levels scaled to [0, 1], then > threshold."""
+    try:
+        with Image.open(path) as im:
+            im.load()  # decode now, so a truncated file fails here and names itself
+            grey = im.convert("L")
+    except (OSError, SyntaxError, ValueError) as err:
+        raise DatasetError(f"{path}: cannot read the image (corrupt?): {err}") from err
+    if grey.size != (IMAGE_SIZE, IMAGE_SIZE):
+        if not resize:
+            w, h = grey.size
+            raise DatasetError(
+                f"{path} is {w}x{h} pixels, expected {IMAGE_SIZE}x{IMAGE_SIZE} "
+                "(use --resize to resize it bilinearly, as the reference preprocessing did)"
+            )
+        grey = grey.resize((IMAGE_SIZE, IMAGE_SIZE), Image.Resampling.BILINEAR)
+    return (np.asarray(grey, dtype=np.float32) / 255.0 > threshold).astype(np.uint8)
+
+
+def read_reference_actions(path: Path, n_images: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Actions (F, 4) float32 and valid (F,) bool for F images, and counts for the settings.
+
+    Accepts F rows (the last one's valid is forced False: its image leads nowhere) or F - 1
+    (padded). Invalid rows may hold garbage: their action is kept when it is finite and in
+    bounds, else zeroed. A valid row with NaN or out of bounds is an error naming the row.
+    """
+    try:
+        rows = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as err:
+        raise DatasetError(f"{path}: cannot read the action array: {err}") from err
+    if rows.ndim != 2 or rows.shape[1] != 5 or not np.issubdtype(rows.dtype, np.number):
+        raise DatasetError(
+            f"{path} must hold a numeric (N, 5) array of rows (x, y, theta, l, valid), "
+            f"got shape {rows.shape} of {rows.dtype}"
+        )
+    n_rows = rows.shape[0]
+    if n_rows not in (n_images, n_images - 1):
+        raise DatasetError(
+            f"{path} has {n_rows} action rows for {n_images} images; expected "
+            f"{n_images} (one per image) or {n_images - 1}"
+        )
+    with np.errstate(invalid="ignore"):
+        u, valid = from_reference(rows)
+    valid[n_images - 1 :] = False  # the last image leads nowhere, whatever its row says
+    in_bounds = actions_in_bounds(u)
+    for i in np.flatnonzero(valid & ~in_bounds):
+        if not np.isfinite(rows[i]).all():
+            raise DatasetError(f"{path}: row {i} is flagged valid but holds {rows[i].tolist()}")
+        message = describe_bad_action(u[i], f"row {i}")
+        raise DatasetError(f"{path}: {message}, yet the row is flagged valid")
+    n_zeroed = int((~in_bounds & ~(u == 0).all(axis=1)).sum())  # rows not already zero
+    u[~in_bounds] = 0.0  # only invalid rows get here
+    pad = n_images - n_rows
+    u = np.concatenate([u, np.zeros((pad, 4))])
+    valid = np.concatenate([valid, np.zeros(pad, dtype=bool)])
+    valid[-1] = False
+    u[-1] = 0.0  # the format's convention for an episode's last frame
+    counts = {"n_action_rows": n_rows, "n_invalid_zeroed": n_zeroed}
+    return u.astype(np.float32), valid, counts
+
+
+def import_reference(
+    directory: str | Path, threshold: float = DEFAULT_THRESHOLD, resize: bool = False
+) -> RopeData:
+    """Read a reference folder into a one-episode `RopeData` (source "reference")."""
+    directory = Path(directory)
+    if not directory.exists():
+        raise FileNotFoundError(f"reference folder not found: {directory}")
+    if not directory.is_dir():
+        raise DatasetError(f"{directory} is not a folder")
+    if not 0.0 <= threshold < 1.0:
+        raise ValueError(f"threshold must lie in [0, 1), got {threshold}")
+    actions_path = directory / ACTIONS_FILE
+    if not actions_path.is_file():
+        raise FileNotFoundError(f"{directory} has no {ACTIONS_FILE} (the reference actions)")
+    images = list_images(directory)
+    # Actions first: a bad array fails before thousands of images are decoded.
+    actions, valid, counts = read_reference_actions(actions_path, len(images))
+    masks = np.stack([read_mask(p, threshold, resize) for p in images])
+    settings = {
+        "dir": directory.name,
+        "threshold": float(threshold),
+        "resize": bool(resize),
+        "n_images": len(images),
+        "n_valid": int(valid.sum()),
+        **counts,
+    }
+    return RopeData(
+        masks=masks,
+        actions=actions,
+        valid=valid,
+        episode_starts=np.zeros(1, dtype=np.int64),
+        source="reference",
+        settings=settings,
+    )
+
+
+def write_reference_layout(
+    directory: str | Path, masks: np.ndarray, actions_canonical: np.ndarray, valid: np.ndarray
+) -> Path:
+    """Write a folder in the reference layout (for tests and round trips).
+
+    masks: (F, 50, 50) 0/1, saved as JPEG (quality 95) of mask * 255, so thin or isolated
+    pixels may not survive exactly; actions_canonical: (R, 4) (x, y, l, theta), valid: (R,),
+    with R = F or F - 1. Returns the folder.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    for i, mask in enumerate(np.asarray(masks)):
+        grey = (np.asarray(mask) * 255).astype(np.uint8)
+        Image.fromarray(grey).save(directory / image_name(i), quality=95)
+    np.save(directory / ACTIONS_FILE, to_reference(actions_canonical, valid), allow_pickle=False)
+    return directory
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dir", type=Path, help="folder with img_00000.jpg ... and the .npy")
+    parser.add_argument("--out", type=Path, required=True, help="HDF5 file to write")
+    parser.add_argument(
+        "--threshold", type=float, default=DEFAULT_THRESHOLD, help="binarise at > this"
+    )
+    parser.add_argument(
+        "--resize", action="store_true", help="resize images that are not 50x50 (bilinear)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    data = import_reference(args.dir, threshold=args.threshold, resize=args.resize)
+    save_dataset(args.out, data)
+    n_valid = int(data.valid.sum())
+    print(f"wrote {args.out}: {data.n_frames} frames, {n_valid} of {data.n_frames - 1} valid")
+    return 0

@@ -1,0 +1,153 @@
+"""Training windows: k consecutive valid transitions of one episode, split by episode.
+
+A window starting at frame t holds masks t..t+k and actions t..t+k-1. Splits are by episode in
+time order (SPEC section 4: the paper split its data 80/20 in time order), so no episode is
+shared between train, val and test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ropedyn.data.augment import augment_batch, augment_window
+from ropedyn.data.format import RopeData
+
+SPLITS = ("train", "val", "test", "all")
+
+
+def split_episodes(
+    n_episodes: int, fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+) -> dict[str, np.ndarray]:
+    """Deterministic split of episode indices 0..E-1 in time order.
+
+    The first fractions[0] of episodes are "train", the next fractions[1] "val", the rest
+    "test" (rounded half up; train keeps at least one episode, so with few episodes val or
+    test may be empty). "all" holds every episode. Values are (n,) int64 arrays.
+    """
+    if n_episodes < 1:
+        raise ValueError(f"split_episodes needs at least one episode, got {n_episodes}")
+    f = tuple(float(x) for x in fractions)
+    if len(f) != 3 or min(f) < 0 or abs(sum(f) - 1) > 1e-6 or f[0] == 0:
+        raise ValueError(
+            f"fractions must be three non-negative numbers summing to 1 with train > 0, got "
+            f"{fractions}"
+        )
+    # Rounded cumulative boundaries; the epsilon keeps 0.1 * 10 + 0.8 * 10 from rounding down.
+    b1 = min(max(1, math.floor(f[0] * n_episodes + 0.5 + 1e-9)), n_episodes)
+    b2 = min(max(b1, math.floor((f[0] + f[1]) * n_episodes + 0.5 + 1e-9)), n_episodes)
+    idx = np.arange(n_episodes, dtype=np.int64)
+    return {"train": idx[:b1], "val": idx[b1:b2], "test": idx[b2:], "all": idx}
+
+
+def window_starts(data: RopeData, k: int, episodes: np.ndarray | None = None) -> np.ndarray:
+    """Frames t whose transitions t..t+k-1 are all valid and inside one episode in `episodes`.
+
+    Returns (N,) int64 in increasing order. `episodes` None means every episode.
+    """
+    if k < 1:
+        raise ValueError(f"window length k must be at least 1, got {k}")
+    # An episode's last frame is never valid, so k valid transitions in a row cannot cross an
+    # episode boundary; the transition mask is applied anyway in case of hand-built flags.
+    ok = (data.valid & data.transition_mask()).astype(np.int64)
+    csum = np.concatenate([[0], np.cumsum(ok)])
+    run = csum[k:] - csum[:-k]  # run[t] = ok[t:t+k].sum(), for t = 0..F-k
+    starts = np.flatnonzero(run == k).astype(np.int64)
+    if episodes is not None:
+        starts = starts[np.isin(data.episode_of_frame()[starts], np.asarray(episodes))]
+    return starts
+
+
+class RopeWindows(Dataset):
+    """Windows of k transitions as tensors for training and evaluation.
+
+    Item i -> (masks (k + 1, 1, 50, 50) float32, actions (k, 4) float32). With augment=True
+    each item gets one random shift/flip from a generator seeded by (seed, epoch, i), so a run
+    is reproducible and `set_epoch` gives a fresh draw each epoch.
+    """
+
+    def __init__(
+        self,
+        data: RopeData,
+        k: int = 1,
+        split: str = "train",
+        augment: bool = False,
+        seed: int = 0,
+        fractions: tuple[float, float, float] = (0.8, 0.1, 0.1),
+        max_shift: int = 10,
+        flip: bool = True,
+    ) -> None:
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        self.data = data
+        self.k = int(k)
+        self.split = split
+        self.augment = augment
+        self.seed = int(seed)
+        self.max_shift = max_shift
+        self.flip = flip
+        self.epoch = 0
+        self.episodes = split_episodes(data.n_episodes, fractions)[split]
+        self.starts = window_starts(data, self.k, self.episodes)
+        if len(self.starts) == 0:
+            raise ValueError(
+                f"split {split!r} has no windows of {self.k} consecutive valid transitions "
+                f"({len(self.episodes)} of {data.n_episodes} episodes, "
+                f"{int(data.valid.sum())} valid transitions in the dataset)"
+            )
+        self._offsets = np.arange(self.k + 1, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Choose the augmentation draw: same (seed, epoch, i), same transform."""
+        self.epoch = int(epoch)
+
+    def window_frames(self, i: int) -> np.ndarray:
+        """Frame indices (k + 1,) of window i, e.g. to look up centrelines or sim states."""
+        return self.starts[self._index(i)] + self._offsets
+
+    def _index(self, i: int) -> int:
+        n = len(self.starts)
+        if not -n <= i < n:
+            raise IndexError(f"window index {i} out of range for {n} windows")
+        return int(i) % n
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        i = self._index(i)
+        frames = self.starts[i] + self._offsets
+        masks = self.data.masks[frames]  # (k + 1, 50, 50) uint8
+        actions = self.data.actions[frames[:-1]]  # (k, 4) float32
+        if self.augment:
+            rng = np.random.default_rng([self.seed, self.epoch, i])
+            masks, actions = augment_window(masks, actions, rng, self.max_shift, self.flip)
+        return _to_tensors(masks, actions)
+
+    def batch(
+        self, indices: np.ndarray, rng: np.random.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Windows `indices` (B,) at once -> masks (B, k + 1, 1, 50, 50), actions (B, k, 4).
+
+        Skips DataLoader overhead in training loops. Augmented (one transform per window,
+        drawn from `rng`) only when the dataset has augment=True and `rng` is given.
+        """
+        indices = np.asarray(indices, dtype=np.int64)
+        n = len(self.starts)
+        if indices.size and (indices.min() < -n or indices.max() >= n):
+            raise IndexError(f"window indices must lie in [-{n}, {n}) for {n} windows")
+        frames = self.starts[indices][:, None] + self._offsets  # (B, k + 1)
+        masks = self.data.masks[frames]  # (B, k + 1, 50, 50)
+        actions = self.data.actions[frames[:, :-1]]  # (B, k, 4)
+        if self.augment and rng is not None:
+            masks, actions = augment_batch(masks, actions, rng, self.max_shift, self.flip)
+        return _to_tensors(masks, actions)
+
+
+def _to_tensors(masks: np.ndarray, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """(..., T, 50, 50) masks -> (..., T, 1, 50, 50) float32; actions -> float32."""
+    m = torch.from_numpy(np.ascontiguousarray(masks, dtype=np.float32)).unsqueeze(-3)
+    return m, torch.from_numpy(np.ascontiguousarray(actions, dtype=np.float32))

@@ -1,0 +1,239 @@
+"""The one interface every model implements: encode, decode, step, rollout, loss.
+
+Training, prediction, evaluation and planning are written against `LatentDynamicsModel` only.
+A subclass provides five unchecked hooks (`_encode`, `_decode_logits`, `_encode_action`,
+`_decode_action`, `_transition`); the public methods check their inputs once and call them.
+Models take actions in canonical units (x, y, l, theta) and, when the config says so, feed the
+action networks (u - ACTION_LOW) / ACTION_SCALE, a per-component affine map to [0, 1].
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ropedyn.actions import ACTION_DIM, ACTION_LOW, ACTION_SCALE, IMAGE_SIZE
+from ropedyn.config import ModelConfig
+from ropedyn.models.losses import action_loss, dynamics_loss, image_loss
+
+STAGES = ("autoencoder", "dynamics", "joint")
+MASK_SHAPE = (1, IMAGE_SIZE, IMAGE_SIZE)
+
+
+def check_masks(x: torch.Tensor, name: str, lead: int) -> torch.Tensor:
+    """x must be a tensor of shape (lead dims..., 1, 50, 50); returns it as a float tensor."""
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
+    if x.ndim != lead + 3 or tuple(x.shape[-3:]) != MASK_SHAPE:
+        want = " x ".join(["B", "k+1"][:lead] + ["1", "50", "50"])
+        raise ValueError(f"{name} must have shape {want}, got {tuple(x.shape)}")
+    return x if x.is_floating_point() else x.float()
+
+
+def check_actions(u: torch.Tensor, name: str, lead: int) -> torch.Tensor:
+    """u must be a finite tensor of shape (lead dims..., 4) in canonical units."""
+    if not isinstance(u, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(u).__name__}")
+    if u.ndim != lead + 1 or u.shape[-1] != ACTION_DIM:
+        want = " x ".join(["B", "H"][:lead] + ["4"])
+        raise ValueError(f"{name} must have shape {want} as (x, y, l, theta), got {tuple(u.shape)}")
+    bad = ~torch.isfinite(u)
+    if bad.any():
+        idx = tuple(int(i) for i in bad.nonzero()[0])
+        raise ValueError(f"{name} has a non-finite value {u[idx].item()} at index {idx}")
+    return u if u.is_floating_point() else u.float()
+
+
+class LatentDynamicsModel(nn.Module):
+    """Base class. Shapes: masks B x 1 x 50 x 50 (probabilities or 0/1), latent states B x p,
+    actions B x 4 (canonical), latent actions B x q; rollouts add a horizon axis H."""
+
+    supports_latent_rollout = True
+    """True when `_transition` needs no image, so latent rollouts never decode."""
+    has_action_autoencoder = True
+    AUTOENCODER_PARTS = ("state_encoder", "state_decoder", "action_encoder", "action_decoder")
+    DYNAMICS_PARTS = ("dynamics",)
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.latent_state = config.latent_state
+        low = torch.tensor(ACTION_LOW, dtype=torch.float32)
+        self.register_buffer("action_low", low, persistent=False)
+        scale = torch.tensor(ACTION_SCALE, dtype=torch.float32)
+        self.register_buffer("action_scale", scale, persistent=False)
+
+    # -- hooks: no input checks, B x ... tensors -----------------------------------------
+    def _encode(self, x: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _decode_logits(self, g: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _encode_action(self, u_in: torch.Tensor) -> torch.Tensor:
+        """u_in: the action as fed to the networks (see `action_input`) -> a, B x q."""
+        raise NotImplementedError
+
+    def _decode_action(self, a: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _transition(
+        self, g: torch.Tensor, a: torch.Tensor, u_in: torch.Tensor, x: torch.Tensor | None
+    ) -> torch.Tensor:
+        raise NotImplementedError
+
+    # -- public, checked ------------------------------------------------------------------
+    def action_input(self, u: torch.Tensor) -> torch.Tensor:
+        """Canonical u (..., 4) -> what the action networks see: [0, 1] scaled or raw."""
+        if self.config.normalize_action_input:
+            return (u - self.action_low) / self.action_scale
+        return u
+
+    def encode(self, x: torch.Tensor) -> torch.Tensor:
+        """Masks B x 1 x 50 x 50 -> latent states g, B x p."""
+        return self._encode(check_masks(x, "x", 1))
+
+    def decode_logits(self, g: torch.Tensor) -> torch.Tensor:
+        """Latent states B x p -> logits B x 1 x 50 x 50 (before the decoder's Sigmoid)."""
+        if g.ndim != 2 or g.shape[1] != self.latent_state:
+            raise ValueError(f"g must have shape B x {self.latent_state}, got {tuple(g.shape)}")
+        return self._decode_logits(g)
+
+    def decode(self, g: torch.Tensor) -> torch.Tensor:
+        """Latent states B x p -> mask probabilities B x 1 x 50 x 50."""
+        return torch.sigmoid(self.decode_logits(g))
+
+    def encode_action(self, u: torch.Tensor) -> torch.Tensor:
+        """Canonical actions B x 4 -> latent actions a, B x q."""
+        return self._encode_action(self.action_input(check_actions(u, "u", 1)))
+
+    def decode_action(self, a: torch.Tensor) -> torch.Tensor:
+        """Latent actions B x q -> canonical actions B x 4, within the action bounds."""
+        return self._decode_action(a)
+
+    def transition(
+        self, g: torch.Tensor, u: torch.Tensor, x: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """One latent step g(t+1) = K(t) g(t) + L(t) a(t), with a = encode_action(u).
+
+        g: B x p, u: B x 4 canonical, x: B x 1 x 50 x 50, the mask g came from; needed only
+        when `supports_latent_rollout` is False (K and L computed from the image)."""
+        u = check_actions(u, "u", 1)
+        if x is not None:
+            x = check_masks(x, "x", 1)
+        elif not self.supports_latent_rollout:
+            raise ValueError(f"{type(self).__name__} needs the mask x to compute K and L")
+        u_in = self.action_input(u)
+        return self._transition(g, self._encode_action(u_in), u_in, x)
+
+    def step(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Next-mask probabilities B x 1 x 50 x 50 from masks B x 1 x 50 x 50, actions B x 4."""
+        x = check_masks(x, "x", 1)
+        return self.decode(self.transition(self._encode(x), u, x))
+
+    def latent_rollout(
+        self, g0: torch.Tensor, u: torch.Tensor, x0: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Latent states B x H x p after each of H actions (u: B x H x 4), never re-encoding.
+
+        Models whose K and L need an image (`supports_latent_rollout` False) are given x0 for
+        the first step and the decoded prediction for later ones; the latent state itself is
+        carried forward, not re-encoded from that decoded mask."""
+        u = check_actions(u, "u", 2)
+        if x0 is not None:
+            x0 = check_masks(x0, "x0", 1)
+        elif not self.supports_latent_rollout:
+            x0 = self.decode(g0)
+        b, horizon = u.shape[:2]
+        u_in = self.action_input(u)
+        a = self._encode_action(u_in.reshape(b * horizon, ACTION_DIM)).view(b, horizon, -1)
+        g, x, out = g0, x0, []
+        for t in range(horizon):
+            g = self._transition(g, a[:, t], u_in[:, t], x)
+            if not self.supports_latent_rollout:
+                x = torch.sigmoid(self._decode_logits(g))
+            out.append(g)
+        return torch.stack(out, dim=1)
+
+    def rollout(self, x0: torch.Tensor, u: torch.Tensor, mode: str = "image") -> torch.Tensor:
+        """Predicted masks B x H x 1 x 50 x 50 from x0 (B x 1 x 50 x 50) and u (B x H x 4).
+
+        'image' (the paper's multi-step prediction): decode each step and encode the predicted
+        probabilities again for the next step, with the next true action. 'latent': encode
+        x0 once, step in latent space (see `latent_rollout`) and decode every state at the end."""
+        x0 = check_masks(x0, "x0", 1)
+        u = check_actions(u, "u", 2)
+        if mode == "latent":
+            gs = self.latent_rollout(self._encode(x0), u, x0)
+            b, horizon, p = gs.shape
+            return self.decode(gs.reshape(b * horizon, p)).view(b, horizon, *MASK_SHAPE)
+        if mode != "image":
+            raise ValueError(f"mode={mode!r}: must be 'image' or 'latent'")
+        u_in = self.action_input(u)
+        x, out = x0, []
+        for t in range(u.shape[1]):
+            a = self._encode_action(u_in[:, t])
+            x = torch.sigmoid(self._decode_logits(self._transition(self._encode(x), a, u_in[:, t], x)))
+            out.append(x)
+        return torch.stack(out, dim=1)
+
+    # -- training -------------------------------------------------------------------------
+    def loss(
+        self, masks: torch.Tensor, actions: torch.Tensor, stage: str = "joint"
+    ) -> dict[str, torch.Tensor]:
+        """Loss terms of SPEC section 1 for windows masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
+
+        'autoencoder': state (on x(0..k-1)) and action terms; 'dynamics': dyn and pred terms,
+        one step from each true x(t), with the autoencoders run without a graph (frozen);
+        'joint': all four. Returns the terms (summed over the batch) and their weighted 'total'."""
+        if stage not in STAGES:
+            raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
+        masks = check_masks(masks, "masks", 2)
+        actions = check_actions(actions, "actions", 2)
+        b, k1 = masks.shape[:2]
+        if actions.shape[:2] != (b, k1 - 1) or k1 < 2:
+            raise ValueError(
+                f"masks B x (k+1) x 1 x 50 x 50 and actions B x k x 4 disagree: "
+                f"{tuple(masks.shape)} and {tuple(actions.shape)}"
+            )
+        k, cfg = k1 - 1, self.config
+        u = actions.reshape(b * k, ACTION_DIM)
+        u_in = self.action_input(u)
+        x_now = masks[:, :k].reshape(b * k, *MASK_SHAPE)
+        terms: dict[str, torch.Tensor] = {}
+        if stage == "autoencoder":
+            g_now = self._encode(x_now)
+            a = self._encode_action(u_in)
+        else:
+            with torch.set_grad_enabled(stage == "joint" and torch.is_grad_enabled()):
+                g_all = self._encode(masks.reshape(b * k1, *MASK_SHAPE)).view(b, k1, -1)
+                a = self._encode_action(u_in)
+            g_now = g_all[:, :k].reshape(b * k, -1)
+        if stage in ("autoencoder", "joint"):
+            terms["state"] = image_loss(self._decode_logits(g_now), x_now, cfg.image_loss)
+            if self.has_action_autoencoder:
+                terms["action"] = action_loss(self._decode_action(a), u)
+        if stage in ("dynamics", "joint"):
+            g_next = g_all[:, 1:].reshape(b * k, -1)
+            x_next = masks[:, 1:].reshape(b * k, *MASK_SHAPE)
+            x_in = None if self.supports_latent_rollout else x_now
+            g_pred = self._transition(g_now, a, u_in, x_in)
+            terms["dyn"] = dynamics_loss(g_pred, g_next)
+            terms["pred"] = image_loss(self._decode_logits(g_pred), x_next, cfg.image_loss)
+        weights = {"state": 1.0, "action": cfg.w_action, "dyn": cfg.w_dyn, "pred": cfg.w_pred}
+        terms["total"] = sum(weights[name] * value for name, value in terms.items())
+        return terms
+
+    def module_groups(self) -> dict[str, nn.Module]:
+        """The named parts of the model (state_encoder, ..., dynamics), for summaries."""
+        return dict(self.named_children())
+
+    def trainable_parameters(self, stage: str) -> list[nn.Parameter]:
+        """Parameters a stage optimises: the autoencoders, the dynamics model, or all."""
+        if stage not in STAGES:
+            raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
+        if stage == "joint":
+            return list(self.parameters())
+        parts = self.AUTOENCODER_PARTS if stage == "autoencoder" else self.DYNAMICS_PARTS
+        groups = self.module_groups()
+        return [p for name in parts if name in groups for p in groups[name].parameters()]

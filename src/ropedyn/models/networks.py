@@ -1,0 +1,138 @@
+"""The building blocks of SPEC section 3: state and action autoencoders, the image branch.
+
+Layer order and pooling follow the paper's appendix figures; only the widths are parameters,
+so the `paper` preset is the reference network and smaller presets are the same network,
+narrower. Spatial sizes for a 50x50 input, checked in tests:
+
+    state encoder  50 -conv,pool3/2-> 24 -> 11 -> 5 -conv,conv,pool3/2p1-> 3  (C x 3 x 3)
+    state decoder  3 -tconv3/2p1-> 5 -> 9 -tconv3/2p2-> 15 -> 27 -tconv2/2p2-> 50
+    image branch   50 -pool3/1-> 48 -> 46 -pool3/2-> 22 -> 10 -> 4 -conv,conv,pool3/2p1-> 2
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ropedyn.actions import ACTION_DIM, ACTION_LOW, ACTION_SCALE, IMAGE_SIZE
+
+# Conv weights and activations are kept channels-last (NHWC): on a CPU this made max-pooling
+# about 3x and a whole training step about 2x faster than NCHW (docs/models.md).
+NHWC = torch.channels_last
+
+# (kernel, stride, padding) of the max-pool after each conv; None: no pool after that conv.
+STATE_POOLS = ((3, 2, 0), (3, 2, 0), (3, 2, 0), None, (3, 2, 1))
+DYNAMICS_POOLS = ((3, 1, 0), (3, 1, 0), (3, 2, 0), (3, 2, 0), (3, 2, 0), None, (3, 2, 1))
+# (kernel, stride, padding) of the decoder's transposed convs; the last one outputs 1 channel.
+DECODER_TCONVS = ((3, 2, 1), (3, 2, 1), (3, 2, 2), (3, 2, 2), (2, 2, 2))
+
+
+def conv_stack(channels: tuple[int, ...], pools: tuple) -> tuple[nn.Sequential, int]:
+    """3x3 convs (stride 1, padding 1) from one input channel, each with ReLU and max-pool.
+
+    Returns the stack and its output's side length for a 50x50 input.
+    """
+    layers: list[nn.Module] = []
+    side, c_in = IMAGE_SIZE, 1
+    for c_out, pool in zip(channels, pools, strict=True):
+        layers.append(nn.Conv2d(c_in, c_out, 3, 1, 1))
+        if pool is not None:
+            k, s, p = pool
+            layers.append(nn.MaxPool2d(k, s, p))
+            side = (side + 2 * p - k) // s + 1
+        # ReLU after the pool: max-pool and ReLU commute exactly (ReLU is monotone, padding is
+        # -inf), and the pooled map is up to 4x smaller, which matters at 50 x 50 on a CPU.
+        layers.append(nn.ReLU())
+        c_in = c_out
+    return nn.Sequential(*layers), side
+
+
+class StateEncoder(nn.Module):
+    """phi_e: mask B x 1 x 50 x 50 -> latent state g, B x p (ends in ReLU, so g >= 0)."""
+
+    def __init__(self, channels: tuple[int, ...], latent: int) -> None:
+        super().__init__()
+        self.convs, side = conv_stack(channels, STATE_POOLS)
+        self.convs.to(memory_format=NHWC)
+        # flatten follows the logical (c, h, w) order whatever the memory layout, so the 1152
+        # features are ordered as in the paper's NCHW network.
+        self.fc = nn.Linear(channels[-1] * side * side, latent)  # paper: 1152 -> 80
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.convs(x.contiguous(memory_format=NHWC))
+        return torch.relu(self.fc(h.flatten(1)))
+
+
+class StateDecoder(nn.Module):
+    """phi_d: latent g, B x p -> logits B x 1 x 50 x 50 (the paper's Sigmoid is applied by the
+    model, so that the loss can use the numerically stable BCE on logits)."""
+
+    def __init__(self, channels: tuple[int, ...], latent: int) -> None:
+        super().__init__()
+        self.c0 = channels[0]
+        self.fc = nn.Linear(latent, self.c0 * 3 * 3)  # paper: 80 -> 1152, reshape 128 x 3 x 3
+        layers: list[nn.Module] = []
+        outs = (*channels[1:], 1)
+        for i, (c_out, (k, s, p)) in enumerate(zip(outs, DECODER_TCONVS, strict=True)):
+            layers.append(nn.ConvTranspose2d(channels[i], c_out, k, s, p))
+            if i < len(outs) - 1:
+                layers.append(nn.ReLU())
+        self.tconvs = nn.Sequential(*layers).to(memory_format=NHWC)
+
+    def forward(self, g: torch.Tensor) -> torch.Tensor:
+        h = torch.relu(self.fc(g)).view(-1, self.c0, 3, 3)
+        return self.tconvs(h.contiguous(memory_format=NHWC))
+
+
+class ActionEncoder(nn.Module):
+    """vphi_e: action B x 4 (normalised or raw, see ModelConfig) -> latent action a, B x q."""
+
+    def __init__(self, hidden: int, latent: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(ACTION_DIM, hidden), nn.ReLU(), nn.Linear(hidden, latent), nn.ReLU()
+        )
+
+    def forward(self, u: torch.Tensor) -> torch.Tensor:
+        return self.net(u)
+
+
+class ActionDecoder(nn.Module):
+    """vphi_d: latent action a, B x q -> action B x 4 in canonical units, always in bounds:
+    Sigmoid, times [50, 50, 0.14, 2 pi], plus [0, 0, 0.01, 0] (SPEC section 2)."""
+
+    def __init__(self, hidden: int, latent: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(latent, hidden), nn.ReLU(), nn.Linear(hidden, ACTION_DIM))
+        self.register_buffer("low", torch.tensor(ACTION_LOW, dtype=torch.float32), persistent=False)
+        self.register_buffer(
+            "scale", torch.tensor(ACTION_SCALE, dtype=torch.float32), persistent=False
+        )
+
+    def forward(self, a: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.net(a)) * self.scale + self.low
+
+
+class ImageFeatures(nn.Module):
+    """The dynamics model's own image branch: mask B x 1 x 50 x 50 -> features B x F.
+
+    Paper widths give F = 512 x 2 x 2 = 2048 (SPEC 3)."""
+
+    def __init__(self, channels: tuple[int, ...]) -> None:
+        super().__init__()
+        self.convs, side = conv_stack(channels, DYNAMICS_POOLS)
+        self.convs.to(memory_format=NHWC)
+        self.out_features = channels[-1] * side * side
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.convs(x.contiguous(memory_format=NHWC)).flatten(1)
+
+
+def mlp(sizes: tuple[int, ...], final_relu: bool) -> nn.Sequential:
+    """Linear layers with ReLU between them (and after the last one when final_relu)."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2 or final_relu:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)

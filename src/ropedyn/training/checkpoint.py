@@ -1,0 +1,110 @@
+"""Checkpoints: plain dicts of tensors and primitives, loaded without unpickling objects.
+
+A checkpoint is written with `torch.save` to a temporary file and renamed into place, so a
+crash never leaves a half-written file, and read back with `torch.load(weights_only=True)`,
+which refuses anything but tensors, containers and primitives. Layout:
+
+    kind            "ropedyn-checkpoint"
+    format_version  FORMAT_VERSION
+    config          RunConfig.to_dict()
+    model           model state dict
+    ... and, in RUN_DIR/checkpoints/last.pt, the trainer's state (optimizer, stage, epoch,
+    best weights of the stage, RNG states, loss history); see Trainer.state_dict.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ropedyn.config import RunConfig, config_differences
+from ropedyn.models import LatentDynamicsModel, build_model
+
+KIND = "ropedyn-checkpoint"
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, foreign, of another version or another config."""
+
+
+def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
+    """Write payload (plus kind and format_version) atomically to path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        torch.save({"kind": KIND, "format_version": FORMAT_VERSION, **payload}, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read and check a checkpoint; raises FileNotFoundError or CheckpointError."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as err:
+        # weights_only refuses arbitrary objects; say so instead of showing torch's long text
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise CheckpointError(
+            f"{path} holds objects other than tensors and primitives, refused: {first}"
+        ) from err
+    except Exception as err:  # truncated zip, random bytes, ...
+        raise CheckpointError(f"{path} is not a readable checkpoint (corrupt?): {err}") from err
+    if not isinstance(ckpt, dict) or ckpt.get("kind") != KIND:
+        found = ckpt.get("kind") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise CheckpointError(f"{path} is not a ropedyn checkpoint (kind={found!r})")
+    version = ckpt.get("format_version")
+    if version != FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path} has checkpoint format_version {version!r}; "
+            f"this ropedyn reads format_version {FORMAT_VERSION}"
+        )
+    for key in ("config", "model"):
+        if key not in ckpt:
+            raise CheckpointError(f"{path} has no {key!r} entry")
+    return ckpt
+
+
+def checkpoint_config(ckpt: dict[str, Any], path: str | Path = "checkpoint") -> RunConfig:
+    """The RunConfig a checkpoint was written with."""
+    try:
+        return RunConfig.from_dict(ckpt["config"])
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(f"{path}: its config is not valid here: {err}") from err
+
+
+def check_same_config(ckpt: dict[str, Any], config: RunConfig, path: str | Path) -> None:
+    """Raise CheckpointError listing the fields where config differs from the checkpoint's."""
+    diff = config_differences(ckpt["config"], config.to_dict())
+    if diff:
+        raise CheckpointError(f"{path} was written with another config: " + "; ".join(diff))
+
+
+def load_model_state(model: LatentDynamicsModel, state: dict, path: str | Path) -> None:
+    """load_state_dict(strict) with the mismatch reported as a CheckpointError."""
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        raise CheckpointError(f"{path}: weights do not fit the model: {err}") from err
+
+
+def model_from_checkpoint(
+    path: str | Path, map_location: str | torch.device = "cpu"
+) -> tuple[LatentDynamicsModel, RunConfig]:
+    """Build the model a checkpoint describes and load its weights (eval mode)."""
+    ckpt = load_checkpoint(path, map_location)
+    config = checkpoint_config(ckpt, path)
+    model = build_model(config.model, config.model_config)
+    load_model_state(model, ckpt["model"], path)
+    return model.to(map_location).eval(), config

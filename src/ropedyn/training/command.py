@@ -1,0 +1,103 @@
+"""`ropedyn train`: train a model on an HDF5 dataset into a run folder, or resume it.
+
+    ropedyn train --data rope.h5 --out runs/lld --model lld --preset default --order two-stage
+
+Rerunning the same command on an interrupted run folder continues from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ropedyn.config import DEVICES, IMAGE_LOSSES, ORDERS, PRESET_NAMES, RunConfig, get_preset
+
+# flag -> config key; each flag defaults to None, meaning "as the preset says"
+OVERRIDES = {
+    "order": "train.order",
+    "epochs_autoencoder": "train.epochs_autoencoder",
+    "epochs_dynamics": "train.epochs_dynamics",
+    "epochs_joint": "train.epochs_joint",
+    "patience": "train.patience",
+    "batch_size": "train.batch_size",
+    "lr": "train.lr",
+    "augment": "train.augment",
+    "seed": "train.seed",
+    "device": "train.device",
+    "threads": "train.num_threads",
+    "latent_state": "model_config.latent_state",
+    "latent_action": "model_config.latent_action",
+    "image_loss": "model_config.image_loss",
+    "w_action": "model_config.w_action",
+    "w_dyn": "model_config.w_dyn",
+    "w_pred": "model_config.w_pred",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ropedyn.models import MODEL_NAMES
+
+    add = parser.add_argument
+    add("--data", required=True, help="HDF5 dataset file")
+    add("--out", required=True, help="run folder (created; resumed when it holds a run)")
+    add("--model", default="lld", choices=MODEL_NAMES, help="model name (default: lld)")
+    add("--preset", default="default", choices=PRESET_NAMES, help="preset (default: default)")
+    add("--order", choices=ORDERS, help="two-stage (paper) or joint")
+    add("--epochs", type=int, help="maximum epochs of every stage")
+    add("--epochs-autoencoder", type=int, help="maximum epochs of the autoencoder stage")
+    add("--epochs-dynamics", type=int, help="maximum epochs of the dynamics stage")
+    add("--epochs-joint", type=int, help="maximum epochs of joint training")
+    add("--patience", type=int, help="epochs without improvement before a stage stops (0: off)")
+    add("--batch-size", type=int)
+    add("--lr", type=float, help="Adam learning rate")
+    add("--w-action", type=float, help="lambda_1, weight of the action loss (paper: 450)")
+    add("--w-dyn", type=float, help="lambda_2, weight of the dynamics loss (paper: 900)")
+    add("--w-pred", type=float, help="lambda_3, weight of the prediction loss (paper: 10)")
+    add("--latent-state", type=int, help="p, latent state size (paper: 80)")
+    add("--latent-action", type=int, help="q, latent action size (paper: 80)")
+    add("--image-loss", choices=IMAGE_LOSSES, help="summed BCE (reference) or squared error")
+    add("--augment", action=argparse.BooleanOptionalAction, help="shift/flip training windows")
+    add("--seed", type=int)
+    add("--device", choices=DEVICES, help="auto: CUDA when available, else CPU")
+    add("--threads", type=int, help="torch CPU threads (0: torch's default)")
+    add("--no-progress", action="store_true", help="no progress bar")
+    add("--no-tensorboard", action="store_true", help="no TensorBoard logs")
+    add("--force-new", action="store_true", help="discard a run already in --out")
+    add("--max-epochs-this-call", type=int, help="stop after this many epochs (resumable)")
+
+
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    """The preset with the command line's overrides applied."""
+    overrides: dict[str, Any] = {"model": args.model}
+    if args.epochs is not None:
+        for stage in ("autoencoder", "dynamics", "joint"):
+            overrides[f"train.epochs_{stage}"] = args.epochs
+    for flag, key in OVERRIDES.items():
+        if getattr(args, flag) is not None:
+            overrides[key] = getattr(args, flag)
+    if args.no_progress:
+        overrides["train.progress"] = False
+    if args.no_tensorboard:
+        overrides["train.tensorboard"] = False
+    return get_preset(args.preset).with_overrides(overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ropedyn.cli import CommandError
+    from ropedyn.training.run import train
+    from ropedyn.training.trainer import TrainingError
+
+    config = config_from_args(args)
+    try:
+        history = train(config, args.data, args.out, args.force_new, args.max_epochs_this_call)
+    except TrainingError as err:
+        raise CommandError(str(err)) from err
+    for stage in dict.fromkeys(row["stage"] for row in history):
+        rows = [r for r in history if r["stage"] == stage]
+        best = min(rows, key=lambda r: r["val_total"])
+        terms = ", ".join(
+            f"{k[4:]} {best[k]:.4g}" for k in best if k.startswith("val_") and best[k] is not None
+        )
+        print(f"{stage}: {len(rows)} epochs, best epoch {best['epoch']}: val {terms}")
+    print(f"run folder: {args.out} (checkpoints/best.pt, metrics.csv)")
+    return 0

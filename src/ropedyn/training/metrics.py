@@ -1,0 +1,70 @@
+"""Per-epoch metrics: RUN_DIR/metrics.csv (one row per epoch) and TensorBoard in RUN_DIR/tb.
+
+The CSV is rewritten from the checkpoint's history when a run resumes, so it always matches
+the checkpoint, even when the run was interrupted between writing a row and a checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any
+
+TERMS = ("total", "state", "action", "dyn", "pred")
+COLUMNS = (
+    "global_epoch",
+    "stage",
+    "epoch",
+    *(f"train_{t}" for t in TERMS),
+    *(f"val_{t}" for t in TERMS),
+    "best",
+    "lr",
+    "seconds",
+    "samples_per_s",
+)
+
+
+class MetricsLog:
+    """Writes history rows (dicts keyed by COLUMNS; missing terms stay empty)."""
+
+    def __init__(self, run_dir: str | Path, tensorboard: bool = True) -> None:
+        self.path = Path(run_dir) / "metrics.csv"
+        self.tb_dir = Path(run_dir) / "tb"
+        self.tensorboard = tensorboard
+        self._writer = None
+
+    def reset(self, rows: list[dict[str, Any]]) -> None:
+        """Start the CSV afresh with `rows` (the history so far); drop later TensorBoard steps."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=COLUMNS)
+            writer.writeheader()
+            for row in rows:
+                writer.writerow(_csv_row(row))
+        if self.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter  # slow import: only when used
+
+            self.close()
+            # purge_step hides events a crashed run logged after its last checkpoint
+            self._writer = SummaryWriter(str(self.tb_dir), purge_step=len(rows) + 1)
+
+    def append(self, row: dict[str, Any]) -> None:
+        with open(self.path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=COLUMNS).writerow(_csv_row(row))
+        if self._writer is not None:
+            step = row["global_epoch"]
+            for key in COLUMNS[3:]:
+                value = row.get(key)
+                if isinstance(value, float) and math.isfinite(value):
+                    self._writer.add_scalar(f"{row['stage']}/{key}", value, step)
+            self._writer.flush()
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+def _csv_row(row: dict[str, Any]) -> dict[str, Any]:
+    return {k: ("" if row.get(k) is None else row.get(k)) for k in COLUMNS}

@@ -1,0 +1,201 @@
+"""RopeData validation, exact save/load round trip, atomic writes and bad files."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import h5py
+import numpy as np
+import pytest
+
+from ropedyn.data import (
+    FORMAT_NAME,
+    DatasetError,
+    RopeData,
+    load_dataset,
+    read_attrs,
+    save_dataset,
+)
+
+ARRAYS = ("masks", "actions", "valid", "episode_starts", "centrelines", "sim_states")
+META = ("source", "seed", "settings", "camera")
+
+
+def assert_same(a: RopeData, b: RopeData) -> None:
+    for name in ARRAYS:
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            assert x.dtype == y.dtype and x.shape == y.shape, name
+            np.testing.assert_array_equal(x, y, err_msg=name)
+    for name in META:
+        assert getattr(a, name) == getattr(b, name), name
+
+
+@pytest.mark.parametrize("extras", [True, False])
+def test_round_trip_is_exact(tmp_path, make_rope, extras):
+    data = make_rope(extras=extras)
+    path = save_dataset(tmp_path / "d.h5", data)
+    assert_same(load_dataset(path), data)
+    attrs = read_attrs(path)
+    assert attrs["format"] == FORMAT_NAME and attrs["format_version"] == 1
+    assert (attrs["n_frames"], attrs["n_episodes"]) == (9, 2)
+    assert attrs["centreline_vertices"] == (7 if extras else None)
+    assert attrs["settings"] == data.settings and attrs["camera"] == data.camera
+
+
+def test_uncompressed_and_dtypes_on_disk(tmp_path, data):
+    path = save_dataset(tmp_path / "d.h5", data, compression=None)
+    with h5py.File(path) as f:
+        assert f["masks"].dtype == np.uint8 and f["valid"].dtype == np.uint8
+        assert f["actions"].dtype == np.float32 and f["episode_starts"].dtype == np.int64
+    assert_same(load_dataset(path), data)
+
+
+def test_episode_helpers(data):
+    assert (data.n_frames, data.n_episodes) == (9, 2)
+    np.testing.assert_array_equal(data.episode_lengths(), [5, 4])
+    np.testing.assert_array_equal(data.episode_of_frame(), [0] * 5 + [1] * 4)
+    np.testing.assert_array_equal(data.transition_mask(), [1, 1, 1, 1, 0, 1, 1, 1, 0])
+    np.testing.assert_array_equal(data.valid_transitions(), [0, 1, 3, 5, 6, 7])
+
+
+def test_concat_offsets_episodes(make_rope):
+    a, b = make_rope((5, 4), seed=1), make_rope((3,), invalid=(), seed=2)
+    c = RopeData.concat([a, b])
+    np.testing.assert_array_equal(c.episode_starts, [0, 5, 9])
+    np.testing.assert_array_equal(c.masks, np.concatenate([a.masks, b.masks]))
+    assert c.seed == -1 and c.settings == {"parts": [a.settings, b.settings]}
+    assert RopeData.concat([a, b], seed=7).seed == 7
+
+
+def test_atomic_write_keeps_old_file(tmp_path, data, make_rope, monkeypatch):
+    path = save_dataset(tmp_path / "d.h5", data)
+    before = path.read_bytes()
+    real = h5py.Group.create_dataset
+    calls = []
+
+    def failing(self, *args, **kwargs):
+        calls.append(args)
+        if len(calls) == 2:  # after masks are written, in the middle of the file
+            raise RuntimeError("disk full")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(h5py.Group, "create_dataset", failing)
+    with pytest.raises(RuntimeError, match="disk full"):
+        save_dataset(path, make_rope(seed=5))
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"]
+    calls.clear()
+    with pytest.raises(RuntimeError):
+        save_dataset(tmp_path / "new.h5", data)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"]
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not found: .*nope.h5"):
+        load_dataset(tmp_path / "nope.h5")
+
+
+def test_random_bytes_and_truncated(tmp_path, data):
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(np.random.default_rng(0).bytes(4096))
+    with pytest.raises(DatasetError, match="junk.h5 is not a readable HDF5"):
+        load_dataset(junk)
+    good = save_dataset(tmp_path / "good.h5", data).read_bytes()
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(good[: len(good) // 2])
+    with pytest.raises(DatasetError, match="cut.h5"):
+        load_dataset(cut)
+
+
+def test_corrupt_chunk(tmp_path, data):
+    path = save_dataset(tmp_path / "d.h5", data)
+    with h5py.File(path) as f:
+        info = f["masks"].id.get_chunk_info(0)
+    raw = bytearray(path.read_bytes())
+    raw[info.byte_offset : info.byte_offset + info.size] = b"\xff" * info.size
+    path.write_bytes(bytes(raw))
+    read_attrs(path)  # the header is intact
+    with pytest.raises(DatasetError, match="d.h5 is not a readable HDF5 file"):
+        load_dataset(path)
+
+
+def rewrite(path, fn):
+    with h5py.File(path, "r+") as f:
+        fn(f)
+    return path
+
+
+def test_wrong_format_and_version(tmp_path, data):
+    p = save_dataset(tmp_path / "d.h5", data)
+    rewrite(p, lambda f: f.attrs.__setitem__("format", "something-else"))
+    with pytest.raises(
+        DatasetError,
+        match="not a ropedyn-dataset file: 'format' is 'something-else'",
+    ):
+        load_dataset(p)
+    p = save_dataset(tmp_path / "d.h5", data)
+    rewrite(p, lambda f: f.attrs.__setitem__("format_version", 2))
+    with pytest.raises(DatasetError, match="format_version 2; .* only format_version 1"):
+        read_attrs(p)
+
+
+def test_missing_dataset_and_wrong_shape(tmp_path, data):
+    p = rewrite(save_dataset(tmp_path / "d.h5", data), lambda f: f.__delitem__("valid"))
+    with pytest.raises(DatasetError, match="no 'valid' dataset"):
+        load_dataset(p)
+
+    def shrink(f):
+        del f["actions"]
+        f["actions"] = np.zeros((9, 3), np.float32)
+
+    p = rewrite(save_dataset(tmp_path / "d.h5", data), shrink)
+    with pytest.raises(DatasetError, match=r"d.h5: actions must have shape \(9, 4\)"):
+        load_dataset(p)
+
+
+def replaced(data, **kw):
+    return dataclasses.replace(data, **kw)
+
+
+def test_bad_values(data):
+    u = data.actions.copy()
+    u[3, 2] = np.nan
+    with pytest.raises(DatasetError, match="actions row 3 is not finite"):
+        replaced(data, actions=u)
+    u = data.actions.copy()
+    u[1, 0] = 60.0
+    with pytest.raises(DatasetError, match=r"actions row 1 \(valid\) x=60"):
+        replaced(data, actions=u)
+    u[1, 0] = 25.0
+    u[2, 2] = 0.5  # row 2 is invalid: out of range is allowed there
+    replaced(data, actions=u)
+    m = data.masks.copy()
+    m[4, 10, 11] = 2
+    with pytest.raises(DatasetError, match=r"masks must be 0 or 1, found 2 at index \(4, 10, 11\)"):
+        replaced(data, masks=m)
+
+
+@pytest.mark.parametrize(
+    "starts, message",
+    [
+        ([1, 5], "must start at 0"),
+        ([0, 5, 5], r"strictly increasing: episode_starts\[2\]=5 follows 5"),
+        ([0, 9], "episode_starts\\[-1\\]=9 is not below 9 frames"),
+        ([], "non-empty"),
+        ([0, 3], r"valid\[2\] is True but frame 2 is an episode's last frame"),
+    ],
+)
+def test_bad_episode_starts(data, starts, message):
+    valid = data.valid.copy()
+    valid[2] = True
+    with pytest.raises(DatasetError, match=message):
+        replaced(data, episode_starts=np.array(starts, dtype=np.int64), valid=valid)
+
+
+def test_last_frame_must_be_invalid(data):
+    valid = data.valid.copy()
+    valid[4] = True
+    with pytest.raises(DatasetError, match=r"valid\[4\] is True"):
+        replaced(data, valid=valid)

@@ -1,0 +1,139 @@
+"""The reference-layout importer: round trip through write_reference_layout, and bad folders."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from ropedyn.actions import to_reference
+from ropedyn.cli import main
+from ropedyn.data import DatasetError, import_reference, load_dataset, write_reference_layout
+from ropedyn.data.reference import ACTIONS_FILE
+
+
+@pytest.fixture
+def ref(tmp_path, make_rope):
+    """A reference folder of 8 images; transition 2 invalid. Returns (folder, data)."""
+    data = make_rope((8,), invalid=(2,), extras=False)
+    return write_reference_layout(tmp_path / "ref", data.masks, data.actions, data.valid), data
+
+
+def rows(folder):
+    return np.load(folder / ACTIONS_FILE)
+
+
+def test_round_trip(ref):
+    folder, data = ref
+    out = import_reference(folder)
+    np.testing.assert_array_equal(out.masks, data.masks)  # these masks survive JPEG exactly
+    np.testing.assert_allclose(out.actions, data.actions, atol=1e-6)
+    np.testing.assert_array_equal(out.valid, data.valid)
+    assert out.episode_starts.tolist() == [0] and out.source == "reference"
+    assert out.settings["n_images"] == 8 and out.settings["threshold"] == 0.3
+
+
+def test_cli_writes_dataset(ref, tmp_path, capsys):
+    folder, data = ref
+    assert main(["import-reference", str(folder), "--out", str(tmp_path / "r.h5")]) == 0
+    assert "8 frames, 6 of 7 valid" in capsys.readouterr().out
+    np.testing.assert_array_equal(load_dataset(tmp_path / "r.h5").masks, data.masks)
+
+
+def test_short_action_file_is_padded_and_last_row_forced_invalid(ref):
+    folder, data = ref
+    r = rows(folder)
+    r[-1, 4] = 1.0  # the last image's row claims valid: it leads nowhere
+    np.save(folder / ACTIONS_FILE, r)
+    assert not import_reference(folder).valid[-1]
+    np.save(folder / ACTIONS_FILE, r[:-1])
+    out = import_reference(folder)
+    assert out.n_frames == 8 and not out.valid[-1] and not out.actions[-1].any()
+
+
+def test_invalid_rows_keep_usable_actions_and_zero_garbage(ref):
+    folder, data = ref
+    r = rows(folder)
+    r[2, 3] = 9.0  # invalid row with l = 9 m: zeroed
+    r[4, 4] = 0.0  # a usable action flagged invalid: kept
+    r[5, :4] = np.nan
+    r[5, 4] = 0.0  # NaN in an invalid row: zeroed
+    np.save(folder / ACTIONS_FILE, r)
+    out = import_reference(folder)
+    assert not out.actions[[2, 5]].any() and not out.valid[[2, 4, 5]].any()
+    np.testing.assert_allclose(out.actions[4], data.actions[4], atol=1e-6)
+    assert out.settings["n_invalid_zeroed"] == 2
+
+
+def test_errors_in_actions(ref, tmp_path):
+    folder, _ = ref
+    r = rows(folder)
+    bad = r.copy()
+    bad[3, 0] = np.nan
+    np.save(folder / ACTIONS_FILE, bad)
+    with pytest.raises(DatasetError, match="row 3 is flagged valid but holds"):
+        import_reference(folder)
+    bad = r.copy()
+    bad[1, 3] = 0.5
+    np.save(folder / ACTIONS_FILE, bad)
+    with pytest.raises(DatasetError, match="row 1 l=0.5 .* flagged valid"):
+        import_reference(folder)
+    np.save(folder / ACTIONS_FILE, r[:5])
+    with pytest.raises(DatasetError, match="has 5 action rows for 8 images"):
+        import_reference(folder)
+    np.save(folder / ACTIONS_FILE, r[:, :4])
+    with pytest.raises(DatasetError, match=r"\(N, 5\) .* got shape \(8, 4\)"):
+        import_reference(folder)
+    np.save(folder / ACTIONS_FILE, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    with pytest.raises(DatasetError, match="cannot read the action array"):
+        import_reference(folder)
+    (folder / ACTIONS_FILE).unlink()
+    with pytest.raises(FileNotFoundError, match=f"no {ACTIONS_FILE}"):
+        import_reference(folder)
+    with pytest.raises(FileNotFoundError, match="reference folder not found"):
+        import_reference(tmp_path / "nowhere")
+
+
+def test_errors_in_images(ref):
+    folder, _ = ref
+    (folder / "img_00003.jpg").rename(folder / "moved.jpg")
+    with pytest.raises(DatasetError, match="img_00003.jpg is missing"):
+        import_reference(folder)
+    (folder / "moved.jpg").write_bytes(b"not a jpeg at all")
+    (folder / "moved.jpg").rename(folder / "img_00003.jpg")
+    with pytest.raises(DatasetError, match="img_00003.jpg: cannot read the image"):
+        import_reference(folder)
+    good = (folder / "img_00000.jpg").read_bytes()
+    (folder / "img_00003.jpg").write_bytes(good[: len(good) // 2])  # truncated
+    with pytest.raises(DatasetError, match="img_00003.jpg: cannot read the image"):
+        import_reference(folder)
+    (folder / "img_00003.jpg").write_bytes(good)
+    Image.new("L", (240, 240), 0).save(folder / "img_00005.jpg")
+    with pytest.raises(DatasetError, match="img_00005.jpg is 240x240 pixels.*--resize"):
+        import_reference(folder)
+
+
+def test_resize_from_240(tmp_path, ref):
+    folder, data = ref
+    big = np.kron(data.masks[5], np.ones((5, 5), np.uint8))  # 250x250 blocks, then 240x240
+    Image.fromarray(big[5:245, 5:245] * 255).save(folder / "img_00005.jpg", quality=95)
+    out = import_reference(folder, resize=True)
+    assert out.masks[5].sum() > 0.8 * data.masks[5].sum()
+    assert out.settings["resize"] is True
+
+
+def test_threshold_checked(ref):
+    with pytest.raises(ValueError, match="threshold must lie in"):
+        import_reference(ref[0], threshold=1.5)
+
+
+def test_layout_writer_names_files(tmp_path, make_rope):
+    data = make_rope((3,), invalid=(), extras=False)
+    folder = write_reference_layout(tmp_path / "x", data.masks, data.actions[:2], data.valid[:2])
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "img_00000.jpg",
+        "img_00001.jpg",
+        "img_00002.jpg",
+        ACTIONS_FILE,
+    ]
+    np.testing.assert_allclose(rows(folder), to_reference(data.actions[:2], data.valid[:2]))
