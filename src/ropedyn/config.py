@@ -1,7 +1,7 @@
 """Typed run configuration: model, training, and the named presets.
 
-Defaults are the paper's values (SPEC sections 1 and 3, Zhang et al. ICRA 2021, eq. 1-6); each
-field says where its value comes from. `paper` reproduces the reference design exactly,
+Defaults are the paper's values (Zhang et al. ICRA 2021, as SPEC sections 1 and 3 state them);
+each field says where its value comes from. `paper` reproduces the reference design exactly,
 `default` is this project's fast CPU design (docs/models.md), `tiny` is for tests.
 A config round-trips through JSON with `to_dict` / `from_dict`; `with_overrides` applies the
 command line's `section.field=value` changes and validates again.
@@ -54,7 +54,7 @@ class ModelConfig:
     action_hidden: int = 80
     """Hidden width of the action encoder and decoder MLPs (SPEC 3: FC 4->80->80, 80->80->4)."""
     dynamics: str = "image"
-    """'image': K, L from the image through a conv branch (SPEC 3, paper eq. 3-4); 'latent':
+    """'image': K, L from the image through a conv branch (SPEC 1 and 3, the paper's); 'latent':
     K(g) = K0 + U(g) V^T and L(g, a) = L0 + P(g, a) Q^T, low rank, from the latent (ours)."""
     dynamics_channels: tuple[int, ...] = (32, 64, 128, 256, 512, 512, 512)
     """Widths of the dynamics image branch's seven 3x3 convs (SPEC 3; 'image' dynamics only)."""
@@ -70,7 +70,8 @@ class ModelConfig:
     """Feed (u - ACTION_LOW) / ACTION_SCALE, in [0, 1], to the action networks instead of raw
     units (ours: keeps l, metres, from vanishing beside x, y, pixels; see docs/models.md)."""
     image_loss: str = "bce"
-    """'bce': summed binary cross-entropy (reference code); 'mse': summed squared error (paper eq. 5-6)."""
+    """'bce': summed binary cross-entropy (the reference code, SPEC 3); 'mse': summed squared
+    error (as the paper writes L_state and L_pred, SPEC 1)."""
     w_action: float = 450.0
     """lambda_1, weight of L_action (SPEC 1: 450)."""
     w_dyn: float = 900.0
@@ -259,10 +260,10 @@ def get_preset(name: str) -> RunConfig:
         return RunConfig(preset="default", model_config=model, train=train)
     if name == "tiny":
         model = ModelConfig(
-            latent_state=8,
+            latent_state=16,  # 8 often ends with every latent unit dead (ReLU) and a blank decoder
             latent_action=8,
-            encoder_channels=(4, 4, 8, 8, 8),
-            decoder_channels=(8, 8, 8, 4, 4),
+            encoder_channels=(8, 8, 16, 16, 16),  # half as wide learnt shapes far slower
+            decoder_channels=(16, 16, 16, 8, 8),
             action_hidden=8,
             dynamics="latent",
             dynamics_channels=(4, 4, 4, 4, 4, 4, 4),

@@ -19,7 +19,9 @@ def random_actions(*shape: int, seed: int = 0) -> torch.Tensor:
     """Canonical actions (*shape, 4) uniform within the bounds."""
     g = torch.Generator().manual_seed(seed)
     low = torch.tensor(ACTION_LOW, dtype=torch.float32)
-    return low + torch.rand(*shape, 4, generator=g) * torch.tensor(ACTION_SCALE, dtype=torch.float32)
+    return low + torch.rand(*shape, 4, generator=g) * torch.tensor(
+        ACTION_SCALE, dtype=torch.float32
+    )
 
 
 def random_masks(*shape: int, seed: int = 0) -> torch.Tensor:
@@ -34,3 +36,12 @@ def model_case(request: pytest.FixtureRequest) -> tuple[str, ModelConfig]:
     if request.param == "lld-image":
         return "lld", TINY_IMAGE
     return request.param, TINY
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread: the test machine is small and shared, and results stay reproducible."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

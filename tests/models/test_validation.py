@@ -18,7 +18,9 @@ def model():
 
 @pytest.mark.parametrize("shape", [(2, 1, 64, 64), (2, 50, 50), (2, 3, 50, 50)])
 def test_wrong_mask_size(model, shape) -> None:
-    with pytest.raises(ValueError, match=r"x must have shape B x 1 x 50 x 50, got \(" + str(shape[0])):
+    with pytest.raises(
+        ValueError, match=r"x must have shape B x 1 x 50 x 50, got \(" + str(shape[0])
+    ):
         model.encode(torch.zeros(shape))
     with pytest.raises(ValueError, match="x must have shape"):
         model.step(torch.zeros(shape), random_actions(2))
@@ -36,7 +38,9 @@ def test_nan_action(model) -> None:
 
 
 def test_wrong_action_shape(model) -> None:
-    with pytest.raises(ValueError, match=r"u must have shape B x 4 as \(x, y, l, theta\), got \(3, 5\)"):
+    with pytest.raises(
+        ValueError, match=r"u must have shape B x 4 as \(x, y, l, theta\), got \(3, 5\)"
+    ):
         model.encode_action(torch.zeros(3, 5))
     with pytest.raises(ValueError, match="u must have shape B x H x 4"):
         model.rollout(random_masks(3), random_actions(3))

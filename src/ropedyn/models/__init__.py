@@ -1,9 +1,9 @@
 """ropedyn.models: latent dynamics models behind one interface, chosen by name.
 
-    from ropedyn.models import build_model
-    model = build_model("lld", get_preset("default").model_config)
-    x_next = model.step(x, u)                    # B x 1 x 50 x 50, B x 4 -> B x 1 x 50 x 50
-    xs = model.rollout(x0, us, mode="latent")    # B x H x 4 -> B x H x 1 x 50 x 50
+from ropedyn.models import build_model
+model = build_model("lld", get_preset("default").model_config)
+x_next = model.step(x, u)                    # B x 1 x 50 x 50, B x 4 -> B x 1 x 50 x 50
+xs = model.rollout(x0, us, mode="latent")    # B x H x 4 -> B x H x 1 x 50 x 50
 """
 
 from ropedyn.models import lld  # noqa: F401  (registers lld, global, lld-noact)

@@ -173,7 +173,9 @@ class LatentDynamicsModel(nn.Module):
         x, out = x0, []
         for t in range(u.shape[1]):
             a = self._encode_action(u_in[:, t])
-            x = torch.sigmoid(self._decode_logits(self._transition(self._encode(x), a, u_in[:, t], x)))
+            x = torch.sigmoid(
+                self._decode_logits(self._transition(self._encode(x), a, u_in[:, t], x))
+            )
             out.append(x)
         return torch.stack(out, dim=1)
 
@@ -181,7 +183,7 @@ class LatentDynamicsModel(nn.Module):
     def loss(
         self, masks: torch.Tensor, actions: torch.Tensor, stage: str = "joint"
     ) -> dict[str, torch.Tensor]:
-        """Loss terms of SPEC section 1 for windows masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
+        """Loss terms (SPEC 1) of windows: masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
 
         'autoencoder': state (on x(0..k-1)) and action terms; 'dynamics': dyn and pred terms,
         one step from each true x(t), with the autoencoders run without a graph (frozen);

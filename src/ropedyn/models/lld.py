@@ -31,7 +31,9 @@ class LocallyLinearModel(LatentDynamicsModel):
         super().__init__(config)
         self.dynamics_kind = dynamics or config.dynamics
         if self.dynamics_kind not in DYNAMICS:
-            raise ValueError(f"dynamics={self.dynamics_kind!r}: must be one of {', '.join(DYNAMICS)}")
+            raise ValueError(
+                f"dynamics={self.dynamics_kind!r}: must be one of {', '.join(DYNAMICS)}"
+            )
         p = config.latent_state
         self.state_encoder = StateEncoder(config.encoder_channels, p)
         self.state_decoder = StateDecoder(config.decoder_channels, p)

@@ -16,7 +16,7 @@ def image_loss(logits: torch.Tensor, target: torch.Tensor, kind: str) -> torch.T
 
     'bce': binary cross-entropy of sigmoid(logits), computed from the logits for numerical
     stability (same value as the reference's BCE on probabilities, without its log clamp).
-    'mse': squared error of sigmoid(logits), as the paper writes it (eq. 5-6)."""
+    'mse': squared error of sigmoid(logits), as the paper writes it (SPEC 1)."""
     if kind == "bce":
         return F.binary_cross_entropy_with_logits(logits, target, reduction="sum")
     if kind == "mse":

@@ -103,7 +103,9 @@ class ActionDecoder(nn.Module):
 
     def __init__(self, hidden: int, latent: int) -> None:
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(latent, hidden), nn.ReLU(), nn.Linear(hidden, ACTION_DIM))
+        self.net = nn.Sequential(
+            nn.Linear(latent, hidden), nn.ReLU(), nn.Linear(hidden, ACTION_DIM)
+        )
         self.register_buffer("low", torch.tensor(ACTION_LOW, dtype=torch.float32), persistent=False)
         self.register_buffer(
             "scale", torch.tensor(ACTION_SCALE, dtype=torch.float32), persistent=False

@@ -23,7 +23,9 @@ from ropedyn.models.registry import MODEL_NAMES, build_model
 
 def parameter_counts(model: LatentDynamicsModel) -> dict[str, int]:
     """Parameters per named part, plus 'total'."""
-    counts = {name: sum(p.numel() for p in m.parameters()) for name, m in model.module_groups().items()}
+    counts = {
+        name: sum(p.numel() for p in m.parameters()) for name, m in model.module_groups().items()
+    }
     counts["total"] = sum(p.numel() for p in model.parameters())
     return counts
 
@@ -42,7 +44,9 @@ def step_flops(model: LatentDynamicsModel) -> dict[str, int]:
     g = model.encode(x)
     return {
         "image step": _flops(lambda: model.step(x, u)),
-        "latent step": _flops(lambda: model.transition(g, u, None if model.supports_latent_rollout else x)),
+        "latent step": _flops(
+            lambda: model.transition(g, u, None if model.supports_latent_rollout else x)
+        ),
         "decode": _flops(lambda: model.decode(g)),
     }
 

@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import sys
+import zipfile
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -25,6 +26,9 @@ from ropedyn.sim.config import SimConfig
 from ropedyn.sim.episodes import Episode, simulate_episode
 
 SHARD_FORMAT = "ropedyn-episode-shards"
+# Bumped whenever a change to the simulator changes the episodes a seed produces, so that shards
+# of an older simulator are never mixed with new ones when a collection resumes.
+SIM_DATA_VERSION = 2
 
 _WORKER_SIM = None  # one RopeSim per worker process, built once
 
@@ -53,7 +57,7 @@ def _read_shard(path: Path) -> Episode | None:
     try:
         with np.load(path, allow_pickle=False) as z:
             return Episode.from_arrays(z)
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # truncated -> BadZipFile
         return None
 
 
@@ -116,7 +120,12 @@ def collect(
         raise ValueError(f"--workers must be >= 1, got {workers}")
     config = config or SimConfig()
     parts = shard_dir(out)
-    meta = {"format": SHARD_FORMAT, "seed": int(seed), "sim": config.to_dict()}
+    meta = {
+        "format": SHARD_FORMAT,
+        "code_version": SIM_DATA_VERSION,
+        "seed": int(seed),
+        "sim": config.to_dict(),
+    }
     _check_meta(parts, meta)
 
     # Reuse finished shards in episode order; the first gap is where simulation resumes.
@@ -135,28 +144,23 @@ def collect(
         disable=not progress,
         file=sys.stderr,
     )
-    new_episodes = 0
     if sum(counts) < transitions:
         ctx = get_context("spawn")
+        limit = len(counts) + max_episodes if max_episodes is not None else None
         with ctx.Pool(workers, initializer=_init_worker, initargs=(config.to_dict(),)) as pool:
-            while sum(counts) < transitions and (
-                max_episodes is None or new_episodes < max_episodes
-            ):
-                # Waves of episodes in index order; a wave may overshoot by a few episodes,
-                # which are kept as shards but not used.
-                wave = (
-                    2 * workers
-                    if max_episodes is None
-                    else min(2 * workers, max_episodes - new_episodes)
-                )
-                start = len(counts)
-                jobs = [(seed, start + k, str(parts)) for k in range(wave)]
-                for n in pool.imap(_episode_job, jobs):
-                    if sum(counts) >= transitions:
-                        break
-                    counts.append(n)
-                    new_episodes += 1
-                    bar.update(min(n, transitions - bar.n))
+            # Keep 2 x workers episodes in flight and take results in index order, so a slow
+            # episode never idles the other workers. Episodes still in flight at the end are
+            # cut off when the pool closes; their shards are written atomically, so at worst
+            # a finished, unused shard is left behind with the others (and then deleted).
+            pending: dict[int, object] = {}
+            submit = len(counts)
+            while sum(counts) < transitions and (limit is None or len(counts) < limit):
+                while len(pending) < 2 * workers and (limit is None or submit < limit):
+                    pending[submit] = pool.apply_async(_episode_job, ((seed, submit, str(parts)),))
+                    submit += 1
+                n = pending.pop(len(counts)).get()
+                counts.append(n)
+                bar.update(min(n, transitions - bar.n))
     bar.close()
     if sum(counts) < transitions:
         return out  # interrupted on purpose (max_episodes); resume later
@@ -184,6 +188,7 @@ def collect(
         settings={
             "sim": config.to_dict(),
             "transitions": int(transitions),
+            "sim_data_version": SIM_DATA_VERSION,
             "mujoco": _mujoco_version(),
         },
         camera=Camera.from_config(config).to_dict(),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -109,6 +110,24 @@ class SimConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SimConfig.{name} must be a positive number, got {value!r}")
+        non_negative = [
+            "friction",
+            "joint_damping",
+            "lift_height",
+            "follow_tolerance",
+            "settle_min_time",
+            "view_margin_px",
+            "start_margin_px",
+            "max_total_turn",
+        ]
+        for name in non_negative:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"SimConfig.{name} must be a number >= 0, got {value!r}")
+        for name in ("n_segments", "supersample", "max_episode_actions"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise ValueError(f"SimConfig.{name} must be an integer, got {value!r}")
         if not 4 <= self.n_segments <= 200:
             raise ValueError(f"SimConfig.n_segments must be in [4, 200], got {self.n_segments}")
         if not 0 <= self.camera_tilt_deg < 80:
@@ -125,8 +144,9 @@ class SimConfig:
             raise ValueError(
                 f"SimConfig.image_size must be 50 (SPEC section 4), got {self.image_size}"
             )
-        if self.supersample < 1 or self.max_episode_actions < 1:
-            raise ValueError("SimConfig.supersample and max_episode_actions must be >= 1")
+        for name in ("supersample", "max_episode_actions"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"SimConfig.{name} must be >= 1, got {getattr(self, name)}")
 
     @property
     def segment_length(self) -> float:

@@ -126,7 +126,9 @@ def simulate_episode(
         for _ in range(c.max_episode_actions):
             before = states[-1]
             for _ in range(max_redraws + 1):
-                u = draw_action(sim, rng, mask)
+                # Execute exactly the float32 action the dataset stores, so that restoring
+                # sim_states[i] and executing actions[i] replays the transition bit for bit.
+                u = draw_action(sim, rng, mask).astype(np.float32).astype(np.float64)
                 result = sim.execute(u)
                 kept = result.reason != "unstable" and sim.in_view() and not sim.crossed()
                 if kept:

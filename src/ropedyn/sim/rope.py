@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ropedyn.actions import validate_actions
+from ropedyn.actions import ActionError, validate_actions
 from ropedyn.sim.camera import Camera
 from ropedyn.sim.config import SimConfig
 from ropedyn.sim.geometry import (
@@ -24,6 +24,7 @@ from ropedyn.sim.raster import MaskRasteriser
 from ropedyn.sim.scene import build_scene_xml, rope_body_names
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+LAY_DEPTH = 1e-4  # m; see set_shape
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,9 @@ class ActionResult:
 class RopeSim:
     def __init__(self, config: SimConfig | None = None) -> None:
         self.config = config or SimConfig()
+        # MuJoCo prints instability warnings to stderr; they are detected through
+        # data.warning instead (the action is then flagged "unstable" and undone).
+        mujoco.set_mju_user_warning(_ignore_warning)
         c = self.config
         self.model = mujoco.MjModel.from_xml_string(build_scene_xml(c))
         self.data = mujoco.MjData(self.model)
@@ -107,7 +111,12 @@ class RopeSim:
         mujoco.mj_resetData(self.model, self.data)
         qpos = self.data.qpos
         root_adr = self.model.jnt_qposadr[self.model.body_jntadr[self.body_ids[0]]]
-        qpos[root_adr : root_adr + 3] = [vertices[0, 0], vertices[0, 1], self.config.rope_radius]
+        # Lay the rope slightly into the table (about its rest depth under gravity) rather than
+        # exactly touching it: at distance 0 round-off decides which capsule-table contacts
+        # exist at the first step, so a mirrored or shifted copy of a shape settled up to 0.1 mm
+        # apart and then drifted by up to 1 cm over one drag.
+        z = self.config.rope_radius - LAY_DEPTH
+        qpos[root_adr : root_adr + 3] = [vertices[0, 0], vertices[0, 1], z]
         qpos[root_adr + 3 : root_adr + 7] = _zquat(heading[0])
         for i in range(1, n):
             adr = self.model.jnt_qposadr[self.model.body_jntadr[self.body_ids[i]]]
@@ -154,7 +163,10 @@ class RopeSim:
 
     def execute(self, action: np.ndarray) -> ActionResult:
         """Pick at (x, y), lift, drag l metres in direction theta, release, settle."""
-        u = validate_actions(np.asarray(action, dtype=np.float64).reshape(4), name="action")
+        u = validate_actions(action, name="action")  # ActionError naming the bad field
+        if u.size != 4:  # validate first: a bare reshape gave numpy's unhelpful message
+            raise ActionError(f"execute takes one action (x, y, l, theta), got shape {u.shape}")
+        u = u.reshape(4)
         x, y, length, theta = u
         body, point, _ = self.locate_grasp(x, y)
         if body < 0:  # a miss leaves the rope untouched: no physics step at all
@@ -204,6 +216,10 @@ class RopeSim:
         # Zero the residual creep so that a settled frame is a true rest state.
         self.data.qvel[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
+
+
+def _ignore_warning(message: bytes) -> None:
+    pass
 
 
 def _zquat(angle: float) -> np.ndarray:

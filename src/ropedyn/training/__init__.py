@@ -1,8 +1,8 @@
 """ropedyn.training: the training loop, checkpoints and run folders.
 
-    from ropedyn.training import train, load_run
-    history = train(get_preset("default"), "rope.h5", "runs/lld")
-    model, config = load_run("runs/lld", which="best")
+from ropedyn.training import train, load_run
+history = train(get_preset("default"), "rope.h5", "runs/lld")
+model, config = load_run("runs/lld", which="best")
 """
 
 from ropedyn.training.checkpoint import (

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import re
 from pathlib import Path
 from typing import Any
 
@@ -54,10 +55,13 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as err:
-        # weights_only refuses arbitrary objects; say so instead of showing torch's long text
-        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        # weights_only refuses arbitrary objects; name the object instead of torch's long text
+        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(err))
+        if found is None:
+            raise CheckpointError(f"{path} is not a readable checkpoint (corrupt?)") from err
         raise CheckpointError(
-            f"{path} holds objects other than tensors and primitives, refused: {first}"
+            f"{path} holds objects other than tensors and primitives ({found.group(1)}); "
+            "refused, since loading it would run arbitrary code"
         ) from err
     except Exception as err:  # truncated zip, random bytes, ...
         raise CheckpointError(f"{path} is not a readable checkpoint (corrupt?): {err}") from err

@@ -151,11 +151,15 @@ class Trainer:
         stage, max_epochs = self.stages[self.stage_index]
         start = time.perf_counter()
         self.train_set.set_epoch(len(self.history))
-        train = self._pass(self.train_set, stage, train=True, desc=f"{stage} {self.epoch + 1}/{max_epochs}")
+        train = self._pass(
+            self.train_set, stage, train=True, desc=f"{stage} {self.epoch + 1}/{max_epochs}"
+        )
         val = self._pass(self.val_set, stage, train=False)
         seconds = time.perf_counter() - start
         if not np.isfinite(train["total"]):
-            raise TrainingError(f"{stage} epoch {self.epoch + 1}: training loss is {train['total']}")
+            raise TrainingError(
+                f"{stage} epoch {self.epoch + 1}: training loss is {train['total']}"
+            )
         improved = val["total"] < self.best_val * (1.0 - self.cfg.min_delta)
         self.epoch += 1
         if improved:
@@ -178,7 +182,9 @@ class Trainer:
         self.history.append(row)
         if improved:
             extra = {"stage": stage, "epoch": self.epoch, "val": val}
-            self._save("best.pt", {"config": self.config.to_dict(), "model": self.best_state, **extra})
+            self._save(
+                "best.pt", {"config": self.config.to_dict(), "model": self.best_state, **extra}
+            )
         self._save("last.pt", self.state_dict())
         if self.log is not None:
             self.log.append(row)

@@ -1,0 +1,183 @@
+"""Training speed of the `paper` and `default` presets side by side, and time to converge.
+
+    python benchmarks/train.py                      # samples/s of each stage, both presets
+    python benchmarks/train.py --data rope20k.h5    # also: full default training, wall time
+
+Throughput: a few timed optimiser steps per stage on a fixed random batch (batch 32 unless
+--batch), after one warm-up step. Convergence: `ropedyn.training.train` with the default
+preset on --data, run to its early stop, with the validation losses it reached. Results go
+to benchmarks/results/train.json (merged: a throughput run keeps earlier convergence figures)
+with the machine they were measured on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from ropedyn.config import get_preset
+from ropedyn.models import build_model
+
+RESULTS = Path(__file__).parent / "results" / "train.json"
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpu": cpu,
+        "cores_available": cores,
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+        "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None,
+    }
+
+
+def random_batch(b: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Masks B x 2 x 1 x 50 x 50 with a rope-sized blob each, actions B x 1 x 4."""
+    g = torch.Generator().manual_seed(0)
+    masks = torch.zeros(b, 2, 1, 50, 50)
+    for i in range(b):
+        r, c = torch.randint(10, 35, (2,), generator=g).tolist()
+        masks[i, :, 0, r : r + 3, c : c + 15] = 1
+    low = torch.tensor([0.0, 0.0, 0.01, 0.0])
+    u = low + torch.rand(b, 1, 4, generator=g) * torch.tensor([50.0, 50.0, 0.14, 2 * torch.pi])
+    return masks.to(device), u.to(device)
+
+
+def throughput(preset: str, stage: str, b: int, steps: int, device: torch.device) -> dict:
+    """Samples per second of optimiser steps of one stage (lld model)."""
+    torch.manual_seed(0)
+    model = build_model("lld", get_preset(preset).model_config).to(device)
+    params = model.trainable_parameters(stage)
+    ids = {id(p) for p in params}
+    for p in model.parameters():
+        p.requires_grad_(id(p) in ids)
+    opt = torch.optim.Adam(params, lr=1e-3)
+    masks, u = random_batch(b, device)
+
+    def step() -> None:
+        loss = model.loss(masks, u, stage)["total"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    step()  # warm-up: allocations, kernel selection
+    times = []
+    for _ in range(steps):
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        step()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        times.append(time.perf_counter() - start)
+    mean = sum(times) / len(times)
+    return {
+        "batch": b,
+        "steps": steps,
+        "seconds_per_step": round(mean, 4),
+        "best_seconds_per_step": round(min(times), 4),
+        "samples_per_s": round(b / mean, 1),
+    }
+
+
+def latent_rollouts(preset: str, n: int = 1000, horizon: int = 10) -> dict:
+    """Seconds for n candidate latent rollouts of `horizon` steps (best of 5), CPU."""
+    model = build_model("lld", get_preset(preset).model_config).eval()
+    x0, us = random_batch(1, torch.device("cpu"))
+    low = torch.tensor([0.0, 0.0, 0.01, 0.0])
+    u = low + torch.rand(n, horizon, 4) * torch.tensor([50.0, 50.0, 0.14, 2 * torch.pi])
+    out = {}
+    with torch.inference_mode():
+        g0 = model.encode(x0[:, 0]).expand(n, -1).contiguous()
+        for what, fn in {
+            "latent_only_s": lambda: model.latent_rollout(g0, u),
+            "latent_and_decode_last_s": lambda: model.decode(model.latent_rollout(g0, u)[:, -1]),
+        }.items():
+            times = []
+            for _ in range(5):
+                start = time.perf_counter()
+                fn()
+                times.append(time.perf_counter() - start)
+            out[what] = round(min(times), 4)
+    return {"candidates": n, "horizon": horizon, **out}
+
+
+def convergence(data: Path, threads: int, run_dir: Path | None) -> dict:
+    """Full default training on `data` (CPU), wall time and the validation losses reached."""
+    from ropedyn.training import train
+
+    config = get_preset("default").with_overrides(
+        {"train.device": "cpu", "train.num_threads": threads, "train.tensorboard": False}
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        out = run_dir or Path(tmp) / "run"
+        start = time.perf_counter()
+        history = train(config, data, out, force_new=True)
+        wall = time.perf_counter() - start
+    stages = {}
+    for stage in dict.fromkeys(r["stage"] for r in history):
+        rows = [r for r in history if r["stage"] == stage]
+        best = min(rows, key=lambda r: r["val_total"])
+        stages[stage] = {
+            "epochs": len(rows),
+            "seconds": round(sum(r["seconds"] for r in rows), 1),
+            "best_epoch": best["epoch"],
+            "val": {k[4:]: best[k] for k in best if k.startswith("val_") and best[k] is not None},
+        }
+    return {"data": str(data), "wall_seconds": round(wall, 1), "stages": stages}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, help="HDF5 dataset for the convergence run")
+    parser.add_argument("--run-dir", type=Path, help="keep the convergence run here")
+    parser.add_argument("--batch", type=int, default=32)
+    parser.add_argument("--steps", type=int, default=5, help="timed steps (paper dynamics: 2)")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    parser.add_argument("--presets", nargs="+", default=["paper", "default"])
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+
+    results = json.loads(args.out.read_text()) if args.out.exists() else {}
+    results["machine"] = machine()
+    speed = results.setdefault("throughput", {})
+    for preset in args.presets:
+        for stage in ("autoencoder", "dynamics"):
+            steps = 2 if (preset, stage) == ("paper", "dynamics") else args.steps
+            row = throughput(preset, stage, args.batch, steps, device)
+            speed.setdefault(args.device, {}).setdefault(preset, {})[stage] = row
+            print(f"{preset:8s} {stage:12s} {row['samples_per_s']:9.1f} samples/s "
+                  f"({row['seconds_per_step']:.3f} s/step)", flush=True)  # fmt: skip
+    results["latent_rollouts"] = {"default": latent_rollouts("default")}
+    print("default latent rollouts:", results["latent_rollouts"]["default"])
+    if args.data is not None:
+        results["convergence"] = convergence(args.data, args.threads, args.run_dir)
+        print(json.dumps(results["convergence"], indent=2))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""Checkpoints round-trip exactly and refuse anything that is not one of ours."""
+
+from __future__ import annotations
+
+import collections
+
+import pytest
+import torch
+
+from ropedyn.models import build_model
+from ropedyn.training.checkpoint import (
+    FORMAT_VERSION,
+    CheckpointError,
+    load_checkpoint,
+    model_from_checkpoint,
+    save_checkpoint,
+)
+
+
+class Foreign:
+    """An arbitrary object: unpickling it would run code, so loading must refuse it."""
+
+
+def test_save_load_round_trip_is_exact(tmp_path, tiny_config) -> None:
+    torch.manual_seed(0)
+    model = build_model(tiny_config.model, tiny_config.model_config)
+    path = save_checkpoint(
+        tmp_path / "m.pt", {"config": tiny_config.to_dict(), "model": model.state_dict()}
+    )
+    assert not list(tmp_path.glob(".*tmp*"))  # the temporary file was renamed away
+    loaded, config = model_from_checkpoint(path)
+    assert config == tiny_config
+    for (ka, va), (kb, vb) in zip(
+        model.state_dict().items(), loaded.state_dict().items(), strict=True
+    ):
+        assert ka == kb and torch.equal(va, vb)
+    x, u = torch.rand(2, 1, 50, 50), torch.tensor([[25.0, 25.0, 0.1, 1.0]] * 2)
+    assert torch.equal(model.eval().step(x, u), loaded.step(x, u))
+
+
+def test_missing_and_corrupt_files(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError, match="checkpoint not found"):
+        load_checkpoint(tmp_path / "nothing.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(bad)
+
+
+def test_foreign_checkpoints_are_refused(tmp_path, tiny_config) -> None:
+    plain = tmp_path / "plain.pt"
+    torch.save({"state_dict": {"w": torch.zeros(2)}}, plain)
+    with pytest.raises(CheckpointError, match="not a ropedyn checkpoint"):
+        load_checkpoint(plain)
+    pickled = tmp_path / "pickled.pt"
+    torch.save({"kind": "ropedyn-checkpoint", "obj": Foreign()}, pickled)
+    with pytest.raises(CheckpointError, match="other than tensors and primitives"):
+        load_checkpoint(pickled)
+
+
+def test_other_format_version_and_mismatched_weights(tmp_path, tiny_config) -> None:
+    model = build_model(tiny_config.model, tiny_config.model_config)
+    future = tmp_path / "future.pt"
+    torch.save({"kind": "ropedyn-checkpoint", "format_version": FORMAT_VERSION + 1}, future)
+    with pytest.raises(CheckpointError, match=f"format_version {FORMAT_VERSION + 1}"):
+        load_checkpoint(future)
+    other = tiny_config.with_overrides({"model_config.latent_state": 6})
+    wrong = save_checkpoint(
+        tmp_path / "wrong.pt", {"config": other.to_dict(), "model": model.state_dict()}
+    )
+    with pytest.raises(CheckpointError, match="weights do not fit the model"):
+        model_from_checkpoint(wrong)
+    broken = save_checkpoint(
+        tmp_path / "broken.pt", {"config": {"model": "lld"}, "model": collections.OrderedDict()}
+    )
+    with pytest.raises(CheckpointError, match="its config is not valid"):
+        model_from_checkpoint(broken)

@@ -1,0 +1,68 @@
+"""RunConfig: presets, JSON round trip, validation errors that name field and value."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from ropedyn.config import ModelConfig, RunConfig, TrainConfig, config_differences, get_preset
+
+
+@pytest.mark.parametrize("name", ["paper", "default", "tiny"])
+def test_presets_round_trip_through_json(name: str) -> None:
+    config = get_preset(name)
+    again = RunConfig.from_dict(json.loads(json.dumps(config.to_dict())))
+    assert again == config
+
+
+def test_paper_preset_has_the_paper_values() -> None:
+    cfg = get_preset("paper")
+    m, t = cfg.model_config, cfg.train
+    assert (m.latent_state, m.latent_action) == (80, 80)
+    assert (m.w_action, m.w_dyn, m.w_pred) == (450, 900, 10)
+    assert m.image_loss == "bce" and m.dynamics == "image" and m.head_hidden == 6400
+    assert (t.lr, t.batch_size, t.epochs_autoencoder, t.epochs_dynamics) == (1e-3, 32, 500, 500)
+    assert t.order == "two-stage"
+
+
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        (lambda: ModelConfig(latent_state=0), r"model_config.latent_state=0: must be a positive"),
+        (
+            lambda: ModelConfig(image_loss="l1"),
+            r"model_config.image_loss='l1': must be one of bce, mse",
+        ),
+        (lambda: ModelConfig(encoder_channels=(8, 8)), r"model_config.encoder_channels=\(8, 8\)"),
+        (lambda: ModelConfig(w_dyn=-1.0), r"model_config.w_dyn=-1.0: must be a number >= 0"),
+        (lambda: TrainConfig(order="both"), r"train.order='both': must be one of two-stage, joint"),
+        (lambda: TrainConfig(lr=0.0), r"train.lr=0.0: must be a positive number"),
+        (lambda: TrainConfig(device="tpu"), r"train.device='tpu'"),
+        (lambda: RunConfig(model="e3c"), r"run.model='e3c': must be one of"),
+    ],
+)
+def test_validation_names_field_and_value(build, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        build()
+
+
+def test_overrides_and_their_errors() -> None:
+    cfg = get_preset("tiny").with_overrides({"train.lr": 0.01, "model": "global"})
+    assert cfg.train.lr == 0.01 and cfg.model == "global"
+    with pytest.raises(ValueError, match="unknown config key 'train.learning_rate'"):
+        cfg.with_overrides({"train.learning_rate": 0.1})
+    with pytest.raises(ValueError, match="train.batch_size=-3"):
+        cfg.with_overrides({"train.batch_size": -3})
+    d = cfg.to_dict()
+    d["train"]["colour"] = "red"
+    with pytest.raises(ValueError, match="train: unknown key"):
+        RunConfig.from_dict(d)
+
+
+def test_config_differences_ignore_runtime_fields() -> None:
+    a = get_preset("tiny")
+    b = a.with_overrides({"train.device": "cpu", "train.progress": True, "train.num_threads": 2})
+    assert config_differences(a.to_dict(), b.to_dict()) == []
+    c = a.with_overrides({"train.seed": 5})
+    assert config_differences(a.to_dict(), c.to_dict()) == ["train.seed: 0 != 5"]

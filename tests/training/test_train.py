@@ -1,0 +1,100 @@
+"""End-to-end tiny training runs: run folder layout, resume, errors, the CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+import torch
+
+from ropedyn.cli import main
+from ropedyn.training import CheckpointError, load_run, read_run_config, train
+
+
+def weights(run_dir, which="last"):
+    return load_run(run_dir, which)[0].state_dict()
+
+
+def test_run_folder_layout_and_history(tmp_path, rope_file, tiny_config) -> None:
+    config = tiny_config.with_overrides({"train.tensorboard": True})
+    history = train(config, rope_file, tmp_path / "run")
+    run = tmp_path / "run"
+    assert [(r["stage"], r["epoch"]) for r in history] == [
+        ("autoencoder", 1), ("autoencoder", 2), ("dynamics", 1), ("dynamics", 2)
+    ]  # fmt: skip
+    assert read_run_config(run) == config
+    assert json.loads((run / "config.json").read_text())["data"] == str(rope_file)
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert len(rows) == 4 and rows[0]["val_state"] and not rows[0]["val_pred"]
+    assert any((run / "tb").iterdir())
+    model, cfg = load_run(run, "best")
+    assert cfg == config and not model.training
+    assert {"train_total", "val_total", "samples_per_s"} <= set(history[-1])
+
+
+def test_resumed_run_is_bit_identical(tmp_path, rope_file, tiny_config) -> None:
+    train(tiny_config, rope_file, tmp_path / "full")
+    for stop_after in (1, 3):  # inside the autoencoder stage, inside the dynamics stage
+        run = tmp_path / f"cut{stop_after}"
+        history = train(tiny_config, rope_file, run, max_epochs_this_call=stop_after)
+        assert len(history) == stop_after
+        history = train(tiny_config, rope_file, run)  # the same call again resumes
+        assert len(history) == 4
+        for which in ("last", "best"):
+            full, resumed = weights(tmp_path / "full", which), weights(run, which)
+            assert all(torch.equal(full[k], resumed[k]) for k in full), (stop_after, which)
+        assert len(list(csv.DictReader(open(run / "metrics.csv")))) == 4
+
+
+def test_resume_refuses_another_config(tmp_path, rope_file, tiny_config) -> None:
+    run = tmp_path / "run"
+    train(tiny_config, rope_file, run, max_epochs_this_call=1)
+    other = tiny_config.with_overrides({"train.lr": 0.01})
+    with pytest.raises(CheckpointError, match=r"train.lr: 0.001 != 0.01.*--force-new"):
+        train(other, rope_file, run)
+    # runtime fields may change between calls
+    train(tiny_config.with_overrides({"train.progress": True}), rope_file, run)
+    history = train(other, rope_file, run, force_new=True)
+    assert len(history) == 4 and read_run_config(run) == other
+
+
+def test_joint_order_and_early_stopping(tmp_path, rope_file, tiny_config) -> None:
+    config = tiny_config.with_overrides({"train.order": "joint", "model": "global"})
+    history = train(config, rope_file, tmp_path / "joint")
+    assert [r["stage"] for r in history] == ["joint", "joint"]
+    assert all(
+        r[f"val_{t}"] is not None for r in history for t in ("state", "action", "dyn", "pred")
+    )
+    # improving means by half each epoch: the autoencoder stage must stop early
+    patient = tiny_config.with_overrides(
+        {"train.patience": 1, "train.min_delta": 0.5, "train.epochs_autoencoder": 50}
+    )
+    history = train(patient, rope_file, tmp_path / "patient")
+    ae = [r for r in history if r["stage"] == "autoencoder"]
+    assert len(ae) < 50 and ae[-1]["best"] == 0
+    assert [r["stage"] for r in history[len(ae) :]] == ["dynamics", "dynamics"]
+
+
+def test_cli_train_and_errors(tmp_path, rope_file, capsys) -> None:
+    out = tmp_path / "cli"
+    args = ["train", "--data", str(rope_file), "--out", str(out), "--preset", "tiny"]
+    args += ["--model", "lld-noact", "--epochs", "1", "--threads", "1", "--image-loss", "mse"]
+    assert main(args) == 0
+    assert "dynamics: 1 epochs" in capsys.readouterr().out
+    cfg = read_run_config(out)
+    assert cfg.model == "lld-noact" and cfg.model_config.image_loss == "mse"
+    assert main(args + ["--lr", "0.5"]) == 2
+    assert "another config" in capsys.readouterr().err
+    missing = ["train", "--data", str(tmp_path / "none.h5"), "--out", str(out)]
+    assert main(missing) == 2
+    assert "data file not found" in capsys.readouterr().err
+    (out / "checkpoints" / "last.pt").write_bytes(b"garbage")
+    assert main(args) == 2
+    assert "not a readable checkpoint" in capsys.readouterr().err
+
+
+def test_model_summary_cli(capsys) -> None:
+    assert main(["model-summary", "--preset", "tiny", "--model", "global"]) == 0
+    out = capsys.readouterr().out
+    assert "total" in out and "image step" in out and "latent step" in out
