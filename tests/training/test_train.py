@@ -92,9 +92,3 @@ def test_cli_train_and_errors(tmp_path, rope_file, capsys) -> None:
     (out / "checkpoints" / "last.pt").write_bytes(b"garbage")
     assert main(args) == 2
     assert "not a readable checkpoint" in capsys.readouterr().err
-
-
-def test_model_summary_cli(capsys) -> None:
-    assert main(["model-summary", "--preset", "tiny", "--model", "global"]) == 0
-    out = capsys.readouterr().out
-    assert "total" in out and "image step" in out and "latent step" in out

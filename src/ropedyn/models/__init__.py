@@ -11,6 +11,9 @@ from ropedyn.models.base import STAGES, LatentDynamicsModel
 from ropedyn.models.lld import LocallyLinearModel
 from ropedyn.models.registry import MODEL_NAMES, build_model, register_model
 
+# isort: split
+from ropedyn.models import e2c  # noqa: F401  (registers e2c, e2c++, after ours)
+
 __all__ = [
     "MODEL_NAMES",
     "STAGES",

@@ -1,0 +1,150 @@
+"""`ropedyn demo`: the whole pipeline at small sizes, in one folder.
+
+simulate a training and a held-out test set -> train ours (lld) and the globally linear model
+-> predict one rollout -> evaluate ten-step prediction -> plan (Table I protocol and closed
+loop in the simulator). Each stage reuses what an earlier, interrupted demo left in --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=Path("demo-run"), help="output folder")
+    p.add_argument("--transitions", type=int, default=800, help="training transitions")
+    p.add_argument("--test-transitions", type=int, default=200, help="held-out transitions")
+    p.add_argument("--epochs", type=int, default=8, help="maximum epochs per training stage")
+    p.add_argument("--trials", type=int, default=10, help="planning trials")
+    p.add_argument("--workers", type=int, default=2, help="simulation processes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--models", nargs="+", default=["lld", "global"], help="models to train")
+
+
+def _cli(argv: list[str]) -> None:
+    from ropedyn.cli import CommandError, main
+
+    print(f"\n$ ropedyn {' '.join(argv)}", flush=True)
+    status = main(argv)
+    if status != 0:
+        raise CommandError(f"'ropedyn {argv[0]}' failed with exit status {status}")
+
+
+def run(args: argparse.Namespace) -> int:
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.time()
+    train_h5, test_h5 = out / "data" / "train.h5", out / "data" / "test.h5"
+    train_h5.parent.mkdir(exist_ok=True)
+    for path, n, seed in (
+        (train_h5, args.transitions, args.seed),
+        (test_h5, args.test_transitions, args.seed + 1),
+    ):
+        if not path.exists():
+            _cli(
+                [
+                    "simulate",
+                    "--out",
+                    str(path),
+                    "--transitions",
+                    str(n),
+                    "--seed",
+                    str(seed),
+                    "--workers",
+                    str(args.workers),
+                ]
+            )
+    _cli(["info", str(train_h5)])
+
+    runs = []
+    for model in args.models:
+        run_dir = out / "runs" / model
+        _cli(
+            [
+                "train",
+                "--data",
+                str(train_h5),
+                "--out",
+                str(run_dir),
+                "--model",
+                model,
+                "--preset",
+                "default",
+                "--epochs",
+                str(args.epochs),
+                "--seed",
+                str(args.seed),
+            ]
+        )
+        runs.append(str(run_dir))
+
+    _cli(
+        [
+            "predict",
+            "--run",
+            runs[0],
+            "--data",
+            str(test_h5),
+            "--split",
+            "all",
+            "--index",
+            "0",
+            "--steps",
+            "10",
+            "--out",
+            str(out / "predict.png"),
+        ]
+    )
+    _cli(
+        [
+            "evaluate",
+            "--runs",
+            *runs,
+            "--data",
+            str(test_h5),
+            "--split",
+            "all",
+            "--steps",
+            "10",
+            "--out",
+            str(out / "evaluate"),
+        ]
+    )
+    _cli(
+        [
+            "plan",
+            "--runs",
+            *runs,
+            "--data",
+            str(test_h5),
+            "--split",
+            "all",
+            "--trials",
+            str(args.trials),
+            "--multi-step-trials",
+            str(max(1, args.trials // 5)),
+            "--out",
+            str(out / "plan"),
+            "--seed",
+            str(args.seed),
+        ]
+    )
+
+    metrics = json.loads((out / "evaluate" / "metrics.json").read_text())["runs"]
+    plan = json.loads((out / "plan" / "plan.json").read_text())["runs"]
+    print(f"\ndemo finished in {time.time() - start:.0f} s; results in {out}/")
+    print(
+        f"{'run':<10} {'IoU@1':>7} {'IoU@10':>7} {'Chamfer@1':>10} "
+        f"{'action score':>13} {'normalised':>11}"
+    )
+    for name, m in metrics.items():
+        p = plan.get(name, {})
+        norm = p.get("closed_loop", {}).get("normalised", {}).get("mean", float("nan"))
+        print(
+            f"{name:<10} {m['iou']['mean'][0]:7.3f} {m['iou']['mean'][-1]:7.3f} "
+            f"{m['chamfer_px']['mean'][0]:10.2f} {p['action_score']['mean']:13.2f} {norm:11.2f}"
+        )
+    return 0

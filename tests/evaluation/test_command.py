@@ -1,0 +1,143 @@
+"""End-to-end `ropedyn evaluate` and `ropedyn predict` on tiny runs, and their error messages."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+import torch
+
+from ropedyn.cli import main
+from ropedyn.data.format import load_dataset
+from ropedyn.data.windows import RopeWindows
+from ropedyn.evaluation import step_metrics
+from ropedyn.evaluation.command import select_windows
+from ropedyn.sim.camera import Camera
+
+PNG = b"\x89PNG\r\n\x1a\n"
+METRICS = ("iou", "chamfer_px", "mse", "bce", "centreline_m")
+
+
+def evaluate(runs, data, out, *extra: str) -> list[str]:
+    args = ["evaluate", "--runs", *map(str, runs), "--data", str(data), "--out", str(out)]
+    return [*args, *extra]
+
+
+def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_runs) -> None:
+    out = tmp_path / "eval"
+    args = evaluate(tiny_runs, camera_rope_file, out, "--split", "all", "--max-windows", "5")
+    assert main([*args, "--names", "ours", "global"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert list(metrics["runs"]) == ["ours", "global"]
+    assert metrics["data"]["split"] == "all" and metrics["data"]["n_windows"] == 5
+    assert metrics["data"]["n_windows_in_split"] == 30  # 10 episodes x (12 - 10 + 1)
+    assert metrics["data"]["centreline_m"]["available"]
+    for result in metrics["runs"].values():
+        assert result["steps"] == list(range(1, 11))
+        for name in METRICS:
+            assert len(result[name]["mean"]) == len(result[name]["std"]) == 10
+        for name in METRICS[:4]:
+            assert all(math.isfinite(v) for v in result[name]["mean"] + result[name]["std"])
+        # a 1-epoch model may predict nothing above 0.5: such steps have no centreline mean
+        line = result["centreline_m"]
+        for mean, empty in zip(line["mean"], line["empty_predictions"], strict=True):
+            assert (mean is None) == (empty == 5) and 0 <= empty <= 5
+            assert mean is None or 0 <= mean < 1
+        assert all(0 <= v <= 1 for v in result["iou"]["mean"])
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert len(rows) == 2 * 5 * 10 and set(rows[0]) == {"run", "step", "metric", "mean", "std"}
+    for name in ("metrics.png", "comparison.png"):
+        assert (out / name).read_bytes()[:8] == PNG
+    with np.load(out / "comparison.npz") as z:
+        assert z["truth"].shape == (3, 11, 50, 50) and z["predictions"].shape == (2, 3, 10, 50, 50)
+        assert z["windows"].tolist() == metrics["evaluation"]["comparison_windows"] == [0, 14, 29]
+    # same inputs, same results (no randomness anywhere)
+    again = tmp_path / "again"
+    assert main([*evaluate(tiny_runs, camera_rope_file, again, "--split", "all",
+                           "--max-windows", "5"), "--names", "ours", "global"]) == 0  # fmt: skip
+    assert (again / "metrics.json").read_text() == (out / "metrics.json").read_text()
+
+
+def test_evaluate_defaults_and_data_without_centrelines(
+    tmp_path, camera_rope_file, plain_rope_file, tiny_runs
+) -> None:
+    out = tmp_path / "test-split"
+    assert main(evaluate(tiny_runs[:1], camera_rope_file, out, "--mode", "latent")) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert list(metrics["runs"]) == ["lld"]  # the run folder's name
+    assert metrics["data"]["n_windows"] == 3 and metrics["evaluation"]["mode"] == "latent"
+    out = tmp_path / "plain"
+    assert main(evaluate(tiny_runs, plain_rope_file, out, "--steps", "3", "--split", "all")) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert all(
+        "centreline_m" not in r and len(r["iou"]["mean"]) == 3 for r in metrics["runs"].values()
+    )
+    assert not metrics["data"]["centreline_m"]["available"]
+    assert (out / "metrics.png").exists() and (out / "comparison.png").exists()
+
+
+def test_true_masks_score_as_perfect(camera_rope_file) -> None:
+    data = load_dataset(camera_rope_file)
+    windows = RopeWindows(data, k=10, split="test")
+    masks, _ = windows.batch(np.arange(len(windows)))
+    lines = data.centrelines[windows.starts[:, None] + np.arange(1, 11)]
+    scores = step_metrics(masks[:, 1:], masks[:, 1:], lines, Camera.from_dict(data.camera))
+    assert torch.all(scores["iou"] == 1) and torch.all(scores["chamfer_px"] == 0)
+    assert torch.all(scores["centreline_m"] < 0.01)  # about a third of a pixel's footprint
+
+
+def test_predict_writes_png(tmp_path, camera_rope_file, tiny_runs, capsys) -> None:
+    out = tmp_path / "fig" / "rollout.png"
+    args = ["predict", "--run", str(tiny_runs[0]), "--data", str(camera_rope_file)]
+    assert main([*args, "--index", "2", "--steps", "10", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == PNG and "IoU at step 1" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--index", "3"], "--index 3 is out of range: split 'test' of .* has 3 windows"),
+        (["--index", "0", "--steps", "13"], "no windows of 13 consecutive valid transitions"),
+        (["--index", "0", "--steps", "0"], "--steps must be at least 1"),
+    ],
+)
+def test_predict_errors(tmp_path, camera_rope_file, tiny_runs, capsys, extra, message) -> None:
+    args = ["predict", "--run", str(tiny_runs[0]), "--data", str(camera_rope_file)]
+    assert main([*args, "--out", str(tmp_path / "x.png"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ropedyn predict: error:")
+    assert re.search(message, err), err
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_missing_inputs_and_bad_names(tmp_path, camera_rope_file, tiny_runs, capsys) -> None:
+    missing = tmp_path / "nowhere"
+    args = ["predict", "--run", str(missing), "--data", str(camera_rope_file), "--index", "0"]
+    assert main([*args, "--out", str(tmp_path / "x.png")]) == 2
+    assert f"run folder not found: {missing}" in capsys.readouterr().err
+    out = tmp_path / "eval"
+    cases = [
+        (evaluate([tiny_runs[0], missing], camera_rope_file, out), "run folder not found"),
+        (evaluate(tiny_runs, tmp_path / "none.h5", out), "dataset file not found"),
+        (evaluate([tmp_path], camera_rope_file, out), "has no checkpoints/best.pt"),
+        (evaluate(tiny_runs, camera_rope_file, out, "--names", "a"), "gives 1 names for 2 runs"),
+        (evaluate(tiny_runs, camera_rope_file, out, "--names", "a", "a"), "must be unique"),
+        (evaluate(tiny_runs, camera_rope_file, out, "--steps", "13"), "try fewer --steps"),
+        (evaluate(tiny_runs, camera_rope_file, out, "--max-windows", "0"), "at least 1"),
+    ]
+    for args, message in cases:
+        assert main(args) == 2, args
+        assert message in capsys.readouterr().err, args
+    assert not out.exists()
+
+
+def test_select_windows_is_even_and_deterministic() -> None:
+    assert select_windows(5, None).tolist() == [0, 1, 2, 3, 4]
+    assert select_windows(5, 9).tolist() == [0, 1, 2, 3, 4]
+    assert select_windows(30, 5).tolist() == [0, 7, 14, 22, 29]
+    assert select_windows(4, 3).tolist() == [0, 2, 3]
+    assert select_windows(1, 3).tolist() == [0]

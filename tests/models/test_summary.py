@@ -1,0 +1,30 @@
+"""`ropedyn model-summary`: parameter counts per part and FLOPs of one prediction."""
+
+from __future__ import annotations
+
+from ropedyn.cli import main
+from ropedyn.models import build_model
+from ropedyn.models.summary import parameter_counts, step_flops
+
+from .conftest import TINY
+
+
+def test_counts_and_flops_of_a_tiny_model() -> None:
+    model = build_model("lld", TINY)
+    counts = parameter_counts(model)
+    assert counts["total"] == sum(v for k, v in counts.items() if k != "total")
+    flops = step_flops(model)
+    # one latent step is a few small matrix products; the image step adds both conv stacks
+    assert 0 < flops["latent step"] < flops["decode"] < flops["image step"]
+    p, q, r, h = TINY.latent_state, TINY.latent_action, TINY.rank, TINY.head_hidden
+    macs = p * p + p * r + p * r + q * p + q * r + p * r  # K0 g, V^T g, U(.), L0 a, Q^T a, P(.)
+    macs += p * h + (h + q) * h + 2 * h * p * r  # trunks and factor heads
+    macs += 4 * TINY.action_hidden + TINY.action_hidden * q  # action encoder
+    assert flops["latent step"] == 2 * macs
+
+
+def test_cli_prints_a_table(capsys) -> None:
+    assert main(["model-summary", "--preset", "tiny", "--model", "global"]) == 0
+    out = capsys.readouterr().out
+    for word in ("state_encoder", "dynamics", "total", "image step", "latent step"):
+        assert word in out
