@@ -166,11 +166,13 @@ def main() -> None:
         for stage in ("autoencoder", "dynamics"):
             steps = 2 if (preset, stage) == ("paper", "dynamics") else args.steps
             row = throughput(preset, stage, args.batch, steps, device)
-            speed.setdefault(args.device, {}).setdefault(preset, {})[stage] = row
+            where = args.device if args.device == "cuda" else f"cpu-{args.threads}-threads"
+            speed.setdefault(where, {}).setdefault(preset, {})[stage] = row
             print(f"{preset:8s} {stage:12s} {row['samples_per_s']:9.1f} samples/s "
                   f"({row['seconds_per_step']:.3f} s/step)", flush=True)  # fmt: skip
-    results["latent_rollouts"] = {"default": latent_rollouts("default")}
-    print("default latent rollouts:", results["latent_rollouts"]["default"])
+    rollouts = results.setdefault("latent_rollouts", {})
+    rollouts[f"default/cpu-{args.threads}-threads"] = latent_rollouts("default")
+    print("default latent rollouts:", rollouts[f"default/cpu-{args.threads}-threads"])
     if args.data is not None:
         results["convergence"] = convergence(args.data, args.threads, args.run_dir)
         print(json.dumps(results["convergence"], indent=2))

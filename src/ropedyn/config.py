@@ -237,25 +237,23 @@ def get_preset(name: str) -> RunConfig:
     if name == "paper":
         return RunConfig(preset="paper")
     if name == "default":
-        # Chosen by measurement, docs/models.md "Models and presets".
+        # Chosen by measurement on a 2-core CPU: docs/models.md, "Models and presets".
         model = ModelConfig(
-            encoder_channels=(16, 32, 32, 32, 32),
-            decoder_channels=(32, 32, 32, 16, 8),
-            action_hidden=80,
+            encoder_channels=(8, 16, 32, 32, 32),
+            decoder_channels=(32, 32, 16, 16, 8),
             dynamics="latent",
             head_hidden=128,
-            rank=4,
-            head_output_relu=False,
+            rank=8,
+            head_output_relu=False,  # K = K0 + U V^T needs signed entries
         )
         train = TrainConfig(
-            epochs_autoencoder=60,
-            epochs_dynamics=60,
-            epochs_joint=60,
+            epochs_autoencoder=50,
+            epochs_dynamics=50,
+            epochs_joint=50,
             patience=4,
             min_delta=1e-3,
             batch_size=64,
             lr=2e-3,
-            augment=True,
         )
         return RunConfig(preset="default", model_config=model, train=train)
     if name == "tiny":

@@ -61,7 +61,7 @@ class Trainer:
         self.run_dir = None if run_dir is None else Path(run_dir)
         self.stages = stage_plan(self.cfg)
         self.rng = np.random.default_rng([self.cfg.seed, 1])  # [seed, 0] is left for data
-        self.stage_index, self.epoch, self.bad_epochs = 0, 0, 0
+        self.stage_index, self.epoch, self.bad_epochs, self.best_epoch = 0, 0, 0, 0
         self.best_val, self.best_state, self.stopped_early = float("inf"), None, False
         self.optimizer: torch.optim.Optimizer | None = None
         self.history: list[dict[str, Any]] = []
@@ -70,6 +70,9 @@ class Trainer:
     @property
     def completed(self) -> bool:
         return self.stage_index >= len(self.stages)
+
+    def _best_is_current(self) -> bool:
+        return self.best_epoch > 0 and self.best_epoch == self.epoch
 
     # -- state ----------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
@@ -85,7 +88,9 @@ class Trainer:
             "stage": self.stages[self.stage_index][0] if not self.completed else "done",
             "epoch": self.epoch,
             "best_val": self.best_val,
-            "best_model": self.best_state,
+            "best_epoch": self.best_epoch,
+            # the best weights only when they are not the current ones (the paper's are 460 MB)
+            "best_model": None if self._best_is_current() else self.best_state,
             "bad_epochs": self.bad_epochs,
             "stopped_early": self.stopped_early,
             "rng": rng,
@@ -96,7 +101,10 @@ class Trainer:
         self.model.load_state_dict(state["model"])
         self.stage_index, self.epoch = state["stage_index"], state["epoch"]
         self.best_val, self.bad_epochs = state["best_val"], state["bad_epochs"]
-        self.best_state, self.stopped_early = state["best_model"], state["stopped_early"]
+        self.best_epoch, self.stopped_early = state["best_epoch"], state["stopped_early"]
+        self.best_state = state["best_model"]
+        if self._best_is_current():
+            self.best_state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
         self.history = list(state["history"])
         self.rng.bit_generator.state = state["rng"]["numpy"]
         torch.set_rng_state(state["rng"]["torch"])
@@ -143,7 +151,7 @@ class Trainer:
         if self.best_state is not None:  # the stage's best validation weights go forward
             self.model.load_state_dict(self.best_state)
         self.stage_index += 1
-        self.epoch, self.bad_epochs, self.stopped_early = 0, 0, False
+        self.epoch, self.bad_epochs, self.best_epoch, self.stopped_early = 0, 0, 0, False
         self.best_val, self.best_state, self.optimizer = float("inf"), None, None
         self._save("last.pt", self.state_dict())
 
@@ -163,7 +171,7 @@ class Trainer:
         improved = val["total"] < self.best_val * (1.0 - self.cfg.min_delta)
         self.epoch += 1
         if improved:
-            self.best_val, self.bad_epochs = val["total"], 0
+            self.best_val, self.bad_epochs, self.best_epoch = val["total"], 0, self.epoch
             self.best_state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
         else:
             self.bad_epochs += 1

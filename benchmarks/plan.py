@@ -1,0 +1,156 @@
+"""Seconds per converged CEM plan step (N = 100), batched, beside the one-at-a-time reference.
+
+    python benchmarks/plan.py                   # an untrained `default`-preset lld model
+    python benchmarks/plan.py --run runs/lld    # a trained run folder
+
+One plan step is a whole `RopePlanner.plan` call: CEM iterations until the KL stop (SPEC
+section 6), from a uniform start. The current and goal masks are one simulated transition
+(a random rope and a random on-rope drag, seeded). Each mode is timed over --reps steps
+after two warm-up steps, each step with its own seed; the reference mode (`plan_unbatched`,
+one model call per candidate) over fewer. The batched mode runs twice: with torch's native
+CPU kernels (the planner's default) and with oneDNN. Results go to
+benchmarks/results/plan.json with the machine they were measured on. Target (SPEC section 8):
+under 0.1 s per converged step on the CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ropedyn.planning import CEMConfig, RopePlanner
+
+RESULTS = Path(__file__).parent / "results" / "plan.json"
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpu": cpu,
+        "cores_available": cores,
+        "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+        "torch": torch.__version__,
+        "torch_threads": torch.get_num_threads(),
+    }
+
+
+def load_model(run: str | None):
+    """(model, description): a trained run's best checkpoint, or an untrained default lld."""
+    if run is not None:
+        from ropedyn.training.run import load_run
+
+        model, config = load_run(run, "best", "cpu")
+        return model, f"run {run} ({config.model}, preset {config.preset}, trained)"
+    from ropedyn.config import get_preset
+    from ropedyn.models import build_model
+
+    torch.manual_seed(0)
+    model = build_model("lld", get_preset("default").model_config).eval()
+    return model, "lld, preset default, UNTRAINED (no --run given)"
+
+
+def transition(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A simulated (current, goal) mask pair: a random rope, one random on-rope drag."""
+    from ropedyn.sim.episodes import sample_action
+    from ropedyn.sim.rope import RopeSim
+
+    sim, rng = RopeSim(), np.random.default_rng(seed)
+    current = sim.reset(rng)
+    sim.execute(sample_action(rng, current, p_off_rope=0.0))
+    return current, sim.observe()
+
+
+def time_steps(planner: RopePlanner, current, goal, reps: int, batched: bool) -> dict:
+    plan = planner.plan if batched else planner.plan_unbatched
+    for seed in (-1, -2):  # warm-up: allocations, kernel choice
+        planner.reset(seed=seed + 2**31)
+        plan(current, goal)
+    seconds, iterations = [], []
+    for i in range(reps):
+        planner.reset(seed=i)
+        start = time.perf_counter()
+        result = plan(current, goal)
+        seconds.append(time.perf_counter() - start)
+        iterations.append(result.iterations)
+    per_iteration = sum(seconds) / sum(iterations)
+    return {
+        "reps": reps,
+        "median_s": statistics.median(seconds),
+        "p90_s": float(np.quantile(seconds, 0.9)),
+        "iterations_median": statistics.median(iterations),
+        "iterations_max": max(iterations),
+        "seconds_per_iteration": per_iteration,
+        "candidates_per_s": planner.config.population / per_iteration,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run", help="trained run folder (default: untrained default lld)")
+    parser.add_argument("--reps", type=int, default=20, help="timed batched plan steps")
+    parser.add_argument("--unbatched-reps", type=int, default=3, help="timed reference steps")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=str(RESULTS))
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    model, described = load_model(args.run)
+    current, goal = (torch.as_tensor(m).float() for m in transition(args.seed))
+    config = CEMConfig()  # N = 100, K = 50, the KL stop
+    modes = {}
+    for name, batched, onednn, reps in (
+        ("batched", True, False, args.reps),
+        ("batched, oneDNN kernels", True, True, args.reps),
+        ("one at a time (reference)", False, False, args.unbatched_reps),
+    ):
+        planner = RopePlanner(model, config, cpu_onednn=onednn)
+        modes[name] = time_steps(planner, current, goal, reps, batched)
+    reference = modes["one at a time (reference)"]["seconds_per_iteration"]
+    for m in modes.values():
+        m["speedup_vs_reference"] = reference / m["seconds_per_iteration"]
+
+    print(f"model: {described}; CEM N={config.population}, K={config.elites}, H=1")
+    print(f"{'mode':<28} {'median s':>9} {'p90 s':>8} {'iters':>6} {'s/iter':>8} {'cand/s':>8}")
+    for name, m in modes.items():
+        print(
+            f"{name:<28} {m['median_s']:>9.4f} {m['p90_s']:>8.4f} {m['iterations_median']:>6} "
+            f"{m['seconds_per_iteration']:>8.4f} {m['candidates_per_s']:>8.0f}"
+        )
+    target = modes["batched"]["median_s"] < 0.1
+    print(f"target < 0.1 s per converged step (batched median): {'met' if target else 'MISSED'}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    report = {
+        "model": described,
+        "cem": {"population": config.population, "elites": config.elites, "horizon": 1},
+        "kl_threshold": config.kl_threshold,
+        "modes": modes,
+        "target_s": 0.1,
+        "target_met": target,
+        "machine": machine(),
+    }
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

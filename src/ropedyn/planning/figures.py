@@ -1,0 +1,96 @@
+"""The planning overlay figure: actions drawn on x(t), beside the true, predicted and simulated
+next masks. Drawn from arrays the trials already produced (no model or simulator here)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ropedyn.sim.camera import Camera
+from ropedyn.sim.config import SimConfig
+
+TRUE_COLOUR, PLAN_COLOUR = "tab:blue", "tab:red"
+
+
+def pixels_per_metre(camera: dict | None) -> float:
+    """Image pixels per metre of table at the image centre, from two projected table points.
+
+    The camera is oblique, so the scale varies over the image; the centre's is a fair single
+    number for drawing drag lengths. camera None (data without a camera, e.g. the reference
+    layout) -> the simulator's default camera.
+    """
+    cam = Camera.from_config(SimConfig()) if camera is None else Camera.from_dict(camera)
+    centre = cam.backproject(np.array(cam.centre))  # table point under the image centre
+    half = np.array([0.025, 0.0, 0.0])  # 5 cm along world x, i.e. along image x
+    a, b = cam.project(np.stack([centre - half, centre + half]))
+    return float(np.linalg.norm(b - a) / 0.05)
+
+
+def arrow_delta(action: np.ndarray, ppm: float) -> tuple[float, float]:
+    """Image displacement (dx, dy) in pixels of the drag of u = (x, y, l, theta).
+
+    Image x is world x and image y is world -y, so theta (from world +x towards +y) turns
+    clockwise on screen.
+    """
+    _, _, length, theta = np.asarray(action, dtype=np.float64)
+    return length * ppm * np.cos(theta), -length * ppm * np.sin(theta)
+
+
+@dataclass
+class OverlayCase:
+    label: str
+    current: np.ndarray  # 50 x 50, x(t)
+    true_next: np.ndarray  # 50 x 50, x(t+1)
+    predicted: np.ndarray  # 50 x 50 probabilities under the planned action
+    true_action: np.ndarray  # (4,)
+    planned_action: np.ndarray  # (4,)
+    simulated: np.ndarray | None = None  # 50 x 50, the planned action executed
+
+
+def _show(ax, image: np.ndarray, title: str) -> None:
+    # extent puts pixel (r, c) on [c, c + 1) x [r, r + 1), the action's pixel coordinates
+    ax.imshow(image, cmap="gray", vmin=0, vmax=1, extent=(0, 50, 50, 0), interpolation="nearest")
+    ax.set_title(title, fontsize=8)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def _arrow(ax, action: np.ndarray, ppm: float, colour: str, label: str) -> None:
+    dx, dy = arrow_delta(action, ppm)
+    x, y = float(action[0]), float(action[1])
+    ax.annotate(
+        "",
+        xy=(x + dx, y + dy),
+        xytext=(x, y),
+        arrowprops={"arrowstyle": "->", "color": colour, "lw": 1.5},
+    )
+    ax.plot([x], [y], "o", color=colour, ms=3, label=label)
+
+
+def overlay_figure(cases: list[OverlayCase], ppm: float, path: str | Path) -> Path:
+    """One row per case: x(t) with both actions, true x(t+1), predicted x(t+1), and the
+    simulated result of the planned action when any case has one. Saved as PNG at `path`."""
+    if not cases:
+        raise ValueError("overlay_figure needs at least one case")
+    with_sim = any(c.simulated is not None for c in cases)
+    cols = 4 if with_sim else 3
+    fig = Figure(figsize=(2.2 * cols, 2.3 * len(cases)), layout="constrained")
+    axes = fig.subplots(len(cases), cols, squeeze=False)
+    for row, case in zip(axes, cases, strict=True):
+        _show(row[0], case.current, f"{case.label}: x(t)")
+        _arrow(row[0], case.true_action, ppm, TRUE_COLOUR, "true action")
+        _arrow(row[0], case.planned_action, ppm, PLAN_COLOUR, "planned")
+        row[0].set_xlim(0, 50)
+        row[0].set_ylim(50, 0)
+        _show(row[1], case.true_next, "true x(t+1) (goal)")
+        _show(row[2], case.predicted, "predicted x(t+1), planned")
+        if with_sim:
+            sim = case.simulated if case.simulated is not None else np.zeros((50, 50))
+            _show(row[3], sim, "simulated, planned action")
+    axes[0, 0].legend(loc="lower left", fontsize=6, framealpha=0.7)
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    return path

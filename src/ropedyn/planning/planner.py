@@ -1,0 +1,238 @@
+"""The trajectory and agent layers of the planner (SPEC section 6, Algorithm 1).
+
+Three layers, as in mbrl-lib: `cem.CEMOptimizer` minimises any cost over boxed H x A sequences;
+`RopePlanner` owns the horizon, the action bounds (`ropedyn.actions`, shape H x 4) and the
+random stream, and closes over a model: for a current and a goal mask it builds the cost
+(predict the final mask of every candidate with one batched model call, BCE to the goal) and
+the sample transform (first-step grasp points snapped onto the rope), runs the optimiser, and
+returns the lowest-cost sequence.
+
+`plan_unbatched` scores the same candidates one model call at a time, the way the reference
+planner does; it exists only to measure the batched path against it (benchmarks/plan.py).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from ropedyn.actions import ACTION_DIM, ACTION_HIGH, ACTION_LOW, IMAGE_SIZE
+from ropedyn.models.base import LatentDynamicsModel
+from ropedyn.planning.cem import (
+    Callback,
+    CEMConfig,
+    CEMOptimizer,
+    CEMResult,
+    score_one_at_a_time,
+)
+from ropedyn.planning.rope_cost import make_rope_cost, make_snap_transform
+
+MODES = ("latent", "image")
+
+
+@dataclass
+class PlanResult:
+    """One planning step. Tensors live on the planner's device."""
+
+    action: Tensor
+    """The action to execute now, the first step of `sequence`: shape 4, (x, y, l, theta)."""
+    sequence: Tensor
+    """The lowest-cost sequence scored, shape H x 4."""
+    predicted_final: Tensor
+    """The model's final mask under `sequence`, probabilities, shape 50 x 50."""
+    cost: float
+    """BCE (mean over pixels) of `predicted_final` to the goal, as the optimiser scored it."""
+    iterations: int
+    converged: bool
+    """True when the KL stop fired before CEMConfig.max_iterations."""
+
+
+@contextlib.contextmanager
+def _native_cpu_kernels() -> Iterator[None]:
+    with warnings.catch_warnings():
+        # The flag setter also re-applies oneDNN's TF32 setting and warns that no Intel GPU
+        # support is compiled in; that is irrelevant here.
+        warnings.simplefilter("ignore", UserWarning)
+        flags = torch.backends.mkldnn.flags(enabled=False)
+        flags.__enter__()
+    try:
+        yield
+    finally:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            flags.__exit__(None, None, None)
+
+
+def _mask(mask: Tensor, name: str, device: torch.device) -> Tensor:
+    """A mask (50 x 50, 1 x 50 x 50 or 1 x 1 x 50 x 50; numpy is fine) -> float 1 x 1 x 50 x 50."""
+    m = torch.as_tensor(mask, device=device)
+    if m.numel() != IMAGE_SIZE**2:
+        raise ValueError(f"{name} must be one 50 x 50 mask, got shape {tuple(m.shape)}")
+    return m.reshape(1, 1, IMAGE_SIZE, IMAGE_SIZE).float()
+
+
+class RopePlanner:
+    """CEM planning of pick-and-drag sequences towards a goal mask with a learned model.
+
+    model: a `LatentDynamicsModel` (or anything with its `rollout(x0, u, mode)`), in eval mode,
+    on `device`. horizon: H, actions per sequence (Algorithm 1: H = 1). mode: how multi-step
+    sequences are predicted, 'latent' (encode once, step in latent space) or 'image' (decode and
+    re-encode each step); for H = 1 both are the same one-step prediction. generator: the only
+    random stream (sampling and grasp jitter), on `device`; None -> seeded 0.
+    cpu_onednn: let torch use its oneDNN (mkldnn) CPU kernels while predicting. Off by default:
+    on the 2-core test machine the default preset's transposed-conv decoder, which takes most
+    of a plan's time, ran about twice as fast at batch 100 with torch's native kernels
+    (benchmarks/plan.py measures both); the results agree to float rounding.
+    """
+
+    def __init__(
+        self,
+        model,
+        cem_config: CEMConfig | None = None,
+        horizon: int = 1,
+        mode: str = "latent",
+        generator: torch.Generator | None = None,
+        device: torch.device | str = "cpu",
+        cpu_onednn: bool = False,
+    ) -> None:
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        if mode not in MODES:
+            raise ValueError(f"mode={mode!r}: must be one of {', '.join(MODES)}")
+        self.model = model
+        self.config = cem_config or CEMConfig()
+        self.horizon = horizon
+        self.mode = mode
+        self.device = torch.device(device)
+        self.cpu_onednn = bool(cpu_onednn)
+        if generator is None:
+            generator = torch.Generator(device=self.device).manual_seed(0)
+        self.generator = generator
+        low = torch.tensor(ACTION_LOW, dtype=torch.float32, device=self.device)
+        high = torch.tensor(ACTION_HIGH, dtype=torch.float32, device=self.device)
+        self.lower = low.expand(horizon, ACTION_DIM).clone()  # shape H x 4
+        self.upper = high.expand(horizon, ACTION_DIM).clone()
+        self.optimizer = CEMOptimizer(
+            self.config, self.lower, self.upper, self.generator, self.device
+        )
+
+    def reset(self, seed: int | None = None) -> None:
+        """Forget the previous solution (warm starts); with a seed, also reseed the generator."""
+        self.optimizer.reset()
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
+
+    # -- prediction --------------------------------------------------------------------------
+    def predictor(self, current: Tensor) -> Callable[[Tensor], Tensor]:
+        """`predict_final` closed over one current mask (1 x 1 x 50 x 50), encoded only once.
+
+        The returned function maps N x H x 4 -> N x 1 x 50 x 50; it is the batched cost's
+        model call, once per CEM iteration.
+        """
+        latent = self.mode == "latent" and isinstance(self.model, LatentDynamicsModel)
+        if latent:
+            # What rollout(x0, u, "latent")[:, -1] computes, without encoding N copies of one
+            # mask and decoding the H - 1 intermediate states: encoding the copies took over
+            # half of each population's time (benchmarks/plan.py).
+            with torch.no_grad(), self._cpu_kernels():
+                g0 = self.model.encode(current)  # shape 1 x p
+
+        def predict(actions: Tensor) -> Tensor:
+            n = actions.shape[0]
+            x0 = current.expand(n, *current.shape[1:])  # a view: N copies without a copy
+            with torch.no_grad(), self._cpu_kernels():
+                if not latent:
+                    return self.model.rollout(x0, actions, mode=self.mode)[:, -1]
+                x_in = None if self.model.supports_latent_rollout else x0
+                g_final = self.model.latent_rollout(g0.expand(n, -1), actions, x_in)[:, -1]
+                return self.model.decode(g_final)  # shape N x 1 x 50 x 50
+
+        return predict
+
+    def predict_final(self, current: Tensor, actions: Tensor) -> Tensor:
+        """Final predicted masks of N sequences from one current mask, in one batched call.
+
+        current: shape 1 x 1 x 50 x 50; actions: shape N x H x 4. Returns probabilities,
+        shape N x 1 x 50 x 50 (the last of the H predicted steps). No autograd. Any object
+        with `rollout` works; a `LatentDynamicsModel` in 'latent' mode takes a shortcut with
+        the same result (up to float rounding).
+        """
+        return self.predictor(current)(actions)
+
+    def _cpu_kernels(self) -> contextlib.AbstractContextManager:
+        """Switch oneDNN off for the prediction (restored afterwards), unless asked for."""
+        if self.cpu_onednn or self.device.type != "cpu":
+            return contextlib.nullcontext()
+        return _native_cpu_kernels()
+
+    def make_cost_fn(
+        self, current_mask: Tensor, goal_mask: Tensor, batched: bool = True
+    ) -> Callable[[Tensor], Tensor]:
+        """The optimiser's cost: candidates N x H x 4 -> BCE of the final prediction, shape N.
+
+        batched=False scores them one at a time, each by a whole model call from the mask
+        (encoding included), as the reference does.
+        """
+        current = _mask(current_mask, "current_mask", self.device)
+        goal = _mask(goal_mask, "goal_mask", self.device)[0, 0]
+        if batched:
+            return make_rope_cost(self.predictor(current), goal)
+        single = make_rope_cost(lambda u: self.predict_final(current, u), goal)
+        return lambda candidates: score_one_at_a_time(lambda c: single(c[None])[0], candidates)
+
+    # -- planning ----------------------------------------------------------------------------
+    def plan(
+        self,
+        current_mask: Tensor,
+        goal_mask: Tensor,
+        warm_start: Tensor | None = None,
+        callback: Callback | None = None,
+    ) -> PlanResult:
+        """Algorithm 1 from current_mask (50 x 50) towards goal_mask (50 x 50, binary).
+
+        warm_start: shape H x 4, the first Gaussian's mean (None: uniform, or the shifted
+        previous mean when CEMConfig.warm_start). callback(iteration, candidates N x H x 4,
+        costs N) sees every scored population.
+        """
+        return self._plan(current_mask, goal_mask, warm_start, callback, batched=True)
+
+    def plan_unbatched(
+        self,
+        current_mask: Tensor,
+        goal_mask: Tensor,
+        warm_start: Tensor | None = None,
+        callback: Callback | None = None,
+    ) -> PlanResult:
+        """`plan` with every candidate scored by its own model call (the reference planner's
+        mode, `score_one_at_a_time`); for speed comparisons only."""
+        return self._plan(current_mask, goal_mask, warm_start, callback, batched=False)
+
+    def _plan(
+        self,
+        current_mask: Tensor,
+        goal_mask: Tensor,
+        warm_start: Tensor | None,
+        callback: Callback | None,
+        batched: bool,
+    ) -> PlanResult:
+        current = _mask(current_mask, "current_mask", self.device)
+        cost_fn = self.make_cost_fn(current, goal_mask, batched)
+        snap = make_snap_transform(current[0, 0], self.generator)
+        if warm_start is not None:
+            warm_start = torch.as_tensor(warm_start, device=self.device).to(self.lower.dtype)
+        result: CEMResult = self.optimizer.optimize(cost_fn, warm_start, callback, snap)
+        sequence = result.best  # shape H x 4
+        final = self.predict_final(current, sequence[None])[0, 0]  # shape 50 x 50
+        return PlanResult(
+            action=sequence[0].clone(),
+            sequence=sequence,
+            predicted_final=final,
+            cost=result.best_cost,
+            iterations=result.iterations,
+            converged=result.converged,
+        )

@@ -1,0 +1,170 @@
+"""The planning trials of paper Table I, and their closed-loop and multi-step extensions.
+
+One-step trial at frame t: plan from x(t) to the goal x(t+1), then score
+- the action score: mean over the four elements of (planned - true)^2 in canonical units
+  (x, y px; l m; theta rad). theta enters raw, as the paper's MSE does, so 0.1 rad and
+  2 pi - 0.1 rad count as far apart; `action_score_wrapped` uses the wrapped difference
+  in [-pi, pi] instead. x and y dominate either way (pixels against metres);
+- the state score: pixel MSE (mean over the 2500 pixels) between the model's one-step
+  prediction under the planned action and x(t+1); `state_score_sum` is the sum over pixels;
+- in closed loop: IoU, Chamfer and centreline error of the simulated result against the goal.
+
+Multi-step trial at frame s: the goal is x(s+3); plan, execute the first action in the
+simulator, observe, replan (MPC), three actions in all; the final rope is compared with the goal.
+Trials are chosen and seeded from (seed, trial index) alone, so any run can be repeated.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ropedyn.data.format import RopeData
+from ropedyn.data.windows import split_episodes, window_starts
+from ropedyn.evaluation.metrics import pixel_mse, pixel_sse
+from ropedyn.planning.closed_loop import ClosedLoop, Outcome
+from ropedyn.planning.planner import RopePlanner
+
+MULTI_STEPS = 3
+_ONE_STEP, _MULTI_STEP = 1, 2  # stream tags, so one-step and multi-step seeds never collide
+
+
+def trial_seed(seed: int, kind: int, index: int) -> int:
+    """A 63-bit seed for trial `index` of one kind, from the run's seed."""
+    return int(np.random.SeedSequence([seed, kind, index]).generate_state(2, np.uint64)[0] >> 1)
+
+
+def candidate_frames(data: RopeData, split: str, k: int = 1) -> np.ndarray:
+    """Frames t of `split` whose k transitions t..t+k-1 are valid and in one episode."""
+    return window_starts(data, k, split_episodes(data.n_episodes)[split])
+
+
+def select_transitions(data: RopeData, split: str, n: int, seed: int, k: int = 1) -> np.ndarray:
+    """n frames t (sorted) whose k transitions t..t+k-1 are valid, in one episode of `split`.
+
+    Chosen without replacement by a generator seeded with (seed, k). Raises ValueError when
+    fewer than n exist.
+    """
+    candidates = candidate_frames(data, split, k)
+    if n > len(candidates):
+        episodes = split_episodes(data.n_episodes)[split]
+        what = "valid transitions" if k == 1 else f"runs of {k} consecutive valid transitions"
+        raise ValueError(
+            f"asked for {n} trials but split {split!r} has only {len(candidates)} {what} "
+            f"({len(episodes)} of {data.n_episodes} episodes); ask for fewer or use --split all"
+        )
+    rng = np.random.default_rng([seed, k])
+    return np.sort(candidates[rng.choice(len(candidates), size=n, replace=False)])
+
+
+def action_scores(planned: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Raw and wrapped-theta action scores of actions N x 4 against the truth N x 4, shape N."""
+    d = np.asarray(planned, dtype=np.float64) - np.asarray(truth, dtype=np.float64)
+    raw = (d**2).mean(axis=-1)
+    d[..., 3] = (d[..., 3] + np.pi) % (2 * np.pi) - np.pi
+    return raw, (d**2).mean(axis=-1)
+
+
+@dataclass
+class Baselines:
+    """Ground-truth and random actions executed from each trial's state (model-free)."""
+
+    truth: list[Outcome] = field(default_factory=list)
+    random: list[Outcome] = field(default_factory=list)
+
+
+def run_baselines(
+    loop: ClosedLoop, data: RopeData, frames: np.ndarray, seed: int, steps: int
+) -> Baselines:
+    """Replay the true actions t..t+steps-1 and `steps` random on-rope ones from each frame."""
+    out, kind = Baselines(), _ONE_STEP if steps == 1 else _MULTI_STEP
+    for i, t in enumerate(frames):
+        goal_mask, goal_line = data.masks[t + steps], data.centrelines[t + steps]
+        state = data.sim_states[t]
+        out.truth.append(loop.replay(state, data.actions[t : t + steps], goal_mask, goal_line))
+        rng = np.random.default_rng([seed, kind, int(i)])
+        out.random.append(loop.random(state, steps, rng, goal_mask, goal_line))
+    return out
+
+
+@dataclass
+class OneStep:
+    """A run's one-step trials: one row per trial, and what the overlay figure draws."""
+
+    rows: list[dict] = field(default_factory=list)
+    predictions: list[np.ndarray] = field(default_factory=list)  # 50 x 50 probabilities
+    simulated: list[np.ndarray | None] = field(default_factory=list)  # 50 x 50 uint8
+
+
+def run_one_step(
+    planner: RopePlanner,
+    data: RopeData,
+    frames: np.ndarray,
+    seed: int,
+    loop: ClosedLoop | None = None,
+) -> OneStep:
+    """Plan x(t) -> x(t+1) for each frame t; score it, and execute it when `loop` is given."""
+    out, dev = OneStep(), planner.device
+    for i, t in enumerate(frames):
+        current = torch.as_tensor(data.masks[t], device=dev).float()
+        goal = torch.as_tensor(data.masks[t + 1], device=dev).float()
+        planner.reset(trial_seed(seed, _ONE_STEP, i))
+        start = time.perf_counter()
+        plan = planner.plan(current, goal)
+        seconds = time.perf_counter() - start
+        action = plan.action.double().cpu().numpy()
+        truth = data.actions[t].astype(np.float64)
+        x0 = current.reshape(1, 1, 50, 50)
+        # One step under the planned and under the true action (for H = 1 the first is
+        # plan.predicted_final; for longer horizons that is the prediction after H steps).
+        both = torch.stack([plan.action, torch.as_tensor(truth, device=dev).to(plan.action)])
+        pred = planner.predict_final(x0, both[:, None])[:, 0]  # shape 2 x 50 x 50
+        raw, wrapped = action_scores(action[None], truth[None])
+        row = {
+            "trial": i,
+            "frame": int(t),
+            **{f"planned_{n}": float(v) for n, v in zip("xylt", action, strict=True)},
+            **{f"true_{n}": float(v) for n, v in zip("xylt", truth, strict=True)},
+            "action_score": float(raw[0]),
+            "action_score_wrapped": float(wrapped[0]),
+            "state_score": float(pixel_mse(pred[:1], goal)[0]),
+            "state_score_sum": float(pixel_sse(pred[:1], goal)[0]),
+            "state_score_true_action": float(pixel_mse(pred[1:], goal)[0]),
+            "cost": plan.cost,
+            "iterations": plan.iterations,
+            "plan_seconds": seconds,
+        }
+        simulated = None
+        if loop is not None:
+            result = loop.replay(data.sim_states[t], action, data.masks[t + 1], data.centrelines[t + 1])
+            row.update({f"sim_{k}": v for k, v in result.metrics().items()})
+            row["sim_valid"] = result.valid
+            simulated = result.mask
+        out.rows.append(row)
+        out.predictions.append(pred[0].float().cpu().numpy())
+        out.simulated.append(simulated)
+    return out
+
+
+def run_multi_step(
+    planner: RopePlanner, loop: ClosedLoop, data: RopeData, starts: np.ndarray, seed: int
+) -> list[Outcome]:
+    """MPC towards x(s + 3) from each start s: plan, execute the first action, observe, replan."""
+    out, dev = [], planner.device
+    for i, s in enumerate(starts):
+        goal_mask = data.masks[s + MULTI_STEPS]
+        goal = torch.as_tensor(goal_mask, device=dev).float()
+        planner.reset(trial_seed(seed, _MULTI_STEP, i))
+
+        def policy(mask: np.ndarray, _k: int) -> np.ndarray:
+            if not mask.any():  # the rope left the view: nothing to grasp, a miss is harmless
+                return np.array([0.5, 0.5, 0.01, 0.0])
+            current = torch.as_tensor(mask, device=dev).float()
+            return planner.plan(current, goal).action.double().cpu().numpy()
+
+        goal_line = data.centrelines[s + MULTI_STEPS]
+        out.append(loop.run(data.sim_states[s], policy, MULTI_STEPS, goal_mask, goal_line))
+    return out

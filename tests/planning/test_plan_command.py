@@ -1,0 +1,189 @@
+"""`ropedyn plan` end to end on a tiny simulated dataset, its errors, and its helpers."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ropedyn.cli import main
+from ropedyn.config import get_preset
+from ropedyn.data.format import RopeData, load_dataset, save_dataset
+from ropedyn.planning.closed_loop import centreline_distance_m, normalised_scores
+from ropedyn.planning.figures import arrow_delta, pixels_per_metre
+from ropedyn.planning.trials import action_scores, select_transitions
+from ropedyn.sim.collect import collect
+from ropedyn.sim.config import SimConfig
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def data_file(tmp_path_factory):
+    """30 transitions in 10 episodes of 3 (8 train, 1 val, 1 test), every grasp on the rope."""
+    path = tmp_path_factory.mktemp("plan") / "rope.h5"
+    config = SimConfig(max_episode_actions=3, p_off_rope=0.0)
+    collect(path, transitions=30, seed=0, workers=1, config=config, progress=False)
+    data = load_dataset(path)
+    assert data.n_episodes == 10 and data.valid.sum() == 30  # the trials below need them all
+    return path
+
+
+@pytest.fixture(scope="module")
+def run_dir(data_file, tmp_path_factory):
+    from ropedyn.training.run import train
+
+    config = get_preset("tiny").with_overrides(
+        {
+            "train.device": "cpu",
+            "train.num_threads": 1,
+            "train.epochs_autoencoder": 1,
+            "train.epochs_dynamics": 1,
+        }
+    )
+    path = tmp_path_factory.mktemp("runs") / "tiny-lld"
+    train(config, data_file, path)
+    return path
+
+
+def plan_args(run_dir, data_file, out, *extra) -> list[str]:
+    return ["plan", "--runs", str(run_dir), "--data", str(data_file), "--out", str(out)] + [
+        "--trials", "3", "--multi-step-trials", "1", "--seed", "0", *extra
+    ]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def planned(run_dir, data_file, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out")
+    assert main(plan_args(run_dir, data_file, out)) == 0
+    return out
+
+
+def numbers(node, path="plan.json"):
+    """Every leaf number of a JSON tree, with its path."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from numbers(v, f"{path}.{k}")
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from numbers(v, f"{path}[{i}]")
+    elif isinstance(node, int | float) and not isinstance(node, bool):
+        yield path, node
+
+
+def test_plan_writes_documented_results(planned) -> None:
+    report = json.loads((planned / "plan.json").read_text())
+    assert set(report) == {"runs", "baselines", "settings"}
+    run = report["runs"]["tiny-lld"]
+    scores = ("action_score", "action_score_wrapped", "state_score", "state_score_sum")
+    for key in scores:
+        assert set(run[key]) == {"mean", "std"}
+    assert run["state_score_sum"]["mean"] == pytest.approx(2500 * run["state_score"]["mean"])
+    for part in ("closed_loop", "multi_step"):
+        assert {"iou", "chamfer_px", "centreline_m", "normalised"} <= set(run[part])
+        assert {"mean", "std", "n", "skipped"} <= set(run[part]["normalised"])
+        assert 0.0 <= run[part]["iou"]["mean"] <= 1.0
+    assert run["closed_loop"]["normalised"]["n"] + run["closed_loop"]["normalised"]["skipped"] == 3
+    truth, rand = report["baselines"]["ground_truth"], report["baselines"]["random"]
+    for part in ("closed_loop", "multi_step"):  # replaying the true actions is exact
+        assert truth[part]["iou"]["mean"] > 0.999 and truth[part]["chamfer_px"]["mean"] < 1e-6
+        assert truth[part]["centreline_m"]["mean"] < 1e-5
+        assert rand[part]["iou"]["mean"] < 1.0
+    assert rand["action_score"]["mean"] > 0
+    settings = report["settings"]
+    assert settings["trials"] == 3 and len(settings["frames"]) == 3
+    assert settings["multi_step_trials"] == 1 and settings["closed_loop"] is True
+    assert settings["cem"]["population"] == 100 and settings["horizon"] == 1
+    values = list(numbers(report))
+    assert values and all(math.isfinite(v) for _, v in values), [p for p, v in values]
+
+    rows = list(csv.DictReader(open(planned / "trials.csv")))
+    assert [r["kind"] for r in rows] == ["one_step"] * 3 + ["multi_step"]
+    assert {"planned_x", "true_t", "sim_iou", "truth_iou"} <= set(rows[0])
+    assert all(float(r["truth_iou"]) > 0.999 for r in rows)
+    png = (planned / "overlay.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_plans_are_seeded_and_independent_of_the_simulator(
+    planned, run_dir, data_file, tmp_path
+) -> None:
+    assert main(plan_args(run_dir, data_file, tmp_path, "--no-closed-loop")) == 0
+    first = json.loads((planned / "plan.json").read_text())["runs"]["tiny-lld"]
+    again = json.loads((tmp_path / "plan.json").read_text())["runs"]["tiny-lld"]
+    for key in ("action_score", "state_score", "cost", "iterations"):
+        assert again[key] == first[key]
+    assert again["closed_loop"] is None and again["multi_step"] is None
+    assert (tmp_path / "overlay.png").exists()
+
+
+def test_clear_errors(run_dir, data_file, tmp_path, capsys) -> None:
+    assert main(plan_args(tmp_path / "nope", data_file, tmp_path / "o1")) == 2
+    assert "run folder not found" in capsys.readouterr().err
+
+    data = load_dataset(data_file)
+    bare = RopeData(data.masks, data.actions, data.valid, data.episode_starts, camera=data.camera)
+    bare_file = save_dataset(tmp_path / "bare.h5", bare)
+    assert main(plan_args(run_dir, bare_file, tmp_path / "o2", "--closed-loop")) == 2
+    err = capsys.readouterr().err
+    assert "sim_states" in err and "--no-closed-loop" in err
+
+    args = plan_args(run_dir, data_file, tmp_path / "o3")
+    args[args.index("--trials") + 1] = "4"
+    assert main(args) == 2
+    assert "asked for 4 trials but split 'test' has only 3" in capsys.readouterr().err
+    assert not (tmp_path / "o3").exists()
+
+
+# -- helpers ---------------------------------------------------------------------------------
+
+
+def test_action_scores_raw_and_wrapped_theta() -> None:
+    truth = np.array([[10.0, 20.0, 0.05, 0.1]])
+    planned = np.array([[12.0, 20.0, 0.05, 2 * np.pi - 0.1]])
+    raw, wrapped = action_scores(planned, truth)
+    assert raw[0] == pytest.approx((4 + (2 * np.pi - 0.2) ** 2) / 4)
+    assert wrapped[0] == pytest.approx((4 + 0.04) / 4)
+
+
+def test_centreline_distance_ignores_which_end_is_first() -> None:
+    line = np.column_stack([np.linspace(0, 0.6, 21), np.zeros(21), np.full(21, 0.006)])
+    assert centreline_distance_m(line, line[::-1]) == 0.0
+    assert centreline_distance_m(line, line + [0.0, 0.01, 0.0]) == pytest.approx(0.01)
+    with pytest.raises(ValueError, match="V x 3"):
+        centreline_distance_m(line, line[:5])
+
+
+def test_normalised_scores_skip_zero_denominators() -> None:
+    s = normalised_scores([0.5, 0.9, 0.3], random=[0.0, 0.5, 0.3], truth=[1.0, 1.0, 0.3])
+    assert s["n"] == 2 and s["skipped"] == 1
+    assert s["mean"] == pytest.approx((0.5 + 0.8) / 2)
+    assert normalised_scores([0.2], [0.4], [0.4])["mean"] is None
+
+
+def test_select_transitions_is_seeded_and_checked(data_file) -> None:
+    data = load_dataset(data_file)
+    a = select_transitions(data, "all", 10, seed=3)
+    assert np.array_equal(a, select_transitions(data, "all", 10, seed=3))
+    assert len(set(a.tolist())) == 10 and np.all(np.diff(a) > 0) and data.valid[a].all()
+    runs = select_transitions(data, "all", 5, seed=3, k=3)
+    assert all(data.valid[s : s + 3].all() for s in runs)
+    with pytest.raises(ValueError, match="only 1 runs of 3 consecutive"):
+        select_transitions(data, "test", 2, seed=0, k=3)
+
+
+def test_arrows_follow_the_camera() -> None:
+    ppm = pixels_per_metre(None)  # the default camera: 50 px over about 0.9 m of table
+    assert 40 < ppm < 80
+    dx, dy = arrow_delta(np.array([25, 25, 0.1, 0.0]), ppm)
+    assert dx == pytest.approx(0.1 * ppm) and dy == pytest.approx(0.0)
+    dx, dy = arrow_delta(np.array([25, 25, 0.1, np.pi / 2]), ppm)  # world +y is image up
+    assert dx == pytest.approx(0.0, abs=1e-9) and dy == pytest.approx(-0.1 * ppm)
