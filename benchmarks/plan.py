@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -26,30 +24,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from machine import machine_info  # benchmarks/machine.py, beside this script
 from ropedyn.planning import CEMConfig, RopePlanner
 
 RESULTS = Path(__file__).parent / "results" / "plan.json"
-
-
-def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "cpu": cpu,
-        "cores_available": cores,
-        "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
-        "torch": torch.__version__,
-        "torch_threads": torch.get_num_threads(),
-    }
 
 
 def load_model(run: str | None):
@@ -83,13 +61,14 @@ def time_steps(planner: RopePlanner, current, goal, reps: int, batched: bool) ->
     for seed in (-1, -2):  # warm-up: allocations, kernel choice
         planner.reset(seed=seed + 2**31)
         plan(current, goal)
-    seconds, iterations = [], []
+    seconds, iterations, converged = [], [], []
     for i in range(reps):
         planner.reset(seed=i)
         start = time.perf_counter()
         result = plan(current, goal)
         seconds.append(time.perf_counter() - start)
         iterations.append(result.iterations)
+        converged.append(result.converged)
     per_iteration = sum(seconds) / sum(iterations)
     return {
         "reps": reps,
@@ -97,6 +76,7 @@ def time_steps(planner: RopePlanner, current, goal, reps: int, batched: bool) ->
         "p90_s": float(np.quantile(seconds, 0.9)),
         "iterations_median": statistics.median(iterations),
         "iterations_max": max(iterations),
+        "converged_fraction": sum(converged) / reps,
         "seconds_per_iteration": per_iteration,
         "candidates_per_s": planner.config.population / per_iteration,
     }
@@ -129,12 +109,18 @@ def main() -> None:
         m["speedup_vs_reference"] = reference / m["seconds_per_iteration"]
 
     print(f"model: {described}; CEM N={config.population}, K={config.elites}, H=1")
-    print(f"{'mode':<28} {'median s':>9} {'p90 s':>8} {'iters':>6} {'s/iter':>8} {'cand/s':>8}")
+    print(
+        f"{'mode':<28} {'median s':>9} {'p90 s':>8} {'iters':>6} {'conv.':>6} {'s/iter':>8} "
+        f"{'cand/s':>8}"
+    )
     for name, m in modes.items():
         print(
             f"{name:<28} {m['median_s']:>9.4f} {m['p90_s']:>8.4f} {m['iterations_median']:>6} "
-            f"{m['seconds_per_iteration']:>8.4f} {m['candidates_per_s']:>8.0f}"
+            f"{m['converged_fraction']:>6.0%} {m['seconds_per_iteration']:>8.4f} "
+            f"{m['candidates_per_s']:>8.0f}"
         )
+    if modes["batched"]["converged_fraction"] < 1:
+        print("note: some steps hit CEMConfig.max_iterations (an untrained model's cost is flat)")
     target = modes["batched"]["median_s"] < 0.1
     print(f"target < 0.1 s per converged step (batched median): {'met' if target else 'MISSED'}")
     out = Path(args.out)
@@ -146,7 +132,7 @@ def main() -> None:
         "modes": modes,
         "target_s": 0.1,
         "target_met": target,
-        "machine": machine(),
+        "machine": machine_info(torch=torch.__version__, torch_threads=torch.get_num_threads()),
     }
     out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {out}")

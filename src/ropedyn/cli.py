@@ -11,6 +11,10 @@ import argparse
 import importlib
 import sys
 
+# Defined outside this module so that `python -m ropedyn.cli` (which imports this file twice,
+# once as __main__) and the commands agree on one class.
+from ropedyn.errors import CommandError
+
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("ropedyn.sim.collect", "simulate pick-and-drag episodes into an HDF5 dataset"),
@@ -25,10 +29,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-class CommandError(RuntimeError):
-    """A user-facing failure: printed without a traceback, exit status 2."""
-
-
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ropedyn", description=__doc__.splitlines()[0])
     from ropedyn import __version__
@@ -40,6 +40,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         if name == command:  # only the chosen command's module is imported
             importlib.import_module(module).add_arguments(p)
     return parser
+
+
+__all__ = ["COMMANDS", "CommandError", "build_parser", "main"]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -159,9 +159,10 @@ def test_latent_shortcut_matches_the_models_rollout(dynamics: str) -> None:
     config = dataclasses.replace(get_preset("tiny").model_config, dynamics=dynamics)
     model = build_model("lld", config).eval()
     x0 = rope().reshape(1, 1, 50, 50)
-    u = torch.tensor(ACTION_LOW).float() + torch.rand(6, 3, 4) * torch.tensor(
-        ACTION_HIGH - ACTION_LOW
-    ).float()
+    u = (
+        torch.tensor(ACTION_LOW).float()
+        + torch.rand(6, 3, 4) * torch.tensor(ACTION_HIGH - ACTION_LOW).float()
+    )
     for mode in ("latent", "image"):
         got = planner(model, mode=mode, horizon=3).predict_final(x0, u)
         with torch.no_grad():

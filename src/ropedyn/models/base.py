@@ -44,6 +44,19 @@ def check_actions(u: torch.Tensor, name: str, lead: int) -> torch.Tensor:
     return u if u.is_floating_point() else u.float()
 
 
+def check_windows(masks: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Training windows: masks B x (k+1) x 1 x 50 x 50 and actions B x k x 4, k >= 1."""
+    masks = check_masks(masks, "masks", 2)
+    actions = check_actions(actions, "actions", 2)
+    b, k1 = masks.shape[:2]
+    if actions.shape[:2] != (b, k1 - 1) or k1 < 2:
+        raise ValueError(
+            f"masks B x (k+1) x 1 x 50 x 50 and actions B x k x 4 disagree: "
+            f"{tuple(masks.shape)} and {tuple(actions.shape)}"
+        )
+    return masks, actions
+
+
 class LatentDynamicsModel(nn.Module):
     """Base class. Shapes: masks B x 1 x 50 x 50 (probabilities or 0/1), latent states B x p,
     actions B x 4 (canonical), latent actions B x q; rollouts add a horizon axis H."""
@@ -190,14 +203,8 @@ class LatentDynamicsModel(nn.Module):
         'joint': all four. Returns the terms (summed over the batch) and their weighted 'total'."""
         if stage not in STAGES:
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
-        masks = check_masks(masks, "masks", 2)
-        actions = check_actions(actions, "actions", 2)
+        masks, actions = check_windows(masks, actions)
         b, k1 = masks.shape[:2]
-        if actions.shape[:2] != (b, k1 - 1) or k1 < 2:
-            raise ValueError(
-                f"masks B x (k+1) x 1 x 50 x 50 and actions B x k x 4 disagree: "
-                f"{tuple(masks.shape)} and {tuple(actions.shape)}"
-            )
         k, cfg = k1 - 1, self.config
         u = actions.reshape(b * k, ACTION_DIM)
         u_in = self.action_input(u)

@@ -30,8 +30,8 @@ from ropedyn.models.base import (
     MASK_SHAPE,
     STAGES,
     LatentDynamicsModel,
-    check_actions,
     check_masks,
+    check_windows,
 )
 from ropedyn.models.losses import image_loss
 from ropedyn.models.networks import NHWC, STATE_POOLS, StateDecoder, conv_stack, mlp
@@ -221,7 +221,7 @@ class E2CModel(LatentDynamicsModel):
         'total'."""
         if stage not in STAGES:
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
-        masks, actions = _check_windows(masks, actions)
+        masks, actions = check_windows(masks, actions)
         b, k1 = masks.shape[:2]
         k, p, kind = k1 - 1, self.latent_state, self.config.image_loss
         a = self.action_input(actions.reshape(b * k, ACTION_DIM))
@@ -266,19 +266,6 @@ class E2CModel(LatentDynamicsModel):
         }
         terms["total"] = sum(weights[name] * value for name, value in terms.items())
         return terms
-
-
-def _check_windows(masks: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
-    """The checks of LatentDynamicsModel.loss: masks B x (k+1) x 1 x 50 x 50, actions B x k x 4."""
-    masks = check_masks(masks, "masks", 2)
-    actions = check_actions(actions, "actions", 2)
-    b, k1 = masks.shape[:2]
-    if actions.shape[:2] != (b, k1 - 1) or k1 < 2:
-        raise ValueError(
-            f"masks B x (k+1) x 1 x 50 x 50 and actions B x k x 4 disagree: "
-            f"{tuple(masks.shape)} and {tuple(actions.shape)}"
-        )
-    return masks, actions
 
 
 @register_model("e2c")

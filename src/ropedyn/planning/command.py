@@ -289,20 +289,23 @@ def _overlay(path: Path, data, frames, one, name: str) -> None:
 
 
 def _print_table(results: dict, baselines: dict) -> None:
-    def pm(d):
-        return "-" if d is None else f"{d['mean']:.4g} +- {d['std']:.3g}"
+    def pm(d: dict | None, key: str) -> str:
+        if d is None or d.get(key) is None:
+            return "-"
+        v = d[key]
+        return f"{v['mean']:.4g} +- {v['std']:.2g}" if "std" in v else f"{v['mean']:.3g}"
 
-    print(f"{'run':<16} {'action score':>20} {'state score':>22} {'IoU (sim)':>18} {'norm.':>8}")
-    for name, r in results.items():
-        cl = r["closed_loop"]
-        norm = "-" if cl is None or cl["normalised"]["mean"] is None else cl["normalised"]["mean"]
-        norm = norm if isinstance(norm, str) else f"{norm:.3f}"
-        iou = pm(cl["iou"]) if cl else "-"
-        print(
-            f"{name:<16} {pm(r['action_score']):>20} {pm(r['state_score']):>22} {iou:>18} "
-            f"{norm:>8}"
-        )
+    header = ("", "action score", "state score", "IoU 1 step", "normalised", "IoU 3 steps")
+    print(f"{header[0]:<16}" + "".join(f"{h:>19}" for h in header[1:]))
+    lines = {
+        name: (pm(r, "action_score"), pm(r, "state_score"), pm(r["closed_loop"], "iou"))
+        + (pm(r["closed_loop"], "normalised"), pm(r["multi_step"], "iou"))
+        for name, r in results.items()
+    }
     for which in ("ground_truth", "random"):
-        cl = baselines[which]["closed_loop"]
-        if cl is not None:
-            print(f"{which:<16} {'':>20} {'':>22} {pm(cl['iou']):>18}")
+        b = baselines[which]
+        if b["closed_loop"] is not None:
+            cells = (pm(b, "action_score"), "-", pm(b["closed_loop"], "iou"), "-")
+            lines[which] = cells + (pm(b["multi_step"], "iou"),)
+    for name, cells in lines.items():
+        print(f"{name:<16}" + "".join(f"{c:>19}" for c in cells))

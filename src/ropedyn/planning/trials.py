@@ -17,6 +17,7 @@ Trials are chosen and seeded from (seed, trial index) alone, so any run can be r
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -139,7 +140,9 @@ def run_one_step(
         }
         simulated = None
         if loop is not None:
-            result = loop.replay(data.sim_states[t], action, data.masks[t + 1], data.centrelines[t + 1])
+            result = loop.replay(
+                data.sim_states[t], action, data.masks[t + 1], data.centrelines[t + 1]
+            )
             row.update({f"sim_{k}": v for k, v in result.metrics().items()})
             row["sim_valid"] = result.valid
             simulated = result.mask
@@ -153,18 +156,25 @@ def run_multi_step(
     planner: RopePlanner, loop: ClosedLoop, data: RopeData, starts: np.ndarray, seed: int
 ) -> list[Outcome]:
     """MPC towards x(s + 3) from each start s: plan, execute the first action, observe, replan."""
-    out, dev = [], planner.device
+    out = []
     for i, s in enumerate(starts):
-        goal_mask = data.masks[s + MULTI_STEPS]
-        goal = torch.as_tensor(goal_mask, device=dev).float()
+        goal_mask, goal_line = data.masks[s + MULTI_STEPS], data.centrelines[s + MULTI_STEPS]
         planner.reset(trial_seed(seed, _MULTI_STEP, i))
-
-        def policy(mask: np.ndarray, _k: int) -> np.ndarray:
-            if not mask.any():  # the rope left the view: nothing to grasp, a miss is harmless
-                return np.array([0.5, 0.5, 0.01, 0.0])
-            current = torch.as_tensor(mask, device=dev).float()
-            return planner.plan(current, goal).action.double().cpu().numpy()
-
-        goal_line = data.centrelines[s + MULTI_STEPS]
+        policy = mpc_policy(planner, goal_mask)
         out.append(loop.run(data.sim_states[s], policy, MULTI_STEPS, goal_mask, goal_line))
     return out
+
+
+def mpc_policy(
+    planner: RopePlanner, goal_mask: np.ndarray
+) -> Callable[[np.ndarray, int], np.ndarray]:
+    """observed mask, step -> the first action of a fresh plan towards the goal (shape 4)."""
+    goal = torch.as_tensor(goal_mask, device=planner.device).float()
+
+    def policy(mask: np.ndarray, _k: int) -> np.ndarray:
+        if not mask.any():  # the rope left the view: nothing to grasp, and a miss is harmless
+            return np.array([0.5, 0.5, 0.01, 0.0])
+        current = torch.as_tensor(mask, device=planner.device).float()
+        return planner.plan(current, goal).action.double().cpu().numpy()
+
+    return policy

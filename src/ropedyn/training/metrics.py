@@ -11,7 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-TERMS = ("total", "state", "action", "dyn", "pred")
+# Loss terms logged per epoch; the E2C baselines add their VAE and KL terms.
+TERMS = ("total", "state", "action", "dyn", "pred", "recon", "recon_next", "kl_prior", "kl_trans")
 COLUMNS = (
     "global_epoch",
     "stage",
