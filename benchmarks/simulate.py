@@ -16,15 +16,14 @@ Measure on a quiet machine: other load on the cores slows the parallel run first
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from machine import machine_info  # benchmarks/machine.py, beside this script
 
 RESULTS = Path(__file__).parent / "results" / "simulate.json"
 TARGET_TRANSITIONS = 20_000
@@ -34,26 +33,7 @@ TARGET_SECONDS = 15 * 60
 def machine() -> dict:
     import mujoco
 
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {
-        "platform": platform.platform(),
-        "cpu": cpu,
-        "cores_available": cores,
-        "cpu_count": os.cpu_count(),
-        "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-        "python": platform.python_version(),
-        "mujoco": mujoco.__version__,
-        "numpy": np.__version__,
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-    }
+    return machine_info(mujoco=mujoco.__version__, numpy=np.__version__)
 
 
 def timed_collect(transitions: int, workers: int, seed: int) -> dict:

@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
 import torch
 
+from machine import machine_info  # benchmarks/machine.py, beside this script
 from ropedyn.config import get_preset
 from ropedyn.models import build_model
 
@@ -29,24 +28,11 @@ RESULTS = Path(__file__).parent / "results" / "train.json"
 
 
 def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return {
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "cpu": cpu,
-        "cores_available": cores,
-        "torch": torch.__version__,
-        "torch_threads": torch.get_num_threads(),
-        "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None,
-    }
+    return machine_info(
+        torch=torch.__version__,
+        torch_threads=str(torch.get_num_threads()),
+        cuda=torch.cuda.get_device_name() if torch.cuda.is_available() else "none",
+    )
 
 
 def random_batch(b: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
