@@ -92,3 +92,20 @@ def test_cli_train_and_errors(tmp_path, rope_file, capsys) -> None:
     (out / "checkpoints" / "last.pt").write_bytes(b"garbage")
     assert main(args) == 2
     assert "not a readable checkpoint" in capsys.readouterr().err
+
+
+def test_stage_goes_on_while_any_term_improves(rope_file, tiny_config) -> None:
+    """A noisy, heavily weighted term must not stop a stage whose other term still falls."""
+    from ropedyn.data import RopeWindows, load_dataset
+    from ropedyn.models import build_model
+    from ropedyn.training.trainer import Trainer
+
+    data = load_dataset(rope_file)
+    windows = RopeWindows(data, k=1, split="train")
+    model = build_model(tiny_config.model, tiny_config.model_config)
+    trainer = Trainer(model, tiny_config, windows, windows)
+    # the total gets worse (the action term jumps) while the state term still improves
+    assert trainer._improved({"total": 10.0, "state": 5.0, "action": 0.010})
+    assert trainer._improved({"total": 12.0, "state": 4.0, "action": 0.018})
+    assert not trainer._improved({"total": 11.0, "state": 4.0, "action": 0.015})
+    assert trainer.best_terms == {"total": 10.0, "state": 4.0, "action": 0.010}

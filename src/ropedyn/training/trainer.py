@@ -3,7 +3,11 @@
 Two-stage training (SPEC 1, the paper's order) runs the "autoencoder" stage (state and action
 losses), keeps its best validation weights, freezes them and runs the "dynamics" stage
 (dynamics and prediction losses). Joint training runs one "joint" stage with all four losses.
-A stage ends after its maximum epochs or `patience` epochs without validation improvement.
+A stage ends after its maximum epochs or `patience` epochs without validation improvement, where
+an epoch improves when any of the stage's loss terms improves on its best validation value by
+the relative `min_delta`; the weights of the last such epoch go forward. (Watching the weighted
+total alone let the action term, weighted 450 and noisy around its plateau, end the autoencoder
+stage while the state loss was still falling.)
 
 All randomness of a run after initialisation (shuffling, augmentation) comes from one
 np.random.Generator whose state is checkpointed every epoch, so an interrupted run continues
@@ -63,6 +67,7 @@ class Trainer:
         self.rng = np.random.default_rng([self.cfg.seed, 1])  # [seed, 0] is left for data
         self.stage_index, self.epoch, self.bad_epochs, self.best_epoch = 0, 0, 0, 0
         self.best_val, self.best_state, self.stopped_early = float("inf"), None, False
+        self.best_terms: dict[str, float] = {}  # best validation value of each loss term
         self.optimizer: torch.optim.Optimizer | None = None
         self.history: list[dict[str, Any]] = []
         self.log = None if self.run_dir is None else MetricsLog(self.run_dir, self.cfg.tensorboard)
@@ -88,6 +93,7 @@ class Trainer:
             "stage": self.stages[self.stage_index][0] if not self.completed else "done",
             "epoch": self.epoch,
             "best_val": self.best_val,
+            "best_terms": dict(self.best_terms),
             "best_epoch": self.best_epoch,
             # the best weights only when they are not the current ones (the paper's are 460 MB)
             "best_model": None if self._best_is_current() else self.best_state,
@@ -101,6 +107,7 @@ class Trainer:
         self.model.load_state_dict(state["model"])
         self.stage_index, self.epoch = state["stage_index"], state["epoch"]
         self.best_val, self.bad_epochs = state["best_val"], state["bad_epochs"]
+        self.best_terms = dict(state.get("best_terms", {}))
         self.best_epoch, self.stopped_early = state["best_epoch"], state["stopped_early"]
         self.best_state = state["best_model"]
         if self._best_is_current():
@@ -153,6 +160,7 @@ class Trainer:
         self.stage_index += 1
         self.epoch, self.bad_epochs, self.best_epoch, self.stopped_early = 0, 0, 0, False
         self.best_val, self.best_state, self.optimizer = float("inf"), None, None
+        self.best_terms = {}
         self._save("last.pt", self.state_dict())
 
     def _epoch(self) -> None:
@@ -168,7 +176,7 @@ class Trainer:
             raise TrainingError(
                 f"{stage} epoch {self.epoch + 1}: training loss is {train['total']}"
             )
-        improved = val["total"] < self.best_val * (1.0 - self.cfg.min_delta)
+        improved = self._improved(val)
         self.epoch += 1
         if improved:
             self.best_val, self.bad_epochs, self.best_epoch = val["total"], 0, self.epoch
@@ -196,6 +204,18 @@ class Trainer:
         self._save("last.pt", self.state_dict())
         if self.log is not None:
             self.log.append(row)
+
+    def _improved(self, val: dict[str, float]) -> bool:
+        """Whether any loss term beat its best validation value by the relative min_delta.
+
+        Updates the per-term bests; the first epoch of a stage always improves."""
+        improved = False
+        for name, value in val.items():
+            best = self.best_terms.get(name)
+            if best is None or value < best - abs(best) * self.cfg.min_delta:
+                self.best_terms[name] = value
+                improved = True
+        return improved
 
     def _pass(self, dataset: Any, stage: str, train: bool, desc: str = "") -> dict[str, float]:
         """One pass over dataset; returns each loss term per window (batch sums / N)."""
