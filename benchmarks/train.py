@@ -106,6 +106,21 @@ def latent_rollouts(preset: str, n: int = 1000, horizon: int = 10) -> dict:
     return {"candidates": n, "horizon": horizon, **out}
 
 
+def summarise(history: list[dict]) -> dict:
+    """Epochs, seconds (the trainer's per-epoch times) and best validation losses per stage."""
+    stages = {}
+    for stage in dict.fromkeys(r["stage"] for r in history):
+        rows = [r for r in history if r["stage"] == stage]
+        best = min(rows, key=lambda r: r["val_total"])
+        stages[stage] = {
+            "epochs": len(rows),
+            "seconds": round(sum(r["seconds"] for r in rows), 1),
+            "best_epoch": best["epoch"],
+            "val": {k[4:]: best[k] for k in best if k.startswith("val_") and best[k] is not None},
+        }
+    return stages
+
+
 def convergence(data: Path, threads: int, run_dir: Path | None) -> dict:
     """Full default training on `data` (CPU), wall time and the validation losses reached."""
     from ropedyn.training import train
@@ -118,17 +133,23 @@ def convergence(data: Path, threads: int, run_dir: Path | None) -> dict:
         start = time.perf_counter()
         history = train(config, data, out, force_new=True)
         wall = time.perf_counter() - start
-    stages = {}
-    for stage in dict.fromkeys(r["stage"] for r in history):
-        rows = [r for r in history if r["stage"] == stage]
-        best = min(rows, key=lambda r: r["val_total"])
-        stages[stage] = {
-            "epochs": len(rows),
-            "seconds": round(sum(r["seconds"] for r in rows), 1),
-            "best_epoch": best["epoch"],
-            "val": {k[4:]: best[k] for k in best if k.startswith("val_") and best[k] is not None},
-        }
-    return {"data": str(data), "wall_seconds": round(wall, 1), "stages": stages}
+    return {"data": str(data), "wall_seconds": round(wall, 1), "stages": summarise(history)}
+
+
+def from_run(run_dir: Path) -> dict:
+    """The convergence figures of a finished run folder, from its last checkpoint's history."""
+    from ropedyn.training.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    history = ckpt["history"]
+    return {
+        "run": str(run_dir),
+        "model": ckpt["config"]["model"],
+        "train_config": ckpt["config"]["train"],
+        "finished": ckpt["stage"] == "done",
+        "training_seconds": round(sum(r["seconds"] for r in history), 1),
+        "stages": summarise(history),
+    }
 
 
 def main() -> None:
@@ -141,7 +162,22 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     parser.add_argument("--presets", nargs="+", default=["paper", "default"])
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument(
+        "--from-runs",
+        type=Path,
+        nargs="+",
+        help="record the convergence of finished run folders instead of timing",
+    )
     args = parser.parse_args()
+    if args.from_runs:
+        results = json.loads(args.out.read_text()) if args.out.exists() else {}
+        runs = results.setdefault("runs", {})
+        for run_dir in args.from_runs:
+            runs[run_dir.name] = {**from_run(run_dir), "recorded_on": machine()}
+            print(json.dumps(runs[run_dir.name]["stages"], indent=2))
+        args.out.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {args.out}")
+        return
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
 
