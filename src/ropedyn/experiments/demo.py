@@ -137,6 +137,10 @@ def run(args: argparse.Namespace) -> int:
     plan = json.loads((out / "plan" / "plan.json").read_text())["runs"]
     print(f"\ndemo finished in {time.time() - start:.0f} s; results in {out}/")
     print(
+        "(a smoke run of the whole pipeline: at this size the models are far too little trained "
+        "to predict sharp masks; the README's Results section has the full-size commands)"
+    )
+    print(
         f"{'run':<10} {'IoU@1':>7} {'IoU@10':>7} {'Chamfer@1':>10} "
         f"{'action score':>13} {'normalised':>11}"
     )

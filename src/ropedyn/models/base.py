@@ -102,6 +102,12 @@ class LatentDynamicsModel(nn.Module):
             return (u - self.action_low) / self.action_scale
         return u
 
+    def action_from_input(self, u_in: torch.Tensor) -> torch.Tensor:
+        """The inverse of `action_input`: what the networks see -> canonical units."""
+        if self.config.normalize_action_input:
+            return u_in * self.action_scale + self.action_low
+        return u_in
+
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """Masks B x 1 x 50 x 50 -> latent states g, B x p."""
         return self._encode(check_masks(x, "x", 1))

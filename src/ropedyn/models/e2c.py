@@ -186,9 +186,7 @@ class E2CModel(LatentDynamicsModel):
         return u_in
 
     def _decode_action(self, a: torch.Tensor) -> torch.Tensor:
-        if self.config.normalize_action_input:  # a is the normalised action itself
-            return a * self.action_scale + self.action_low
-        return a
+        return self.action_from_input(a)  # a is the (normalised) action itself
 
     def _transition(
         self, g: torch.Tensor, a: torch.Tensor, u_in: torch.Tensor, x: torch.Tensor | None

@@ -60,9 +60,7 @@ class LocallyLinearModel(LatentDynamicsModel):
     def _decode_action(self, a: torch.Tensor) -> torch.Tensor:
         if self.has_action_autoencoder:
             return self.action_decoder(a)
-        if self.config.normalize_action_input:  # a is the normalised action itself
-            return a * self.action_scale + self.action_low
-        return a
+        return self.action_from_input(a)  # a is the (normalised) action itself
 
     def _transition(
         self, g: torch.Tensor, a: torch.Tensor, u_in: torch.Tensor, x: torch.Tensor | None
