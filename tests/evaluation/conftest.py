@@ -107,12 +107,3 @@ def tiny_runs(tmp_path_factory: pytest.TempPathFactory, camera_rope_file: Path) 
     finally:
         torch.set_num_threads(before)
     return runs
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: the test machine is small and shared, and results stay reproducible."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)

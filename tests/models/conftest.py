@@ -36,12 +36,3 @@ def model_case(request: pytest.FixtureRequest) -> tuple[str, ModelConfig]:
     if request.param == "lld-image":
         return "lld", TINY_IMAGE
     return request.param, TINY
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: the test machine is small and shared, and results stay reproducible."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-import torch
 
 from ropedyn.cli import main
 from ropedyn.config import get_preset
@@ -16,14 +15,6 @@ from ropedyn.planning.figures import arrow_delta, pixels_per_metre
 from ropedyn.planning.trials import action_scores, select_transitions
 from ropedyn.sim.collect import collect
 from ropedyn.sim.config import SimConfig
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="module")

@@ -13,15 +13,6 @@ from ropedyn.planning import CEMConfig, PlanResult, RopePlanner
 PX_PER_M = 200.0  # the fake model's drag scale: 0.15 m -> 30 px
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: the machine is small and shared (two threads were 10x slower)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 class BlobModel:
     """A stand-in model whose prediction is a known function of the action.
 

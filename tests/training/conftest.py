@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-import torch
 
 from ropedyn.config import RunConfig, get_preset
 from ropedyn.data.format import save_dataset
@@ -25,12 +24,3 @@ def rope_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def tiny_config() -> RunConfig:
     """The tiny preset on the CPU with one thread: deterministic and quick."""
     return get_preset("tiny").with_overrides({"train.device": "cpu", "train.num_threads": 1})
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: the test machine is small and shared, and results stay reproducible."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
