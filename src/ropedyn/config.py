@@ -14,6 +14,9 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 IMAGE_LOSSES = ("bce", "mse")
+LATENT_ACTIVATIONS = ("relu", "none")
+ACTION_LOSS_UNITS = ("canonical", "normalized")
+PRED_ROLLOUTS = ("one-step", "latent")
 DYNAMICS_KINDS = ("image", "latent")
 ORDERS = ("two-stage", "joint")
 DEVICES = ("auto", "cpu", "cuda")
@@ -47,6 +50,10 @@ class ModelConfig:
     """p, size of the latent state g (SPEC 1/3: 80; the paper's ablation: below 50 fails)."""
     latent_action: int = 80
     """q, size of the latent action a (SPEC 1/3: 80; below 10 fails)."""
+    latent_activation: str = "relu"
+    """Activation of the state encoder's last FC layer: 'relu' (SPEC 3: 'FC 1152->80 ReLU');
+    'none', a linear latent (ours: with ReLU most of the 80 units were zero on every frame,
+    docs/models.md)."""
     encoder_channels: tuple[int, ...] = (32, 64, 128, 128, 128)
     """Widths of the state encoder's five 3x3 convs (SPEC 3); the pooling pattern is fixed."""
     decoder_channels: tuple[int, ...] = (128, 128, 128, 64, 32)
@@ -69,6 +76,19 @@ class ModelConfig:
     normalize_action_input: bool = True
     """Feed (u - ACTION_LOW) / ACTION_SCALE, in [0, 1], to the action networks instead of raw
     units (ours: keeps l, metres, from vanishing beside x, y, pixels; see docs/models.md)."""
+    theta_as_trig: bool = False
+    """Feed theta to the action networks as (cos theta, sin theta) instead of one number, so
+    that directions just above 0 and just below 2 pi look alike (ours; the paper feeds u)."""
+    action_loss_units: str = "canonical"
+    """'canonical': L_action in the action's own units (SPEC 3: pixels, metres, radians, so an
+    error of the whole l range costs as much as 0.14 px of x); 'normalized': each component
+    divided by its range, theta's error wrapped to [-pi, pi] (ours)."""
+    pred_rollout: str = "one-step"
+    """How the dynamics stage predicts along a training window of k transitions: 'one-step'
+    from every true x(t) (the paper's); 'latent': from x(0) only, each step from the model's
+    own previous latent state, as latent rollouts run at test time (ours)."""
+    refiner_channels: int = 16
+    """Width of the full-resolution refiner of `lld-skip` (its decoder also sees x(t))."""
     image_loss: str = "bce"
     """'bce': summed binary cross-entropy (the reference code, SPEC 3); 'mse': summed squared
     error (as the paper writes L_state and L_pred, SPEC 1)."""
@@ -82,7 +102,7 @@ class ModelConfig:
     def __post_init__(self) -> None:
         owner = "model_config"
         _positive(owner, self, ("latent_state", "latent_action", "action_hidden", "head_hidden"))
-        _positive(owner, self, ("dynamics_action_hidden", "rank"))
+        _positive(owner, self, ("dynamics_action_hidden", "rank", "refiner_channels"))
         for name, n in (("encoder_channels", 5), ("decoder_channels", 5), ("dynamics_channels", 7)):
             value = tuple(getattr(self, name))
             if len(value) != n or not all(isinstance(c, int) and c > 0 for c in value):
@@ -90,6 +110,9 @@ class ModelConfig:
             object.__setattr__(self, name, value)  # lists from JSON become tuples
         _choice(owner, self, "dynamics", DYNAMICS_KINDS)
         _choice(owner, self, "image_loss", IMAGE_LOSSES)
+        _choice(owner, self, "latent_activation", LATENT_ACTIVATIONS)
+        _choice(owner, self, "action_loss_units", ACTION_LOSS_UNITS)
+        _choice(owner, self, "pred_rollout", PRED_ROLLOUTS)
         for name in ("w_action", "w_dyn", "w_pred"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
@@ -121,6 +144,11 @@ class TrainConfig:
     """Transitions per training sample; each is a one-step prediction from the true mask."""
     augment: bool = True
     """Random translations and flips of training windows (SPEC 4, as the paper)."""
+    augment_shift: int = 10
+    """Largest translation in pixels on each axis (SPEC 4: +-10); 0: none."""
+    augment_vflip: bool = True
+    """Vertical flips as well as horizontal ones (SPEC 4: both). Under this project's oblique
+    camera only the horizontal flip is exact (docs/models.md)."""
     seed: int = 0
     """The one seed of a run: initialisation, shuffling and augmentation."""
     device: str = "auto"
@@ -137,7 +165,9 @@ class TrainConfig:
         _choice(owner, self, "order", ORDERS)
         _choice(owner, self, "device", DEVICES)
         _positive(owner, self, ("batch_size", "lr", "window"))
-        for name in ("epochs_autoencoder", "epochs_dynamics", "epochs_joint", "patience"):
+        for name in (
+            "epochs_autoencoder", "epochs_dynamics", "epochs_joint", "patience", "augment_shift"
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 _fail(owner, name, value, "must be an integer >= 0")
@@ -245,6 +275,10 @@ def get_preset(name: str) -> RunConfig:
             head_hidden=128,
             rank=8,
             head_output_relu=False,  # K = K0 + U V^T needs signed entries
+            latent_activation="none",
+            theta_as_trig=True,
+            action_loss_units="normalized",
+            pred_rollout="latent",
         )
         train = TrainConfig(
             epochs_autoencoder=50,
@@ -254,6 +288,9 @@ def get_preset(name: str) -> RunConfig:
             min_delta=1e-3,
             batch_size=64,
             lr=2e-3,
+            window=3,
+            augment_shift=0,
+            augment_vflip=False,
         )
         return RunConfig(preset="default", model_config=model, train=train)
     if name == "tiny":

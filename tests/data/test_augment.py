@@ -88,7 +88,7 @@ def test_shift_keeps_rope_and_grasp_inside():
     np.testing.assert_array_equal(dy_lo, [-10, -10])
     np.testing.assert_array_equal(dy_hi, [3, 10])
     for seed in range(20):
-        m2, u2 = augment_batch(masks, u, np.random.default_rng(seed), flip=False)
+        m2, u2 = augment_batch(masks, u, np.random.default_rng(seed), hflip=False, vflip=False)
         assert (m2.sum(axis=(2, 3)) == masks.sum(axis=(2, 3))).all()
         assert ((u2[..., :2] >= 0) & (u2[..., :2] <= 50)).all()
 

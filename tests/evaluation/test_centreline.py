@@ -6,8 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from ropedyn.evaluation import centreline_error_m, rope_height
-from ropedyn.evaluation.centreline import pixel_table_points, resample_polylines
+from ropedyn.evaluation import centreline_error_m, rope_height, step_metrics
+from ropedyn.evaluation.centreline import (
+    empty_centreline_penalty_m,
+    pixel_table_points,
+    resample_polylines,
+)
 from ropedyn.sim.camera import Camera
 from ropedyn.sim.config import SimConfig
 from ropedyn.sim.geometry import point_segment_distance
@@ -109,3 +113,22 @@ def test_resampling_and_helpers() -> None:
         centreline_error_m(torch.zeros(2, 50, 50), lines[:1], CAMERA, HEIGHT)
     with pytest.raises(ValueError, match="pred_masks"):
         centreline_error_m(torch.zeros(2, 40, 40), lines, CAMERA, HEIGHT)
+
+
+def test_empty_penalty_is_the_footprint_diagonal() -> None:
+    penalty = empty_centreline_penalty_m(CAMERA, HEIGHT)
+    grid = pixel_table_points(CAMERA, HEIGHT).reshape(50, 50, 3)  # pixel centres on the table
+    points = np.concatenate([grid[0], grid[-1], grid[:, 0], grid[:, -1]])  # the border ones
+    farthest = np.linalg.norm(points[:, None] - points[None], axis=-1).max()
+    # beyond any two pixel centres, by at most the corner half pixels
+    assert farthest < penalty < farthest + 4 * footprint()
+    assert penalty == pytest.approx(1.4268, abs=1e-3)  # the default camera, documented
+    # step_metrics charges it to empty predictions in centreline_m_all only
+    lines = np.stack([rope(0.04, 0.3), rope(0.02, 2.0)])
+    masks = torch.from_numpy(np.stack([RASTER.rasterise(c) for c in lines])).float()
+    pred = masks.clone()
+    pred[1] = 0.0
+    scores = step_metrics(pred[:, None, None], masks[:, None, None], lines[:, None], CAMERA, HEIGHT)
+    assert torch.isnan(scores["centreline_m"][1, 0])
+    assert float(scores["centreline_m_all"][1, 0]) == penalty
+    assert float(scores["centreline_m_all"][0, 0]) == float(scores["centreline_m"][0, 0])

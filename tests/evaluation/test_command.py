@@ -19,7 +19,7 @@ from ropedyn.evaluation.command import select_windows
 from ropedyn.sim.camera import Camera
 
 PNG = b"\x89PNG\r\n\x1a\n"
-METRICS = ("iou", "chamfer_px", "mse", "bce", "centreline_m")
+METRICS = ("iou", "chamfer_px", "mse", "bce", "centreline_m", "centreline_m_all")
 
 
 def evaluate(runs, data, out, *extra: str) -> list[str]:
@@ -27,12 +27,14 @@ def evaluate(runs, data, out, *extra: str) -> list[str]:
     return [*args, *extra]
 
 
-def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_runs) -> None:
+def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_runs, capsys) -> None:
     out = tmp_path / "eval"
     args = evaluate(tiny_runs, camera_rope_file, out, "--split", "all", "--max-windows", "5")
     assert main([*args, "--names", "ours", "global"]) == 0
+    printed = capsys.readouterr().out
     metrics = json.loads((out / "metrics.json").read_text())
     assert list(metrics["runs"]) == ["ours", "global"]
+    assert list(metrics["baselines"]) == ["copy"]
     assert metrics["data"]["split"] == "all" and metrics["data"]["n_windows"] == 5
     assert metrics["data"]["n_windows_in_split"] == 30  # 10 episodes x (12 - 10 + 1)
     assert metrics["data"]["centreline_m"]["available"]
@@ -40,7 +42,7 @@ def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_ru
         assert result["steps"] == list(range(1, 11))
         for name in METRICS:
             assert len(result[name]["mean"]) == len(result[name]["std"]) == 10
-        for name in METRICS[:4]:
+        for name in (*METRICS[:4], "centreline_m_all"):
             assert all(math.isfinite(v) for v in result[name]["mean"] + result[name]["std"])
         # a 1-epoch model may predict nothing above 0.5: such steps have no centreline mean
         line = result["centreline_m"]
@@ -48,13 +50,48 @@ def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_ru
             assert (mean is None) == (empty == 5) and 0 <= empty <= 5
             assert mean is None or 0 <= mean < 1
         assert all(0 <= v <= 1 for v in result["iou"]["mean"])
+        assert line["empty_predictions"] == result["empty"]
+        assert result["empty_fraction"] == [e / 5 for e in result["empty"]]
+        rec = result["reconstruction"]
+        assert set(rec) == {"iou", "chamfer_px", "bce", "n_frames"} and rec["n_frames"] == 55
+        assert 0 <= rec["iou"] <= 1 and rec["chamfer_px"] >= 0 and rec["bce"] > 0
+        assert result["latent_units"]["total"] == 16  # the tiny preset's p
+        assert 0 <= result["latent_units"]["live"] <= 16
+    # the copy baseline: a run's keys and per-step fields, no autoencoder
+    copy = metrics["baselines"]["copy"]
+    assert list(copy) == list(metrics["runs"]["ours"])
+    for name in METRICS:
+        assert set(copy[name]) == set(metrics["runs"]["ours"][name])
+    assert copy["reconstruction"] is None and copy["latent_units"] is None
+    assert copy["model"] == "copy" and copy["empty"] == [0] * 10
+    data = load_dataset(camera_rope_file)
+    starts = np.asarray(metrics["data"]["window_starts"])
+    x0 = data.masks[starts] > 0.5
+    for k in (1, 5, 10):
+        xk = data.masks[starts + k] > 0.5
+        hand = ((x0 & xk).sum(axis=(1, 2)) / (x0 | xk).sum(axis=(1, 2))).mean()
+        assert copy["iou"]["mean"][k - 1] == pytest.approx(hand, rel=1e-6)
+    penalty = metrics["data"]["centreline_m"]["empty_penalty_m"]
+    assert penalty == pytest.approx(1.4268, abs=1e-3)
+    # printed: a table row for every run and the baseline, and the reconstructions
+    for name in ("ours", "global", "copy"):
+        assert re.search(rf"^{name} +\d", printed, re.MULTILINE), printed
+    assert "autoencoder reconstruction" in printed and "live units" in printed
     rows = list(csv.DictReader(open(out / "metrics.csv")))
-    assert len(rows) == 2 * 5 * 10 and set(rows[0]) == {"run", "step", "metric", "mean", "std"}
+    # (2 runs + copy) x (6 metrics + empty_fraction) x 10 steps
+    assert len(rows) == 3 * 7 * 10 and set(rows[0]) == {"run", "step", "metric", "mean", "std"}
+    copy_iou = [float(r["mean"]) for r in rows if r["run"] == "copy" and r["metric"] == "iou"]
+    assert copy_iou == pytest.approx(copy["iou"]["mean"])
+    empties = [r for r in rows if r["run"] == "copy" and r["metric"] == "empty_fraction"]
+    assert [float(r["mean"]) for r in empties] == [0.0] * 10 and empties[0]["std"] == ""
     for name in ("metrics.png", "comparison.png"):
         assert (out / name).read_bytes()[:8] == PNG
     with np.load(out / "comparison.npz") as z:
         assert z["truth"].shape == (3, 11, 50, 50) and z["predictions"].shape == (2, 3, 10, 50, 50)
         assert z["windows"].tolist() == metrics["evaluation"]["comparison_windows"] == [0, 14, 29]
+        assert z["baseline_names"].tolist() == ["copy"]
+        copied = np.repeat(z["truth"][None, :, :1], 10, axis=2)  # x(0) for each step
+        np.testing.assert_array_equal(z["baseline_predictions"], copied)
     # same inputs, same results (no randomness anywhere)
     again = tmp_path / "again"
     assert main([*evaluate(tiny_runs, camera_rope_file, again, "--split", "all",
@@ -73,9 +110,11 @@ def test_evaluate_defaults_and_data_without_centrelines(
     out = tmp_path / "plain"
     assert main(evaluate(tiny_runs, plain_rope_file, out, "--steps", "3", "--split", "all")) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert all(
-        "centreline_m" not in r and len(r["iou"]["mean"]) == 3 for r in metrics["runs"].values()
-    )
+    entries = [*metrics["runs"].values(), *metrics["baselines"].values()]
+    assert len(entries) == 3
+    for r in entries:
+        assert "centreline_m" not in r and "centreline_m_all" not in r
+        assert len(r["iou"]["mean"]) == len(r["empty"]) == len(r["empty_fraction"]) == 3
     assert not metrics["data"]["centreline_m"]["available"]
     assert (out / "metrics.png").exists() and (out / "comparison.png").exists()
 
@@ -126,6 +165,7 @@ def test_missing_inputs_and_bad_names(tmp_path, camera_rope_file, tiny_runs, cap
         (evaluate([tmp_path], camera_rope_file, out), "has no checkpoints/best.pt"),
         (evaluate(tiny_runs, camera_rope_file, out, "--names", "a"), "gives 1 names for 2 runs"),
         (evaluate(tiny_runs, camera_rope_file, out, "--names", "a", "a"), "must be unique"),
+        (evaluate(tiny_runs, camera_rope_file, out, "--names", "a", "copy"), "baseline"),
         (evaluate(tiny_runs, camera_rope_file, out, "--steps", "13"), "try fewer --steps"),
         (evaluate(tiny_runs, camera_rope_file, out, "--max-windows", "0"), "at least 1"),
     ]

@@ -8,6 +8,7 @@ import torch
 from ropedyn.evaluation.metrics import (
     EMPTY_CHAMFER_PENALTY,
     chamfer_px,
+    empty_masks,
     iou,
     pixel_bce,
     pixel_mse,
@@ -128,3 +129,18 @@ def test_summarise():
     assert summarise(torch.tensor([4.0])) == {"mean": 4.0, "std": 0.0}
     with pytest.raises(ValueError):
         summarise(torch.tensor([]))
+
+
+def test_empty_masks_counts_masks_with_no_pixel_above_half():
+    half = torch.full((50, 50), 0.5)  # 0.5 is not above the threshold
+    one_pixel = blank()
+    one_pixel[7, 9] = 0.51
+    preds = torch.stack([blank(), half, one_pixel, vertical_line(range(3, 5)), blank()])
+    assert empty_masks(preds).tolist() == [True, True, False, False, True]
+    assert empty_masks(preds[:, None]).tolist() == [True, True, False, False, True]
+    assert empty_masks(one_pixel).tolist() == [False]
+    assert empty_masks(one_pixel, threshold=0.6).tolist() == [True]
+    # an empty prediction is what scores the Chamfer penalty against a rope
+    assert float(chamfer_px(half, vertical_line(range(3, 5)))) == pytest.approx(
+        EMPTY_CHAMFER_PENALTY
+    )

@@ -95,13 +95,19 @@ def augment_batch(
     actions: np.ndarray,
     rng: np.random.Generator,
     max_shift: int = 10,
-    flip: bool = True,
+    hflip: bool = True,
+    vflip: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One random transform per window, applied to all its frames and actions.
 
     masks: (B, k + 1, H, W) 0/1; actions: (B, k, 4) canonical. The shift is drawn uniformly
-    from the allowed range on each axis (`allowed_shifts`), then a horizontal and a vertical
-    flip each with probability 0.5 (when `flip`). Returns new arrays of the input dtypes.
+    from the allowed range on each axis (`allowed_shifts`; none when max_shift is 0), then a
+    horizontal flip (when `hflip`) and a vertical flip (when `vflip`), each with probability
+    0.5. Returns new arrays of the input dtypes.
+
+    Under an oblique camera only the horizontal flip is exact (the camera is tilted about the
+    image's x axis, so mirroring x is a symmetry of the scene); a vertical flip or a shift in y
+    changes how many pixels a drag of l metres covers (docs/models.md).
     """
     masks = np.asarray(masks)
     actions = np.asarray(actions)
@@ -109,8 +115,8 @@ def augment_batch(
     dx_lo, dx_hi, dy_lo, dy_hi = allowed_shifts(masks, actions, max_shift)
     dx = rng.integers(dx_lo, dx_hi, endpoint=True)
     dy = rng.integers(dy_lo, dy_hi, endpoint=True)
-    hflip = rng.random(b) < 0.5 if flip else np.zeros(b, dtype=bool)
-    vflip = rng.random(b) < 0.5 if flip else np.zeros(b, dtype=bool)
+    hflip = rng.random(b) < 0.5 if hflip else np.zeros(b, dtype=bool)
+    vflip = rng.random(b) < 0.5 if vflip else np.zeros(b, dtype=bool)
 
     out = translate_masks(masks.reshape(b * t, h, w), np.repeat(dx, t), np.repeat(dy, t))
     out = out.reshape(b, t, h, w)
@@ -128,8 +134,11 @@ def augment_window(
     actions: np.ndarray,
     rng: np.random.Generator,
     max_shift: int = 10,
-    flip: bool = True,
+    hflip: bool = True,
+    vflip: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """`augment_batch` for one window: masks (k + 1, H, W), actions (k, 4)."""
-    out, u = augment_batch(masks[None], actions[None], rng, max_shift=max_shift, flip=flip)
+    out, u = augment_batch(
+        masks[None], actions[None], rng, max_shift=max_shift, hflip=hflip, vflip=vflip
+    )
     return out[0], u[0]

@@ -78,7 +78,8 @@ class RopeWindows(Dataset):
         seed: int = 0,
         fractions: tuple[float, float, float] = (0.8, 0.1, 0.1),
         max_shift: int = 10,
-        flip: bool = True,
+        hflip: bool = True,
+        vflip: bool = True,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
@@ -88,7 +89,7 @@ class RopeWindows(Dataset):
         self.augment = augment
         self.seed = int(seed)
         self.max_shift = max_shift
-        self.flip = flip
+        self.hflip, self.vflip = hflip, vflip
         self.epoch = 0
         self.episodes = split_episodes(data.n_episodes, fractions)[split]
         self.starts = window_starts(data, self.k, self.episodes)
@@ -124,7 +125,9 @@ class RopeWindows(Dataset):
         actions = self.data.actions[frames[:-1]]  # (k, 4) float32
         if self.augment:
             rng = np.random.default_rng([self.seed, self.epoch, i])
-            masks, actions = augment_window(masks, actions, rng, self.max_shift, self.flip)
+            masks, actions = augment_window(
+                masks, actions, rng, self.max_shift, self.hflip, self.vflip
+            )
         return _to_tensors(masks, actions)
 
     def batch(
@@ -143,7 +146,9 @@ class RopeWindows(Dataset):
         masks = self.data.masks[frames]  # (B, k + 1, 50, 50)
         actions = self.data.actions[frames[:, :-1]]  # (B, k, 4)
         if self.augment and rng is not None:
-            masks, actions = augment_batch(masks, actions, rng, self.max_shift, self.flip)
+            masks, actions = augment_batch(
+                masks, actions, rng, self.max_shift, self.hflip, self.vflip
+            )
         return _to_tensors(masks, actions)
 
 

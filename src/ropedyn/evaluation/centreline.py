@@ -14,7 +14,10 @@ polyline of V vertices:
 Distances are 3-D (the centreline's own heights are kept). Even a perfect mask scores a little
 above 0: pixel centres lie up to half a pixel (about 1 cm at the image centre) off the
 centreline. An empty prediction has no points and scores NaN; callers exclude it from means and
-count it (`ropedyn evaluate` reports "empty_predictions"). See docs/evaluation.md.
+count it (`ropedyn evaluate` reports "empty_predictions"), and `ropedyn evaluate` also reports
+`centreline_m_all`, where an empty prediction scores `empty_centreline_penalty_m` instead: the
+longest distance on the table plane inside the camera's view (the analogue of the image
+diagonal that an empty Chamfer distance scores). See docs/evaluation.md.
 """
 
 from __future__ import annotations
@@ -40,6 +43,23 @@ def rope_height(settings: dict) -> float:
     sim = settings.get("sim") if isinstance(settings, dict) else None
     radius = sim.get("rope_radius") if isinstance(sim, dict) else None
     return float(radius) if isinstance(radius, int | float) and radius > 0 else DEFAULT_HEIGHT
+
+
+def empty_centreline_penalty_m(camera: Camera, height: float = DEFAULT_HEIGHT) -> float:
+    """Centreline error (metres) charged to an empty prediction in `centreline_m_all`.
+
+    The largest distance between the four image corners (0, 0), (W, 0), (0, H), (W, H)
+    back-projected onto the plane z = height: the diagonal of the camera's footprint on the
+    table, no closer than any two points of the view, as EMPTY_CHAMFER_PENALTY (50 sqrt(2) px)
+    is the image diagonal. About 1.43 m for the default camera and 6 mm height."""
+    w, h = float(camera.width), float(camera.height)
+    corners = camera.backproject(np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]]), height)
+    if not np.all(np.isfinite(corners)):
+        raise ValueError(
+            f"the camera's view does not meet the plane z = {height} at every image corner, "
+            "so there is no footprint diagonal to charge empty predictions"
+        )
+    return float(np.linalg.norm(corners[:, None] - corners[None], axis=-1).max())
 
 
 def pixel_table_points(camera: Camera, height: float) -> np.ndarray:

@@ -5,19 +5,26 @@
 
 Every run predicts the same windows (k = --steps consecutive valid transitions of the split;
 `--split all` takes every window of the file, for a file held out as a whole) from x(0) and the
-true actions. Writes, results first and figures drawn from them:
+true actions, and so does every baseline (`ropedyn.evaluation.baselines`: `copy` repeats x(0)).
+Writes, results first and figures drawn from them:
 
-    DIR/metrics.json    {"runs": {NAME: {"steps": [1..k], METRIC: {"mean": [k], "std": [k]}}},
-                         "data": {...}, "evaluation": {...}}; null where a value is undefined
-    DIR/metrics.csv     long format: run, step, metric, mean, std
-    DIR/comparison.npz  truth and each run's predictions of three windows (evenly spaced)
-    DIR/metrics.png     each metric against the step, all runs
-    DIR/comparison.png  rows t = 0..k; per window a column group: truth, then each run
+    DIR/metrics.json    {"runs": {NAME: ENTRY}, "baselines": {"copy": ENTRY}, "data": {...},
+                         "evaluation": {...}}; ENTRY: {"steps": [1..k], METRIC: {"mean": [k],
+                         "std": [k]}, "empty": [k], "empty_fraction": [k], "reconstruction":
+                         {...}, "latent_units": {...}}; null where a value is undefined
+    DIR/metrics.csv     long format: run, step, metric, mean, std (baselines as runs)
+    DIR/comparison.npz  truth and each run's and baseline's predictions of three windows
+    DIR/metrics.png     each metric against the step, all runs and baselines
+    DIR/comparison.png  rows t = 0..k; per window a column group: truth, each run, each baseline
 
 Metrics (docs/evaluation.md): iou, chamfer_px (pixels), mse and bce (per-pixel means) and, where
 the data has centrelines and a camera, centreline_m (metres, `ropedyn.evaluation.centreline`):
 its mean and std leave out empty predictions, which are counted per step in
-"empty_predictions". --max-windows N keeps N windows evenly spaced over the split (in order).
+"empty_predictions"; centreline_m_all charges them `empty_centreline_penalty_m` instead. Every
+entry counts empty predictions (no pixel above 0.5) per step. A run's entry also has its
+autoencoder's reconstruction of the evaluated windows' true frames and its live latent units
+(`ropedyn.evaluation.reconstruction`); a baseline has none (null). --max-windows N keeps N
+windows evenly spaced over the split (in order).
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ import torch
 from ropedyn.cli import CommandError
 from ropedyn.config import DEVICES
 from ropedyn.data.windows import SPLITS
+from ropedyn.evaluation.baselines import BASELINES
 from ropedyn.evaluation.rollouts import MODES
 
 N_CASES = 3  # windows in the comparison figure
@@ -72,18 +80,30 @@ def run_names(runs: list[str], names: list[str] | None) -> list[str]:
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise CommandError(f"run names must be unique, {', '.join(twice)} repeats: use --names")
+    taken = [n for n in names if n in BASELINES]
+    if taken:
+        raise CommandError(
+            f"run name {taken[0]!r} is the name of a baseline that is always reported: use --names"
+        )
     return names
 
 
-def summarise_steps(scores: dict[str, torch.Tensor]) -> dict[str, dict[str, list]]:
+def summarise_steps(scores: dict[str, torch.Tensor]) -> dict[str, Any]:
     """name -> N x k scores -> name -> {"mean": [k], "std": [k]} over the windows.
 
     NaN scores (empty predictions of centreline_m) are left out and counted per step in
-    "empty_predictions"; a step with no value left has mean and std null."""
+    "empty_predictions"; a step with no value left has mean and std null. The 0/1 score
+    "empty" (`evaluate_windows`) becomes "empty": [k] counts and "empty_fraction": [k]."""
     from ropedyn.evaluation.metrics import summarise
 
-    out: dict[str, dict[str, list]] = {}
+    out: dict[str, Any] = {}
     for name, values in scores.items():
+        if name == "empty":
+            counts = [int(c) for c in (values > 0.5).sum(dim=0)]
+            n = values.shape[0]
+            out["empty"] = counts
+            out["empty_fraction"] = [c / n if n else None for c in counts]
+            continue
         entry: dict[str, list] = {"mean": [], "std": [], "empty_predictions": []}
         for column in values.T:
             finite = column[~torch.isnan(column)]
@@ -99,9 +119,15 @@ def summarise_steps(scores: dict[str, torch.Tensor]) -> dict[str, dict[str, list
 
 def run(args: argparse.Namespace) -> int:
     from ropedyn.data.format import load_dataset
-    from ropedyn.evaluation.centreline import DEFAULT_SPACING, rope_height
+    from ropedyn.evaluation.centreline import (
+        DEFAULT_SPACING,
+        empty_centreline_penalty_m,
+        rope_height,
+    )
     from ropedyn.evaluation.predict import check_run, load_model, open_windows
+    from ropedyn.evaluation.reconstruction import reconstruction_summary
     from ropedyn.evaluation.rollouts import evaluate_windows
+    from ropedyn.evaluation.tables import reconstruction_table, step_tables
 
     names = run_names(args.runs, args.names)
     for r in args.runs:  # every folder checked before any work
@@ -116,7 +142,9 @@ def run(args: argparse.Namespace) -> int:
     height = rope_height(data.settings)
     if camera is not None:
         centreline.update(height_m=height, spacing_m=DEFAULT_SPACING, threshold=0.5)
+        centreline["empty_penalty_m"] = empty_centreline_penalty_m(camera, height)
 
+    steps = list(range(1, args.steps + 1))
     results: dict[str, Any] = {}
     kept = []
     for run_dir, name in zip(args.runs, names, strict=True):
@@ -127,17 +155,27 @@ def run(args: argparse.Namespace) -> int:
         results[name] = {
             "run_dir": str(run_dir),
             "model": config.model,
-            "steps": list(range(1, args.steps + 1)),
+            "steps": steps,
             **summarise_steps(scores),
+            **reconstruction_summary(model, windows, indices, args.batch_size),
         }
         kept.append(pred[:, :, 0].numpy())  # C x k x 50 x 50
         iou = results[name]["iou"]["mean"]
         print(f"{name}: IoU step 1 {iou[0]:.3f}, step {args.steps} {iou[-1]:.3f}")
+    baselines: dict[str, Any] = {}
+    kept_baselines = []
+    for name, baseline in BASELINES.items():
+        scores, pred = evaluate_windows(
+            baseline(), windows, indices, args.mode, args.batch_size, camera, height, keep=cases
+        )
+        baselines[name] = baseline_entry(name, steps, scores)
+        kept_baselines.append(pred[:, :, 0].numpy())
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     metrics = {
         "runs": results,
+        "baselines": baselines,
         "data": {
             "path": str(args.data),
             "split": args.split,
@@ -155,18 +193,37 @@ def run(args: argparse.Namespace) -> int:
         },
     }
     write_results(out, metrics)
+    print()
+    print(step_tables(_clean(metrics)))
+    print()
+    print(reconstruction_table(_clean(metrics)))
+    print()
     truth = windows.batch(indices[cases])[0][:, :, 0].numpy()  # C x (k+1) x 50 x 50
     np.savez_compressed(
         out / "comparison.npz",
         truth=truth.astype(np.uint8),
         predictions=np.stack(kept).astype(np.float32),  # R x C x k x 50 x 50
         names=np.asarray(names),
+        baseline_predictions=np.stack(kept_baselines).astype(np.float32),  # Bl x C x k x 50 x 50
+        baseline_names=np.asarray(list(baselines)),
         windows=indices[cases],
         starts=windows.starts[indices[cases]],
     )
     draw_figures(out)
     print(f"wrote {out / 'metrics.json'}, metrics.csv, metrics.png, comparison.png")
     return 0
+
+
+def baseline_entry(name: str, steps: list[int], scores: dict[str, torch.Tensor]) -> dict:
+    """A baseline's metrics.json entry: a run's keys, null where a run has a trained model."""
+    return {
+        "run_dir": None,
+        "model": name,
+        "steps": steps,
+        **summarise_steps(scores),
+        "reconstruction": None,
+        "latent_units": None,
+    }
 
 
 def _camera(data: Any) -> tuple[Any, dict[str, Any]]:
@@ -193,15 +250,22 @@ def _clean(value: Any) -> Any:
 
 
 def write_results(out: Path, metrics: dict[str, Any]) -> None:
-    """DIR/metrics.json and DIR/metrics.csv (run, step, metric, mean, std; empty for null)."""
+    """DIR/metrics.json and DIR/metrics.csv (run, step, metric, mean, std; empty for null).
+
+    The CSV has the runs and then the baselines (under their names, e.g. `copy`), every
+    per-step metric, and `empty_fraction` (its fraction as the mean, no std)."""
+    from ropedyn.evaluation.tables import entries
+
     metrics = _clean(metrics)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     with open(out / "metrics.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["run", "step", "metric", "mean", "std"])
-        for name, result in metrics["runs"].items():
+        for name, result in entries(metrics):
             for metric, entry in result.items():
-                if not isinstance(entry, dict):
+                if metric == "empty_fraction":
+                    entry = {"mean": entry, "std": [None] * len(entry)}
+                if not isinstance(entry, dict) or "mean" not in entry:
                     continue
                 for i, step in enumerate(result["steps"]):
                     mean, std = (entry[key][i] for key in ("mean", "std"))
@@ -219,4 +283,8 @@ def draw_figures(out: Path) -> None:
         cases = zip(z["windows"], z["starts"], strict=True)
         labels = [f"window {w} (frame {s})" for w, s in cases]
         names = [str(n) for n in z["names"]]
-        draw_comparison(z["truth"], z["predictions"], names, out / "comparison.png", labels)
+        preds = z["predictions"]
+        if "baseline_predictions" in z.files:  # files written before baselines have none
+            names += [str(n) for n in z["baseline_names"]]
+            preds = np.concatenate([preds, z["baseline_predictions"]])
+        draw_comparison(z["truth"], preds, names, out / "comparison.png", labels)

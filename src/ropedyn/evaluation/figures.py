@@ -21,7 +21,9 @@ LABELS = {
     "chamfer_px": "Chamfer distance (px)",
     "mse": "pixel MSE",
     "bce": "pixel BCE",
-    "centreline_m": "centreline error (m)",
+    "centreline_m": "centreline error (m), non-empty predictions",
+    "centreline_m_all": "centreline error (m), empty charged",
+    "empty_fraction": "fraction of empty predictions",
 }
 _CELL = 0.9  # inches per mask image
 
@@ -66,25 +68,37 @@ def draw_rollout(
     return _save(fig, path)
 
 
-def draw_metric_curves(metrics: dict[str, Any], path: str | Path) -> Path:
-    """Each metric against the step, one subplot per metric, one line (mean +- std) per run.
+def _curve(entry: dict[str, Any], metric: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """Mean and std (None: no band) per step of one metrics.json entry; null -> NaN."""
+    value = entry[metric]
+    if isinstance(value, dict):
+        return np.asarray(value["mean"], dtype=float), np.asarray(value["std"], dtype=float)
+    return np.asarray(value, dtype=float), None  # a plain per-step list (empty_fraction)
 
-    metrics: the content of metrics.json (`ropedyn evaluate`); missing values (null) are gaps."""
-    runs = metrics["runs"]
-    names = [m for m in LABELS if any(m in r for r in runs.values())]
+
+def draw_metric_curves(metrics: dict[str, Any], path: str | Path) -> Path:
+    """Each metric against the step, one subplot per metric, one line (mean +- std) per run
+    and one dashed line per baseline.
+
+    metrics: the content of metrics.json (`ropedyn evaluate`); missing values (null) are gaps;
+    files without "baselines" are drawn with the runs alone."""
+    entries = [(n, r, False) for n, r in metrics["runs"].items()]
+    entries += [(n, b, True) for n, b in metrics.get("baselines", {}).items()]
+    names = [m for m in LABELS if any(m in r for _, r, _ in entries)]
     cols = min(3, len(names))
     rows = math.ceil(len(names) / cols)
     fig = Figure(figsize=(4.0 * cols, 3.0 * rows), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
     for ax, metric in zip(axes, names, strict=False):
-        for run, result in runs.items():
+        for run, result, is_baseline in entries:
             if metric not in result:
                 continue
             steps = np.asarray(result["steps"])
-            mean = np.asarray(result[metric]["mean"], dtype=float)  # None -> nan
-            std = np.asarray(result[metric]["std"], dtype=float)
-            (line,) = ax.plot(steps, mean, marker="o", markersize=3, label=run)
-            ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+            mean, std = _curve(result, metric)
+            style = {"color": "0.3", "linestyle": "--"} if is_baseline else {}
+            (line,) = ax.plot(steps, mean, marker="o", markersize=3, label=run, **style)
+            if std is not None:
+                ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
         ax.set_title(LABELS[metric], fontsize=9)
         ax.set_xlabel("prediction step")
         ax.grid(alpha=0.3)
@@ -116,7 +130,8 @@ def draw_comparison(
 ) -> Path:
     """Rows t = 0..k; per case a column group: truth, then each run in the order given.
 
-    truth: C x (k + 1) x 50 x 50 (C cases); preds: R x C x k x 50 x 50 (R runs, probabilities).
+    truth: C x (k + 1) x 50 x 50 (C cases); preds: R x C x k x 50 x 50 (R runs, probabilities;
+    `ropedyn evaluate` passes its runs and then its baselines, such as `copy`).
     Row 0 shows x(0), the input every prediction starts from. Each group is one image (a
     montage with blue gaps), which draws far faster than an axes per mask."""
     n_cases, k1, h, w = truth.shape

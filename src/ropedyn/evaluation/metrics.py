@@ -139,6 +139,15 @@ def chamfer_px(pred: Tensor, target: Tensor, threshold: float = 0.5) -> Tensor:
     return value.to(p.dtype)
 
 
+def empty_masks(pred: Tensor, threshold: float = 0.5) -> Tensor:
+    """True where a predicted mask has no pixel above threshold (nothing predicted); shape B.
+
+    Such a prediction scores IoU 0 and Chamfer EMPTY_CHAMFER_PENALTY against a non-empty target,
+    and has no centreline error (NaN in `centreline_error_m`)."""
+    p = _as_batch(pred, "pred")
+    return ~(p > threshold).reshape(p.shape[0], -1).any(dim=1)
+
+
 def summarise(values: Tensor) -> dict[str, float]:
     """Mean and standard deviation of per-sample values (any shape, flattened).
 

@@ -5,18 +5,25 @@ Two rollout modes, both the model's own (`LatentDynamicsModel.rollout`):
 - 'image' (the paper's multi-step prediction): x_pred(t+1) from x_pred(t) and the true u(t),
   decoding and re-encoding the predicted mask at every step.
 - 'latent': encode x(0) once and step in latent space, decoding each state for the output.
+
+A baseline (`ropedyn.evaluation.baselines`) has the same `rollout` method and goes through the
+same functions; having no parameters, it runs on the device of the masks.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
+from torch import nn
 
 from ropedyn.data.windows import RopeWindows
-from ropedyn.evaluation.centreline import centreline_error_m
-from ropedyn.evaluation.metrics import chamfer_px, iou, pixel_bce, pixel_mse
+from ropedyn.evaluation.baselines import CopyBaseline
+from ropedyn.evaluation.centreline import centreline_error_m, empty_centreline_penalty_m
+from ropedyn.evaluation.metrics import chamfer_px, empty_masks, iou, pixel_bce, pixel_mse
 from ropedyn.models.base import MASK_SHAPE, LatentDynamicsModel, check_actions, check_masks
 
 if TYPE_CHECKING:  # ropedyn.sim's package imports MuJoCo; only the type is needed here
@@ -24,11 +31,35 @@ if TYPE_CHECKING:  # ropedyn.sim's package imports MuJoCo; only the type is need
 
 MODES = ("image", "latent")
 METRICS = ("iou", "chamfer_px", "mse", "bce")
-"""Metrics of every evaluation; `centreline_m` is added where the data has centrelines."""
+"""Metrics of every evaluation; `centreline_m` and `centreline_m_all` are added where the data
+has centrelines, and `evaluate_windows` adds the 0/1 score `empty`."""
+
+Predictor = LatentDynamicsModel | CopyBaseline
+"""What the rollout functions accept: anything with `rollout(x0, u, mode)` and nn.Module's
+train/eval switch."""
+
+
+def module_device(model: nn.Module, default: torch.device | str = "cpu") -> torch.device:
+    """The device of the module's first parameter (or buffer); `default` when it has none."""
+    for tensor in (*model.parameters(), *model.buffers()):
+        return tensor.device
+    return torch.device(default)
+
+
+@contextmanager
+def eval_mode(model: nn.Module) -> Iterator[nn.Module]:
+    """model.eval() and torch.no_grad() inside the block; the training flag restored after."""
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            yield model
+    finally:
+        model.train(was_training)
 
 
 def predict_windows(
-    model: LatentDynamicsModel,
+    model: Predictor,
     masks: torch.Tensor,
     actions: torch.Tensor,
     mode: str = "image",
@@ -38,8 +69,9 @@ def predict_windows(
 
     masks: B x T x 1 x 50 x 50 with T >= 1 (a window's masks x(0..k); only x(0) is used);
     actions: B x k x 4, the true actions u(0..k-1). Runs under torch.no_grad and in eval mode
-    (restored afterwards), in chunks of batch_size windows moved to the model's device; the
-    result lies on the device of `masks`."""
+    (restored afterwards), in chunks of batch_size windows moved to the model's device (a
+    model without parameters, such as a baseline, runs on the device of `masks`); the result
+    lies on the device of `masks`."""
     if mode not in MODES:
         raise ValueError(f"mode={mode!r}: must be one of {', '.join(MODES)}")
     if batch_size < 1:
@@ -51,18 +83,13 @@ def predict_windows(
             f"masks B x T x 1 x 50 x 50 (T >= 1) and actions B x k x 4 disagree: "
             f"{tuple(masks.shape)} and {tuple(actions.shape)}"
         )
-    device = next(model.parameters()).device
-    was_training = model.training
-    model.eval()
+    device = module_device(model, masks.device)
     out = []
-    try:
-        with torch.no_grad():
-            for lo in range(0, masks.shape[0], batch_size):
-                x0 = masks[lo : lo + batch_size, 0].to(device)  # C x 1 x 50 x 50
-                u = actions[lo : lo + batch_size].to(device)  # C x k x 4
-                out.append(model.rollout(x0, u, mode=mode).to(masks.device))
-    finally:
-        model.train(was_training)
+    with eval_mode(model):
+        for lo in range(0, masks.shape[0], batch_size):
+            x0 = masks[lo : lo + batch_size, 0].to(device)  # C x 1 x 50 x 50
+            u = actions[lo : lo + batch_size].to(device)  # C x k x 4
+            out.append(model.rollout(x0, u, mode=mode).to(masks.device))
     if not out:  # B = 0
         return masks.new_zeros((0, actions.shape[1], *masks.shape[2:]))
     return torch.cat(out)
@@ -78,7 +105,8 @@ def step_metrics(
     """Per-window, per-step metrics of predictions against the true masks x(1..k).
 
     pred, truth: B x k x 1 x 50 x 50 (truth binary). centrelines: B x k x V x 3 true centrelines
-    of x(1..k), metres (with camera, adds 'centreline_m', NaN for empty predictions).
+    of x(1..k), metres (with camera, adds 'centreline_m', NaN for empty predictions, and
+    'centreline_m_all', where empty predictions score `empty_centreline_penalty_m`).
     Returns name -> B x k tensors: iou, chamfer_px (pixels), mse, bce (per-pixel means)."""
     if pred.shape != truth.shape or pred.ndim != 5:
         raise ValueError(
@@ -95,12 +123,15 @@ def step_metrics(
     }
     if centrelines is not None and camera is not None:
         lines = np.asarray(centrelines).reshape(b * k, *np.shape(centrelines)[2:])
-        scores["centreline_m"] = centreline_error_m(p, lines, camera, height)
+        line_error = centreline_error_m(p, lines, camera, height)
+        penalty = empty_centreline_penalty_m(camera, height)
+        scores["centreline_m"] = line_error
+        scores["centreline_m_all"] = torch.nan_to_num(line_error, nan=penalty)
     return {name: value.reshape(b, k) for name, value in scores.items()}
 
 
 def evaluate_windows(
-    model: LatentDynamicsModel,
+    model: Predictor,
     windows: RopeWindows,
     indices: np.ndarray,
     mode: str = "image",
@@ -111,10 +142,11 @@ def evaluate_windows(
 ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """Metrics of k-step rollouts of windows `indices` (N,), k = windows.k, chunk by chunk.
 
-    Only one chunk of predictions is held at a time. camera: add 'centreline_m' (needs
-    windows.data.centrelines). keep: positions into `indices` whose predictions to return.
-    Returns (name -> N x k tensors as in `step_metrics`, kept predictions len(keep) x k x 1 x
-    50 x 50)."""
+    Only one chunk of predictions is held at a time. camera: add 'centreline_m' and
+    'centreline_m_all' (needs windows.data.centrelines). keep: positions into `indices` whose
+    predictions to return. Returns (name -> N x k tensors as in `step_metrics`, plus 'empty':
+    1.0 where the prediction has no pixel above 0.5, else 0.0; kept predictions len(keep) x k x
+    1 x 50 x 50)."""
     indices = np.asarray(indices, dtype=np.int64)
     keep = np.asarray([] if keep is None else keep, dtype=np.int64)
     lines_all = windows.data.centrelines if camera is not None else None
@@ -128,9 +160,10 @@ def evaluate_windows(
         lines = None
         if lines_all is not None:
             lines = lines_all[windows.starts[chunk][:, None] + steps]  # B x k x V x 3
-        for name, value in step_metrics(pred, masks[:, 1:], lines, camera, height).items():
+        scores = step_metrics(pred, masks[:, 1:], lines, camera, height)
+        scores["empty"] = empty_masks(pred.flatten(0, 1)).view(pred.shape[:2]).to(pred.dtype)
+        for name, value in scores.items():
             parts.setdefault(name, []).append(value)
         here = (keep >= lo) & (keep < lo + len(chunk))
         kept[here] = pred[keep[here] - lo]
-    scores = {name: torch.cat(values) for name, values in parts.items()}
-    return scores, kept
+    return {name: torch.cat(values) for name, values in parts.items()}, kept

@@ -9,6 +9,8 @@ action networks (u - ACTION_LOW) / ACTION_SCALE, a per-component affine map to [
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -95,15 +97,36 @@ class LatentDynamicsModel(nn.Module):
     ) -> torch.Tensor:
         raise NotImplementedError
 
+    decoder_sees_previous_mask = False
+    """True when the next mask is drawn from the predicted latent state and the previous mask
+    (`_predict_logits` uses x(t)); such models roll out one step at a time in both modes."""
+
+    def _predict_logits(
+        self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor
+    ) -> torch.Tensor:
+        """Logits of the predicted next mask from the predicted latent state g_next (B x p),
+        the mask it was predicted from x_prev (B x 1 x 50 x 50) and the canonical action u
+        (B x 4). Plain models decode g_next alone."""
+        return self._decode_logits(g_next)
+
     # -- public, checked ------------------------------------------------------------------
     def action_input(self, u: torch.Tensor) -> torch.Tensor:
-        """Canonical u (..., 4) -> what the action networks see: [0, 1] scaled or raw."""
-        if self.config.normalize_action_input:
-            return (u - self.action_low) / self.action_scale
-        return u
+        """Canonical u (..., 4) -> what the action networks see: [0, 1] scaled or raw, and
+        with `theta_as_trig` theta replaced by (cos theta, sin theta): (..., 5)."""
+        v = (u - self.action_low) / self.action_scale if self.config.normalize_action_input else u
+        if self.config.theta_as_trig:
+            theta = u[..., 3:]
+            v = torch.cat([v[..., :3], torch.cos(theta), torch.sin(theta)], dim=-1)
+        return v
 
     def action_from_input(self, u_in: torch.Tensor) -> torch.Tensor:
         """The inverse of `action_input`: what the networks see -> canonical units."""
+        if self.config.theta_as_trig:
+            theta = torch.remainder(torch.atan2(u_in[..., 4:5], u_in[..., 3:4]), 2 * math.pi)
+            xyl = u_in[..., :3]
+            if self.config.normalize_action_input:
+                xyl = xyl * self.action_scale[:3] + self.action_low[:3]
+            return torch.cat([xyl, theta], dim=-1)
         if self.config.normalize_action_input:
             return u_in * self.action_scale + self.action_low
         return u_in
@@ -148,7 +171,8 @@ class LatentDynamicsModel(nn.Module):
     def step(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """Next-mask probabilities B x 1 x 50 x 50 from masks B x 1 x 50 x 50, actions B x 4."""
         x = check_masks(x, "x", 1)
-        return self.decode(self.transition(self._encode(x), u, x))
+        g_next = self.transition(self._encode(x), u, x)
+        return torch.sigmoid(self._predict_logits(g_next, x, u))
 
     def latent_rollout(
         self, g0: torch.Tensor, u: torch.Tensor, x0: torch.Tensor | None = None
@@ -165,7 +189,7 @@ class LatentDynamicsModel(nn.Module):
             x0 = self.decode(g0)
         b, horizon = u.shape[:2]
         u_in = self.action_input(u)
-        a = self._encode_action(u_in.reshape(b * horizon, ACTION_DIM)).view(b, horizon, -1)
+        a = self._encode_action(u_in.reshape(b * horizon, -1)).view(b, horizon, -1)
         g, x, out = g0, x0, []
         for t in range(horizon):
             g = self._transition(g, a[:, t], u_in[:, t], x)
@@ -182,6 +206,14 @@ class LatentDynamicsModel(nn.Module):
         x0 once, step in latent space (see `latent_rollout`) and decode every state at the end."""
         x0 = check_masks(x0, "x0", 1)
         u = check_actions(u, "u", 2)
+        if mode == "latent" and self.decoder_sees_previous_mask:
+            u_in = self.action_input(u)
+            g, x, out = self._encode(x0), x0, []
+            for t in range(u.shape[1]):
+                g = self._transition(g, self._encode_action(u_in[:, t]), u_in[:, t], x)
+                x = torch.sigmoid(self._predict_logits(g, x, u[:, t]))
+                out.append(x)
+            return torch.stack(out, dim=1)
         if mode == "latent":
             gs = self.latent_rollout(self._encode(x0), u, x0)
             b, horizon, p = gs.shape
@@ -192,9 +224,8 @@ class LatentDynamicsModel(nn.Module):
         x, out = x0, []
         for t in range(u.shape[1]):
             a = self._encode_action(u_in[:, t])
-            x = torch.sigmoid(
-                self._decode_logits(self._transition(self._encode(x), a, u_in[:, t], x))
-            )
+            g_next = self._transition(self._encode(x), a, u_in[:, t], x)
+            x = torch.sigmoid(self._predict_logits(g_next, x, u[:, t]))
             out.append(x)
         return torch.stack(out, dim=1)
 
@@ -204,8 +235,9 @@ class LatentDynamicsModel(nn.Module):
     ) -> dict[str, torch.Tensor]:
         """Loss terms (SPEC 1) of windows: masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
 
-        'autoencoder': state (on x(0..k-1)) and action terms; 'dynamics': dyn and pred terms,
-        one step from each true x(t), with the autoencoders run without a graph (frozen);
+        'autoencoder': state and action terms of each window's x(0) and u(0); 'dynamics': dyn
+        and pred terms along the window (ModelConfig.pred_rollout), with the autoencoders run
+        without a graph (frozen);
         'joint': all four. Returns the terms (summed over the batch) and their weighted 'total'."""
         if stage not in STAGES:
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
@@ -217,6 +249,9 @@ class LatentDynamicsModel(nn.Module):
         x_now = masks[:, :k].reshape(b * k, *MASK_SHAPE)
         terms: dict[str, torch.Tensor] = {}
         if stage == "autoencoder":
+            # each window's first frame and action only: windows start at every valid frame,
+            # so an epoch sees each frame once whatever k is
+            x_now, u, u_in = masks[:, 0], actions[:, 0], u_in.view(b, k, -1)[:, 0]
             g_now = self._encode(x_now)
             a = self._encode_action(u_in)
         else:
@@ -227,16 +262,57 @@ class LatentDynamicsModel(nn.Module):
         if stage in ("autoencoder", "joint"):
             terms["state"] = image_loss(self._decode_logits(g_now), x_now, cfg.image_loss)
             if self.has_action_autoencoder:
-                terms["action"] = action_loss(self._decode_action(a), u)
+                terms["action"] = action_loss(self._decode_action(a), u, cfg.action_loss_units)
         if stage in ("dynamics", "joint"):
-            g_next = g_all[:, 1:].reshape(b * k, -1)
-            x_next = masks[:, 1:].reshape(b * k, *MASK_SHAPE)
-            x_in = None if self.supports_latent_rollout else x_now
-            g_pred = self._transition(g_now, a, u_in, x_in)
-            terms["dyn"] = dynamics_loss(g_pred, g_next)
-            terms["pred"] = image_loss(self._decode_logits(g_pred), x_next, cfg.image_loss)
-        weights = {"state": 1.0, "action": cfg.w_action, "dyn": cfg.w_dyn, "pred": cfg.w_pred}
+            terms.update(self._prediction_terms(masks, u.view(b, k, -1), u_in, a, g_all))
+        weights = {
+            "state": 1.0,
+            "action": cfg.w_action,
+            "dyn": cfg.w_dyn,
+            "pred": cfg.w_pred,
+            "pred_decoder": cfg.w_pred,
+        }
         terms["total"] = sum(weights[name] * value for name, value in terms.items())
+        return terms
+
+    def _prediction_terms(
+        self,
+        masks: torch.Tensor,
+        u: torch.Tensor,
+        u_in: torch.Tensor,
+        a: torch.Tensor,
+        g_all: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
+        """The dyn and pred terms of windows (masks B x (k+1) x 1 x 50 x 50, u B x k x 4, u_in
+        and a flattened to (B k) x ..., g_all B x (k+1) x p, the encoded true masks).
+
+        'one-step': every step from the true g(t) and x(t); 'latent': from g(0), each step from
+        the previous predicted state (and the previous predicted mask where the model needs
+        one), as latent rollouts run. Models whose decoder sees x(t) also get 'pred_decoder',
+        the plain decoder's image loss of the predicted state, so that it stays decodable."""
+        b, k1 = masks.shape[:2]
+        k, kind = k1 - 1, self.config.image_loss
+        u_in, a = u_in.view(b, k, -1), a.view(b, k, -1)
+        needs_x = not self.supports_latent_rollout or self.decoder_sees_previous_mask
+        g_preds, logits, plain = [], [], []
+        g, x = g_all[:, 0], masks[:, 0]
+        for t in range(k):
+            if self.config.pred_rollout == "one-step":
+                g, x = g_all[:, t], masks[:, t]
+            g = self._transition(g, a[:, t], u_in[:, t], x if needs_x else None)
+            if self.decoder_sees_previous_mask:
+                plain.append(self._decode_logits(g))
+            out = self._predict_logits(g, x, u[:, t])
+            g_preds.append(g)
+            logits.append(out)
+            x = torch.sigmoid(out)
+        x_next = masks[:, 1:]
+        terms = {
+            "dyn": dynamics_loss(torch.stack(g_preds, dim=1), g_all[:, 1:]),
+            "pred": image_loss(torch.stack(logits, dim=1), x_next, kind),
+        }
+        if plain:
+            terms["pred_decoder"] = image_loss(torch.stack(plain, dim=1), x_next, kind)
         return terms
 
     def module_groups(self) -> dict[str, nn.Module]:

@@ -13,9 +13,8 @@ import math
 import torch
 from torch import nn
 
-from ropedyn.actions import ACTION_DIM
 from ropedyn.config import ModelConfig
-from ropedyn.models.networks import ImageFeatures, mlp
+from ropedyn.models.networks import ImageFeatures, action_input_dim, mlp
 
 
 class ImageDynamics(nn.Module):
@@ -32,7 +31,7 @@ class ImageDynamics(nn.Module):
         self.features = ImageFeatures(cfg.dynamics_channels)
         f, h, ha = self.features.out_features, cfg.head_hidden, cfg.dynamics_action_hidden
         self.k_head = mlp((f, h, self.p * self.p), final_relu=cfg.head_output_relu)
-        self.action_branch = mlp((ACTION_DIM, ha, ha), final_relu=True)
+        self.action_branch = mlp((action_input_dim(cfg.theta_as_trig), ha, ha), final_relu=True)
         self.l_head = mlp((f + ha, h, self.p * q), final_relu=cfg.head_output_relu)
 
     def matrices(
@@ -56,8 +55,12 @@ class LatentDynamics(nn.Module):
     """Ours (the `default` preset): K and L from the latent state, low rank around a learned
     globally linear model, so that rollouts never leave latent space:
 
-        K(g)    = K0 + U(h) V^T          h   = relu(W_s g)        U: p x r from h
-        L(g, a) = L0 + P(h, a) Q^T       h_c = relu(W_c [h, a])   P: p x r from h_c
+        K(g)    = K0 + U(h) V^T          h   = relu(W_s g)             U: p x r from h
+        L(g, a) = L0 + P(h, a) Q^T       h_c = relu(W_c [h, a, u_n])   P: p x r from h_c
+
+    The control trunk sees the action as the networks see it (u_n) beside its latent code a,
+    as the paper's psi_c(x, u) sees u: the action autoencoder's reconstruction loss alone
+    does not make a carry what the motion needs (docs/models.md).
 
     K0 starts at the identity and U, P at zero, so training starts from "nothing moves" and the
     state-dependent part grows only as far as the data asks. The product K g costs
@@ -74,28 +77,30 @@ class LatentDynamics(nn.Module):
         self.v = nn.Parameter(torch.randn(p, r) / math.sqrt(p))
         self.qf = nn.Parameter(torch.randn(q, r) / math.sqrt(q))
         self.state_trunk = mlp((p, h), final_relu=True)
-        self.control_trunk = mlp((h + q, h), final_relu=True)
+        self.control_trunk = mlp((h + q + action_input_dim(cfg.theta_as_trig), h), final_relu=True)
         self.u_head = nn.Linear(h, p * r)
         self.p_head = nn.Linear(h, p * r)
         for head in (self.u_head, self.p_head):
             nn.init.zeros_(head.weight)
             nn.init.zeros_(head.bias)
 
-    def _factors(self, g: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _factors(
+        self, g: torch.Tensor, a: torch.Tensor, u_n: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.state_trunk(g)
-        hc = self.control_trunk(torch.cat([h, a], dim=1))
+        hc = self.control_trunk(torch.cat([h, a, u_n], dim=1))
         return self.u_head(h).view(-1, self.p, self.r), self.p_head(hc).view(-1, self.p, self.r)
 
     def matrices(
         self, g: torch.Tensor, a: torch.Tensor, u_n: torch.Tensor, x: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        u, p = self._factors(g, a)
+        u, p = self._factors(g, a, u_n)
         return self.k0 + u @ self.v.T, self.l0 + p @ self.qf.T
 
     def forward(
         self, g: torch.Tensor, a: torch.Tensor, u_n: torch.Tensor, x: torch.Tensor | None = None
     ) -> torch.Tensor:
-        u, p = self._factors(g, a)
+        u, p = self._factors(g, a, u_n)
         kg = g @ self.k0.T + (u @ (g @ self.v).unsqueeze(-1)).squeeze(-1)
         la = a @ self.l0.T + (p @ (a @ self.qf).unsqueeze(-1)).squeeze(-1)
         return kg + la

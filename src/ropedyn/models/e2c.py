@@ -34,7 +34,14 @@ from ropedyn.models.base import (
     check_windows,
 )
 from ropedyn.models.losses import image_loss
-from ropedyn.models.networks import NHWC, STATE_POOLS, StateDecoder, conv_stack, mlp
+from ropedyn.models.networks import (
+    NHWC,
+    STATE_POOLS,
+    StateDecoder,
+    action_input_dim,
+    conv_stack,
+    mlp,
+)
 from ropedyn.models.registry import register_model
 
 LOGVAR_BOUND = 10.0
@@ -167,10 +174,11 @@ class E2CModel(LatentDynamicsModel):
         super().__init__(config)
         p = config.latent_state
         self.plus_plus = plus_plus
-        self.latent_action = ACTION_DIM  # E2C feeds the 4-vector u itself into B u
+        # E2C feeds the action itself (as the networks see it, 4 or 5 numbers) into B u
+        self.latent_action = action_input_dim(config.theta_as_trig)
         self.state_encoder = GaussianStateEncoder(config.encoder_channels, p)
         self.state_decoder = StateDecoder(config.decoder_channels, p)
-        self.dynamics = E2CTransition(p, self.transition_hidden)
+        self.dynamics = E2CTransition(p, self.transition_hidden, self.latent_action)
         # Noise of the reparameterisation trick, on the model's device; None: torch's global
         # RNG (which the trainer seeds and checkpoints, so runs and resumes stay reproducible).
         self.generator: torch.Generator | None = None

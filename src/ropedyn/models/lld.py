@@ -5,6 +5,7 @@
     g' = K(t) g + L(t) a         dynamics (dynamics.py)
     x' = sigmoid(phi_d(g'))      state decoder            g': B x p -> x': B x 1 x 50 x 50
 
+`lld-skip` (beyond the paper) draws the next mask from g' and the mask now (x(t)).
 `lld` uses the dynamics form the config names ('image': the paper's, K and L from the image;
 'latent': ours, low rank from g). `global` swaps in constant K and L. `lld-noact` drops the
 action autoencoder: a is the 4-vector the action networks see (normalised u), so L is p x 4.
@@ -14,11 +15,17 @@ from __future__ import annotations
 
 import torch
 
-from ropedyn.actions import ACTION_DIM
 from ropedyn.config import ModelConfig
 from ropedyn.models.base import LatentDynamicsModel
 from ropedyn.models.dynamics import DYNAMICS
-from ropedyn.models.networks import ActionDecoder, ActionEncoder, StateDecoder, StateEncoder
+from ropedyn.models.networks import (
+    ActionDecoder,
+    ActionEncoder,
+    MaskRefiner,
+    StateDecoder,
+    StateEncoder,
+    action_input_dim,
+)
 from ropedyn.models.registry import register_model
 
 
@@ -35,15 +42,16 @@ class LocallyLinearModel(LatentDynamicsModel):
                 f"dynamics={self.dynamics_kind!r}: must be one of {', '.join(DYNAMICS)}"
             )
         p = config.latent_state
-        self.state_encoder = StateEncoder(config.encoder_channels, p)
+        self.state_encoder = StateEncoder(config.encoder_channels, p, config.latent_activation)
         self.state_decoder = StateDecoder(config.decoder_channels, p)
         self.has_action_autoencoder = action_autoencoder
         if action_autoencoder:
             q = config.latent_action
-            self.action_encoder = ActionEncoder(config.action_hidden, q)
+            in_dim = action_input_dim(config.theta_as_trig)
+            self.action_encoder = ActionEncoder(config.action_hidden, q, in_dim)
             self.action_decoder = ActionDecoder(config.action_hidden, q)
         else:
-            q = ACTION_DIM
+            q = action_input_dim(config.theta_as_trig)
         self.latent_action = q
         self.dynamics = DYNAMICS[self.dynamics_kind](config, q)
         self.supports_latent_rollout = not self.dynamics.needs_image
@@ -75,6 +83,29 @@ class LocallyLinearModel(LatentDynamicsModel):
         return self.dynamics.matrices(g, self._encode_action(u_in), u_in, x)
 
 
+class LocallyLinearSkipModel(LocallyLinearModel):
+    """`lld` whose next mask is drawn from the predicted latent state and the mask now.
+
+    The autoencoders and the dynamics are `lld`'s, trained the same way; a full-resolution
+    `MaskRefiner`, trained with the dynamics, turns the plain decoder's drawing of g(t+1), the
+    previous mask x(t) and the action into the next mask. Beyond the paper (its decoder sees
+    only g): an 80-number latent redraws a 1-2 px rope only roughly, while most of the rope
+    does not move in one action. Reconstruction (decode(encode(x))) is the plain decoder's."""
+
+    decoder_sees_previous_mask = True
+    DYNAMICS_PARTS = ("dynamics", "refiner")
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__(config)
+        self.refiner = MaskRefiner(config.refiner_channels)
+
+    def _predict_logits(
+        self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor
+    ) -> torch.Tensor:
+        decoded = torch.sigmoid(self._decode_logits(g_next))
+        return self.refiner(decoded, x_prev, u)
+
+
 @register_model("lld")
 def _build_lld(config: ModelConfig) -> LatentDynamicsModel:
     return LocallyLinearModel(config)
@@ -88,3 +119,8 @@ def _build_global(config: ModelConfig) -> LatentDynamicsModel:
 @register_model("lld-noact")
 def _build_lld_noact(config: ModelConfig) -> LatentDynamicsModel:
     return LocallyLinearModel(config, action_autoencoder=False)
+
+
+@register_model("lld-skip")
+def _build_lld_skip(config: ModelConfig) -> LatentDynamicsModel:
+    return LocallyLinearSkipModel(config)

@@ -7,8 +7,12 @@ weights l1=450, l2=900, l3=10 mean what they meant there. The dynamics term is t
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
+
+from ropedyn.actions import ACTION_SCALE
 
 
 def image_loss(logits: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
@@ -24,9 +28,20 @@ def image_loss(logits: torch.Tensor, target: torch.Tensor, kind: str) -> torch.T
     raise ValueError(f"image_loss={kind!r}: must be 'bce' or 'mse'")
 
 
-def action_loss(u_hat: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-    """Summed squared error of reconstructed actions, canonical units (B x 4 each)."""
-    return (u_hat - u).square().sum()
+def action_loss(u_hat: torch.Tensor, u: torch.Tensor, units: str = "canonical") -> torch.Tensor:
+    """Summed squared error of reconstructed actions (B x 4 each, canonical order and units).
+
+    'canonical': in the action's own units (the reference code). 'normalized': each component
+    divided by its range (50 px, 50 px, 0.14 m, 2 pi), theta's error wrapped to [-pi, pi]
+    first, so that 0.01 rad and 2 pi - 0.01 rad count as close."""
+    if units == "canonical":
+        return (u_hat - u).square().sum()
+    if units != "normalized":
+        raise ValueError(f"action_loss units={units!r}: must be 'canonical' or 'normalized'")
+    d = u_hat - u
+    theta = torch.remainder(d[..., 3:] + math.pi, 2 * math.pi) - math.pi
+    scale = torch.tensor(ACTION_SCALE, dtype=d.dtype, device=d.device)
+    return (torch.cat([d[..., :3], theta], dim=-1) / scale).square().sum()
 
 
 def dynamics_loss(g_pred: torch.Tensor, g_next: torch.Tensor) -> torch.Tensor:

@@ -47,11 +47,21 @@ def conv_stack(channels: tuple[int, ...], pools: tuple) -> tuple[nn.Sequential, 
     return nn.Sequential(*layers), side
 
 
-class StateEncoder(nn.Module):
-    """phi_e: mask B x 1 x 50 x 50 -> latent state g, B x p (ends in ReLU, so g >= 0)."""
+def action_input_dim(theta_as_trig: bool) -> int:
+    """Size of the action as the networks see it: 4, or 5 with theta as (cos, sin)."""
+    return ACTION_DIM + 1 if theta_as_trig else ACTION_DIM
 
-    def __init__(self, channels: tuple[int, ...], latent: int) -> None:
+
+class StateEncoder(nn.Module):
+    """phi_e: mask B x 1 x 50 x 50 -> latent state g, B x p.
+
+    activation 'relu' (the paper's: g >= 0) or 'none' (a linear latent)."""
+
+    def __init__(self, channels: tuple[int, ...], latent: int, activation: str = "relu") -> None:
         super().__init__()
+        if activation not in ("relu", "none"):
+            raise ValueError(f"activation={activation!r}: must be 'relu' or 'none'")
+        self.activation = activation
         self.convs, side = conv_stack(channels, STATE_POOLS)
         self.convs.to(memory_format=NHWC)
         # flatten follows the logical (c, h, w) order whatever the memory layout, so the 1152
@@ -59,8 +69,8 @@ class StateEncoder(nn.Module):
         self.fc = nn.Linear(channels[-1] * side * side, latent)  # paper: 1152 -> 80
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.convs(x.contiguous(memory_format=NHWC))
-        return torch.relu(self.fc(h.flatten(1)))
+        g = self.fc(self.convs(x.contiguous(memory_format=NHWC)).flatten(1))
+        return torch.relu(g) if self.activation == "relu" else g
 
 
 class StateDecoder(nn.Module):
@@ -85,12 +95,13 @@ class StateDecoder(nn.Module):
 
 
 class ActionEncoder(nn.Module):
-    """vphi_e: action B x 4 (normalised or raw, see ModelConfig) -> latent action a, B x q."""
+    """vphi_e: action B x 4 (or B x 5 with theta as cos, sin; see ModelConfig) -> latent
+    action a, B x q."""
 
-    def __init__(self, hidden: int, latent: int) -> None:
+    def __init__(self, hidden: int, latent: int, in_dim: int = ACTION_DIM) -> None:
         super().__init__()
         self.net = nn.Sequential(
-            nn.Linear(ACTION_DIM, hidden), nn.ReLU(), nn.Linear(hidden, latent), nn.ReLU()
+            nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, latent), nn.ReLU()
         )
 
     def forward(self, u: torch.Tensor) -> torch.Tensor:
@@ -128,6 +139,44 @@ class ImageFeatures(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.convs(x.contiguous(memory_format=NHWC)).flatten(1)
+
+
+class MaskRefiner(nn.Module):
+    """The next mask at full resolution from what the latent decoder draws and the mask now.
+
+    Inputs, each B x 1 x 50 x 50: the decoder's probabilities of the predicted latent state,
+    the previous mask x(t), and the action drawn as an image (a Gaussian blob of 1.5 px at
+    the grasp point); plus the action's normalised (l, cos theta, sin theta) as constant
+    planes. Four 3x3 convs with dilations 1, 2, 4, 1 (a 17 px receptive field, more than the
+    longest drag at the bottom of the image, about 11 px) return logits B x 1 x 50 x 50.
+    The decoder's coarse next shape says where the rope goes; x(t) keeps what does not move
+    sharp, which an 80-number bottleneck alone cannot."""
+
+    IN_CHANNELS = 6
+
+    def __init__(self, width: int) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        c_in = self.IN_CHANNELS
+        for dilation in (1, 2, 4):
+            layers += [nn.Conv2d(c_in, width, 3, 1, dilation, dilation=dilation), nn.ReLU()]
+            c_in = width
+        layers.append(nn.Conv2d(width, 1, 3, 1, 1))
+        self.net = nn.Sequential(*layers).to(memory_format=NHWC)
+        centres = torch.arange(IMAGE_SIZE, dtype=torch.float32) + 0.5
+        self.register_buffer("centres", centres, persistent=False)
+
+    def forward(self, decoded: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """decoded, x_prev: B x 1 x 50 x 50 probabilities; u: B x 4 canonical actions."""
+        b = u.shape[0]
+        dx = (self.centres[None, :] - u[:, 0:1]).square()  # B x 50 (columns)
+        dy = (self.centres[None, :] - u[:, 1:2]).square()  # B x 50 (rows)
+        blob = torch.exp(-(dy[:, :, None] + dx[:, None, :]) / (2 * 1.5**2)).unsqueeze(1)
+        l_n = (u[:, 2] - ACTION_LOW[2]) / ACTION_SCALE[2]
+        planes = torch.stack([l_n, torch.cos(u[:, 3]), torch.sin(u[:, 3])], dim=1)
+        planes = planes.to(decoded.dtype)[:, :, None, None].expand(b, 3, IMAGE_SIZE, IMAGE_SIZE)
+        h = torch.cat([decoded, x_prev, blob.to(decoded.dtype), planes], dim=1)
+        return self.net(h.contiguous(memory_format=NHWC))
 
 
 def mlp(sizes: tuple[int, ...], final_relu: bool) -> nn.Sequential:

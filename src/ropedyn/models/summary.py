@@ -62,7 +62,8 @@ def summary_table(name: str, preset: str, overrides: dict[str, Any] | None = Non
     lines.append(f"{'one prediction':<16}{'FLOPs':>16}")
     for what, n in step_flops(model).items():
         lines.append(f"{what:<16}{n:>16,}")
-    rollout = "stays in latent space" if model.supports_latent_rollout else "decodes every step"
+    stays = model.supports_latent_rollout and not model.decoder_sees_previous_mask
+    rollout = "stays in latent space" if stays else "decodes every step"
     lines.append(f"latent rollout: {rollout}")
     return "\n".join(lines)
 

@@ -134,7 +134,11 @@ class RopePlanner:
         The returned function maps N x H x 4 -> N x 1 x 50 x 50; it is the batched cost's
         model call, once per CEM iteration.
         """
-        latent = self.mode == "latent" and isinstance(self.model, LatentDynamicsModel)
+        latent = (
+            self.mode == "latent"
+            and isinstance(self.model, LatentDynamicsModel)
+            and not self.model.decoder_sees_previous_mask  # it needs every decoded step
+        )
         if latent:
             # What rollout(x0, u, "latent")[:, -1] computes, without encoding N copies of one
             # mask and decoding the H - 1 intermediate states: encoding the copies took over

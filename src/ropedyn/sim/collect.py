@@ -28,7 +28,7 @@ from ropedyn.sim.episodes import Episode, simulate_episode
 SHARD_FORMAT = "ropedyn-episode-shards"
 # Bumped whenever a change to the simulator changes the episodes a seed produces, so that shards
 # of an older simulator are never mixed with new ones when a collection resumes.
-SIM_DATA_VERSION = 2
+SIM_DATA_VERSION = 3
 
 _WORKER_SIM = None  # one RopeSim per worker process, built once
 

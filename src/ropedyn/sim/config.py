@@ -26,13 +26,17 @@ class SimConfig:
     """Capsule radius in metres (a 12 mm rope)."""
     rope_mass: float = 0.06
     """Total rope mass in kg (about 100 g/m, cotton rope)."""
-    bend_stiffness: float = 3e3
-    """Cable plugin `bend` (Young's modulus like, Pa): soft enough to drape, stiff enough to
-    stay smooth."""
-    twist_stiffness: float = 3e3
+    bend_stiffness: float = 1e5
+    """Cable plugin `bend` (Young's modulus like, Pa). EI = E pi r^4 / 4 = 1e-4 N m^2, a bending
+    length (EI / weight per metre)^(1/3) of about 5 cm, as for a cotton rope: a drag bends the
+    rope in arcs. The earlier 3e3 (bending length 1.4 cm) folded it into zigzag kinks: mean
+    turning angle between neighbouring capsules 33 degrees, 99th percentile 145, against 14 and
+    47 now (docs/simulator.md)."""
+    twist_stiffness: float = 1e5
     """Cable plugin `twist` (shear modulus like, Pa)."""
-    joint_damping: float = 2e-5
-    """Damping of the cable's ball joints (N m s / rad): damps wiggles without slowing the fall."""
+    joint_damping: float = 1e-4
+    """Damping of the cable's ball joints (N m s / rad): damps wiggles without slowing the fall;
+    at this stiffness 2e-5 was measured to go unstable at 2e5 Pa, 1e-4 is stable to 3e5."""
     friction: float = 0.9
     """Sliding friction between rope and table."""
 

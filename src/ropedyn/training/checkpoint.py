@@ -26,7 +26,9 @@ from ropedyn.config import RunConfig, config_differences
 from ropedyn.models import LatentDynamicsModel, build_model
 
 KIND = "ropedyn-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: the networks of the linear latent, (cos, sin) theta and the `lld-skip` refiner (config keys
+that version 1 lacks); a version 1 checkpoint is refused with a message naming both."""
 
 
 class CheckpointError(ValueError):

@@ -10,7 +10,17 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from ropedyn.config import DEVICES, IMAGE_LOSSES, ORDERS, PRESET_NAMES, RunConfig, get_preset
+from ropedyn.config import (
+    ACTION_LOSS_UNITS,
+    DEVICES,
+    IMAGE_LOSSES,
+    LATENT_ACTIVATIONS,
+    ORDERS,
+    PRED_ROLLOUTS,
+    PRESET_NAMES,
+    RunConfig,
+    get_preset,
+)
 
 # flag -> config key; each flag defaults to None, meaning "as the preset says"
 OVERRIDES = {
@@ -28,6 +38,13 @@ OVERRIDES = {
     "latent_state": "model_config.latent_state",
     "latent_action": "model_config.latent_action",
     "image_loss": "model_config.image_loss",
+    "latent_activation": "model_config.latent_activation",
+    "pred_rollout": "model_config.pred_rollout",
+    "theta_as_trig": "model_config.theta_as_trig",
+    "action_loss_units": "model_config.action_loss_units",
+    "window": "train.window",
+    "augment_shift": "train.augment_shift",
+    "augment_vflip": "train.augment_vflip",
     "w_action": "model_config.w_action",
     "w_dyn": "model_config.w_dyn",
     "w_pred": "model_config.w_pred",
@@ -56,7 +73,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--latent-state", type=int, help="p, latent state size (paper: 80)")
     add("--latent-action", type=int, help="q, latent action size (paper: 80)")
     add("--image-loss", choices=IMAGE_LOSSES, help="summed BCE (reference) or squared error")
+    add("--latent-activation", choices=LATENT_ACTIVATIONS, help="state encoder's last activation")
+    add("--pred-rollout", choices=PRED_ROLLOUTS, help="dynamics stage: one-step or latent rollout")
+    add("--theta-as-trig", action=argparse.BooleanOptionalAction, help="theta as (cos, sin)")
+    add("--action-loss-units", choices=ACTION_LOSS_UNITS, help="units of the action loss")
+    add("--window", type=int, help="transitions per training window (k)")
     add("--augment", action=argparse.BooleanOptionalAction, help="shift/flip training windows")
+    add("--augment-shift", type=int, help="largest translation in pixels (0: none)")
+    add("--augment-vflip", action=argparse.BooleanOptionalAction, help="vertical flips too")
     add("--seed", type=int)
     add("--device", choices=DEVICES, help="auto: CUDA when available, else CPU")
     add("--threads", type=int, help="torch CPU threads (0: torch's default)")

@@ -81,7 +81,11 @@ def train(
     model = build_model(config.model, config.model_config).to(device)
     data = load_dataset(data_path)
     k, seed = config.train.window, config.train.seed
-    train_set = RopeWindows(data, k=k, split="train", augment=config.train.augment, seed=seed)
+    t = config.train
+    train_set = RopeWindows(
+        data, k=k, split="train", augment=t.augment, seed=seed,
+        max_shift=t.augment_shift, vflip=t.augment_vflip,
+    )
     val_set = RopeWindows(data, k=k, split="val", augment=False, seed=seed)
 
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,76 @@
+"""Plain-text tables of an evaluation, drawn from the content of metrics.json.
+
+`step_tables`: one table per reported step (the first and the last), a row per run and then
+per baseline, a column per metric (means) and the fraction of empty predictions.
+`reconstruction_table`: a row per run, its autoencoder's reconstruction scores and live units.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+STEP_COLUMNS = ("iou", "chamfer_px", "mse", "bce", "centreline_m", "centreline_m_all")
+
+
+def entries(metrics: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """(name, entry) of every run, then every baseline, in the order of metrics.json."""
+    return [*metrics["runs"].items(), *metrics.get("baselines", {}).items()]
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def format_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """Columns padded to their widest cell: the first left-aligned, the others right-aligned.
+
+    Values are printed with 4 significant digits (floats) and '-' for None."""
+    cells = [list(header), *[[_cell(v) for v in row] for row in rows]]
+    if any(len(row) != len(header) for row in cells):
+        raise ValueError(f"every row must have {len(header)} cells like the header")
+    widths = [max(len(row[i]) for row in cells) for i in range(len(header))]
+    lines = []
+    for row in cells:
+        first = row[0].ljust(widths[0])
+        rest = [cell.rjust(width) for cell, width in zip(row[1:], widths[1:], strict=True)]
+        lines.append("  ".join([first, *rest]).rstrip())
+    return "\n".join(lines)
+
+
+def step_tables(metrics: dict[str, Any]) -> str:
+    """Mean of every metric at the first and at the last step, runs then baselines.
+
+    The last column, `empty`, is the fraction of empty predictions (no pixel above 0.5)."""
+    rows = entries(metrics)
+    if not rows:
+        raise ValueError("metrics.json has no runs and no baselines to tabulate")
+    steps = rows[0][1]["steps"]
+    columns = [m for m in STEP_COLUMNS if any(m in entry for _, entry in rows)]
+    n = metrics.get("data", {}).get("n_windows", "?")
+    out = []
+    for i in sorted({0, len(steps) - 1}):
+        table = []
+        for name, entry in rows:
+            values = [entry[m]["mean"][i] if m in entry else None for m in columns]
+            fraction = entry.get("empty_fraction")
+            table.append([name, *values, None if fraction is None else fraction[i]])
+        title = f"step {steps[i]} (means over {n} windows; empty: fraction of empty predictions)"
+        out.append(title + "\n" + format_table(["name", *columns, "empty"], table))
+    return "\n\n".join(out)
+
+
+def reconstruction_table(metrics: dict[str, Any]) -> str:
+    """Each run's decode(encode(x)) scores over the true frames, and its live latent units."""
+    table = []
+    for name, entry in metrics["runs"].items():
+        rec, units = entry.get("reconstruction") or {}, entry.get("latent_units") or {}
+        live = f"{units['live']}/{units['total']}" if units else None
+        scores = [rec.get(m) for m in ("iou", "chamfer_px", "bce", "n_frames")]
+        table.append([name, *scores, live])
+    header = ["name", "iou", "chamfer_px", "bce", "frames", "live units"]
+    return "autoencoder reconstruction of the true frames\n" + format_table(header, table)

@@ -1,0 +1,163 @@
+"""The autoencoder study: held-out reconstruction of candidate state autoencoders at equal time.
+
+    python -m ropedyn.experiments.autoencoder --train train20k.h5 --test test2k.h5 \
+        --candidate narrow --budget-s 720 --out results/ae-study/narrow.json --threads 1
+
+Trains the autoencoder stage of the `default` preset with one candidate's changes for a fixed
+wall-clock budget, and after every epoch scores the reconstruction decode(encode(x)) of every
+frame of the held-out file (another simulator seed): IoU, Chamfer distance, summed BCE and the
+number of live latent units (those whose value is not constant over the frames). Each candidate
+is a named set of config overrides (`CANDIDATES`), so a study is reproducible from its name,
+its seed and its budget; the JSON it writes holds the per-epoch curve and the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ropedyn.config import get_preset
+
+CANDIDATES: dict[str, dict[str, Any]] = {
+    # the default preset's narrow widths, as they were: ReLU latent, shifts and both flips
+    "narrow-relu-paperaug": {
+        "model_config.latent_activation": "relu",
+        "train.augment_shift": 10,
+        "train.augment_vflip": True,
+    },
+    "narrow": {},
+    "mid": {
+        "model_config.encoder_channels": [16, 32, 64, 64, 64],
+        "model_config.decoder_channels": [64, 64, 32, 32, 16],
+    },
+    "paper-widths": {
+        "model_config.encoder_channels": [32, 64, 128, 128, 128],
+        "model_config.decoder_channels": [128, 128, 128, 64, 32],
+    },
+    "narrow-noaug": {"train.augment": False},
+}
+
+
+@torch.no_grad()
+def reconstruction(model: torch.nn.Module, masks: np.ndarray, batch: int = 512) -> dict[str, Any]:
+    """Mean IoU, Chamfer (px), summed BCE per mask and live units of decode(encode(x))."""
+    from ropedyn.evaluation.metrics import chamfer_px, iou
+
+    model.eval()
+    ious, chamfers, bces, gs = [], [], [], []
+    for lo in range(0, len(masks), batch):
+        x = torch.from_numpy(masks[lo : lo + batch].astype(np.float32)).unsqueeze(1)
+        g = model.encode(x)
+        logits = model.decode_logits(g)
+        p = torch.sigmoid(logits)
+        ious.append(iou(p, x))
+        chamfers.append(chamfer_px(p, x))
+        bces.append(
+            torch.nn.functional.binary_cross_entropy_with_logits(logits, x, reduction="none")
+            .sum(dim=(1, 2, 3))
+        )
+        gs.append(g)
+    g = torch.cat(gs)
+    return {
+        "iou": float(torch.cat(ious).mean()),
+        "chamfer_px": float(torch.cat(chamfers).mean()),
+        "bce": float(torch.cat(bces).mean()),
+        "live_units": int((g.std(dim=0) > 1e-6).sum()),
+        "latent_units": int(g.shape[1]),
+        "n_frames": int(len(masks)),
+    }
+
+
+def run_candidate(
+    train_path: str, test_path: str, name: str, budget_s: float, seed: int = 0
+) -> dict[str, Any]:
+    """Train candidate `name`'s autoencoder stage for budget_s seconds; the per-epoch curve."""
+    from ropedyn.data.format import load_dataset
+    from ropedyn.data.windows import RopeWindows
+    from ropedyn.models import build_model
+    from ropedyn.training.trainer import Trainer
+
+    overrides = {
+        "train.seed": seed,
+        "train.epochs_autoencoder": 1000,
+        "train.epochs_dynamics": 0,
+        "train.patience": 0,
+        "train.progress": False,
+        "train.tensorboard": False,
+        **CANDIDATES[name],
+    }
+    config = get_preset("default").with_overrides(overrides)
+    torch.manual_seed(seed)
+    model = build_model(config.model, config.model_config)
+    data, test = load_dataset(train_path), load_dataset(test_path)
+    t = config.train
+    kw = {"k": 1, "seed": seed}
+    train_set = RopeWindows(
+        data, split="train", augment=t.augment, max_shift=t.augment_shift, vflip=t.augment_vflip,
+        **kw,
+    )
+    val_set = RopeWindows(data, split="val", **kw)
+    trainer = Trainer(model, config, train_set, val_set)
+    curve, start = [], time.perf_counter()
+    while time.perf_counter() - start < budget_s:
+        trainer.fit(max_epochs_this_call=1)
+        row = trainer.history[-1]
+        rec = reconstruction(model, test.masks)
+        rec.update(
+            epoch=row["epoch"],
+            train_state=row["train_state"],
+            val_state=row["val_state"],
+            elapsed_s=round(time.perf_counter() - start, 1),
+        )
+        curve.append(rec)
+        print(json.dumps({"candidate": name, **rec}), flush=True)
+    return {
+        "candidate": name,
+        "overrides": CANDIDATES[name],
+        "seed": seed,
+        "budget_s": budget_s,
+        "train": str(train_path),
+        "train_windows": len(train_set),
+        "test": str(test_path),
+        "parameters": sum(
+            p.numel()
+            for n, p in model.named_parameters()
+            if n.startswith(("state_encoder", "state_decoder"))
+        ),
+        "threads": torch.get_num_threads(),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "torch": torch.__version__,
+        "curve": curve,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--train", required=True)
+    p.add_argument("--test", required=True)
+    p.add_argument("--candidate", required=True, choices=sorted(CANDIDATES))
+    p.add_argument("--budget-s", type=float, default=720.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--out", required=True)
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    result = run_candidate(args.train, args.test, args.candidate, args.budget_s, args.seed)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    os.replace(tmp, out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

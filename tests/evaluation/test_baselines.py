@@ -1,0 +1,56 @@
+"""The copy baseline: x(0) repeated, scored by the same rollout code as a model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from ropedyn.data.format import load_dataset
+from ropedyn.data.windows import RopeWindows
+from ropedyn.evaluation import evaluate_windows, predict_windows
+from ropedyn.evaluation.baselines import BASELINES, CopyBaseline
+
+
+def test_copy_rollout_repeats_the_first_mask() -> None:
+    g = torch.Generator().manual_seed(0)
+    x0 = (torch.rand(3, 1, 50, 50, generator=g) > 0.8).to(torch.uint8)
+    u = torch.rand(3, 4, 4, generator=g)
+    pred = CopyBaseline().rollout(x0, u)
+    assert pred.shape == (3, 4, 1, 50, 50) and pred.dtype == torch.float32
+    for t in range(4):
+        assert torch.equal(pred[:, t], x0.float())
+    assert torch.equal(CopyBaseline().rollout(x0, u, mode="latent"), pred)
+    assert BASELINES == {"copy": CopyBaseline}
+    with pytest.raises(ValueError, match="disagree"):
+        CopyBaseline().rollout(x0[:2], u)
+    with pytest.raises(ValueError, match="mode='pixels'"):
+        CopyBaseline().rollout(x0, u, mode="pixels")
+    with pytest.raises(ValueError, match="x0 must have shape"):
+        CopyBaseline().rollout(x0[:, 0], u)
+
+
+def test_copy_baseline_scores_x0_against_each_true_frame(camera_rope_file) -> None:
+    data = load_dataset(camera_rope_file)
+    windows = RopeWindows(data, k=10, split="all")
+    indices = np.arange(0, len(windows), 3)  # 10 of the 30 windows
+    masks, actions = windows.batch(indices)
+    # predict_windows treats it like a model (no parameters: it runs where the masks are)
+    pred = predict_windows(CopyBaseline(), masks, actions, batch_size=4)
+    assert torch.equal(pred, masks[:, :1].expand(-1, 10, -1, -1, -1))
+    scores, kept = evaluate_windows(CopyBaseline(), windows, indices, batch_size=4, keep=[0, 9])
+    assert set(scores) == {"iou", "chamfer_px", "mse", "bce", "empty"}
+    starts = windows.starts[indices]
+    x0 = data.masks[starts] > 0.5  # N x 50 x 50
+    for k in range(1, 11):
+        xk = data.masks[starts + k] > 0.5
+        inter = (x0 & xk).sum(axis=(1, 2))
+        union = (x0 | xk).sum(axis=(1, 2))
+        np.testing.assert_allclose(scores["iou"][:, k - 1].numpy(), inter / union, rtol=1e-6)
+        mse = (x0 != xk).mean(axis=(1, 2))  # binary masks: the squared error is the XOR
+        np.testing.assert_allclose(scores["mse"][:, k - 1].numpy(), mse, rtol=1e-6)
+    assert torch.all(scores["empty"] == 0)  # every true mask shows the rope
+    assert torch.equal(kept[1], pred[9])
+    # the rope moves: copying gets worse with the horizon
+    iou = scores["iou"].mean(dim=0)
+    assert iou[0] > iou[-1] and iou[0] < 1
