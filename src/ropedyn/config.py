@@ -140,6 +140,8 @@ class TrainConfig:
     """SPEC 3: 32."""
     lr: float = 1e-3
     """Adam learning rate (SPEC 3: 1e-3)."""
+    lr_dynamics: float = 0.0
+    """Adam learning rate of the two-stage dynamics stage; 0: `lr` (the paper uses one)."""
     window: int = 1
     """Transitions per training sample; each is a one-step prediction from the true mask."""
     augment: bool = True
@@ -151,6 +153,10 @@ class TrainConfig:
     camera only the horizontal flip is exact (docs/models.md)."""
     seed: int = 0
     """The one seed of a run: initialisation, shuffling and augmentation."""
+    init_autoencoder: str = ""
+    """A run folder (its checkpoints/best.pt) or checkpoint file whose state and action
+    autoencoders this run starts from; two-stage training then skips the autoencoder stage, so
+    several dynamics models can share one trained autoencoder. "" trains its own."""
     device: str = "auto"
     """'auto' picks CUDA when available, else CPU."""
     num_threads: int = 0
@@ -166,7 +172,11 @@ class TrainConfig:
         _choice(owner, self, "device", DEVICES)
         _positive(owner, self, ("batch_size", "lr", "window"))
         for name in (
-            "epochs_autoencoder", "epochs_dynamics", "epochs_joint", "patience", "augment_shift"
+            "epochs_autoencoder",
+            "epochs_dynamics",
+            "epochs_joint",
+            "patience",
+            "augment_shift",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
@@ -175,6 +185,14 @@ class TrainConfig:
             _fail(owner, "num_threads", self.num_threads, "must be an integer >= 0")
         if not 0.0 <= self.min_delta < 1.0:
             _fail(owner, "min_delta", self.min_delta, "must lie in [0, 1)")
+        if (
+            isinstance(self.lr_dynamics, bool)
+            or not isinstance(self.lr_dynamics, (int, float))
+            or self.lr_dynamics < 0
+        ):
+            _fail(owner, "lr_dynamics", self.lr_dynamics, "must be a number >= 0")
+        if not isinstance(self.init_autoencoder, str):
+            _fail(owner, "init_autoencoder", self.init_autoencoder, "must be a path string")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             _fail(owner, "seed", self.seed, "must be an integer")
 
@@ -269,8 +287,8 @@ def get_preset(name: str) -> RunConfig:
     if name == "default":
         # Chosen by measurement on a 2-core CPU: docs/models.md, "Models and presets".
         model = ModelConfig(
-            encoder_channels=(8, 16, 32, 32, 32),
-            decoder_channels=(32, 32, 16, 16, 8),
+            encoder_channels=(16, 32, 64, 64, 64),
+            decoder_channels=(64, 64, 32, 32, 16),
             dynamics="latent",
             head_hidden=128,
             rank=8,
@@ -281,13 +299,16 @@ def get_preset(name: str) -> RunConfig:
             pred_rollout="latent",
         )
         train = TrainConfig(
-            epochs_autoencoder=50,
-            epochs_dynamics=50,
+            epochs_autoencoder=45,
+            epochs_dynamics=30,
             epochs_joint=50,
             patience=4,
             min_delta=1e-3,
             batch_size=64,
             lr=2e-3,
+            # a linear latent has units of std ~14: at 2e-3, Adam's first steps on K0 sent
+            # three-step latent rollouts off the decoder's range (docs/models.md)
+            lr_dynamics=3e-4,
             window=3,
             augment_shift=0,
             augment_vflip=False,

@@ -109,3 +109,44 @@ def test_stage_goes_on_while_any_term_improves(rope_file, tiny_config) -> None:
     assert trainer._improved({"total": 12.0, "state": 4.0, "action": 0.018})
     assert not trainer._improved({"total": 11.0, "state": 4.0, "action": 0.015})
     assert trainer.best_terms == {"total": 10.0, "state": 4.0, "action": 0.010}
+
+
+def test_init_autoencoder_shares_one_trained_autoencoder(tmp_path, rope_file, tiny_config) -> None:
+    train(tiny_config, rope_file, tmp_path / "ae")
+    donor = weights(tmp_path / "ae", "best")
+    for model in ("lld-skip", "global"):
+        config = tiny_config.with_overrides(
+            {"model": model, "train.init_autoencoder": str(tmp_path / "ae")}
+        )
+        history = train(config, rope_file, tmp_path / model)
+        assert [r["stage"] for r in history] == ["dynamics", "dynamics"]  # no autoencoder stage
+        mine = weights(tmp_path / model, "best")
+        parts = ("state_encoder.", "state_decoder.", "action_encoder.", "action_decoder.")
+        shared = [k for k in donor if k.startswith(parts)]
+        assert shared and all(torch.equal(mine[k], donor[k]) for k in shared)
+        # the dynamics did train: they left their "nothing moves" start (L0 = 0)
+        dyn = [k for k in mine if k.startswith("dynamics.")]
+        assert any(mine[k].abs().sum() > 0 for k in dyn if k.endswith(("l0", "l")))
+
+
+def test_init_autoencoder_refuses_other_networks(tmp_path, rope_file, tiny_config) -> None:
+    train(tiny_config, rope_file, tmp_path / "ae", max_epochs_this_call=1)
+    wider = tiny_config.with_overrides(
+        {"model_config.latent_state": 24, "train.init_autoencoder": str(tmp_path / "ae")}
+    )
+    with pytest.raises(ValueError, match=r"latent_state: 16 there, 24 here"):
+        train(wider, rope_file, tmp_path / "wider")
+    missing = tiny_config.with_overrides({"train.init_autoencoder": str(tmp_path / "nothing")})
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        train(missing, rope_file, tmp_path / "missing")
+    e2c = tiny_config.with_overrides(
+        {"model": "e2c", "train.init_autoencoder": str(tmp_path / "ae")}
+    )
+    with pytest.raises(ValueError, match="state_encoder does not fit"):
+        train(e2c, rope_file, tmp_path / "e2c")
+
+
+def test_dynamics_stage_has_its_own_learning_rate(tmp_path, rope_file, tiny_config) -> None:
+    config = tiny_config.with_overrides({"train.lr_dynamics": 1e-4})
+    history = train(config, rope_file, tmp_path / "run")
+    assert [r["lr"] for r in history] == [1e-3, 1e-3, 1e-4, 1e-4]

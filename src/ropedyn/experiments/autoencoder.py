@@ -29,20 +29,22 @@ from ropedyn.config import get_preset
 CANDIDATES: dict[str, dict[str, Any]] = {
     # the default preset's narrow widths, as they were: ReLU latent, shifts and both flips
     "narrow-relu-paperaug": {
+        "model_config.encoder_channels": [8, 16, 32, 32, 32],
+        "model_config.decoder_channels": [32, 32, 16, 16, 8],
         "model_config.latent_activation": "relu",
         "train.augment_shift": 10,
         "train.augment_vflip": True,
     },
-    "narrow": {},
-    "mid": {
-        "model_config.encoder_channels": [16, 32, 64, 64, 64],
-        "model_config.decoder_channels": [64, 64, 32, 32, 16],
+    "narrow": {
+        "model_config.encoder_channels": [8, 16, 32, 32, 32],
+        "model_config.decoder_channels": [32, 32, 16, 16, 8],
     },
+    "mid": {},  # the default preset's widths since this study
     "paper-widths": {
         "model_config.encoder_channels": [32, 64, 128, 128, 128],
         "model_config.decoder_channels": [128, 128, 128, 64, 32],
     },
-    "narrow-noaug": {"train.augment": False},
+    "mid-noaug": {"train.augment": False},
 }
 
 
@@ -61,8 +63,9 @@ def reconstruction(model: torch.nn.Module, masks: np.ndarray, batch: int = 512) 
         ious.append(iou(p, x))
         chamfers.append(chamfer_px(p, x))
         bces.append(
-            torch.nn.functional.binary_cross_entropy_with_logits(logits, x, reduction="none")
-            .sum(dim=(1, 2, 3))
+            torch.nn.functional.binary_cross_entropy_with_logits(logits, x, reduction="none").sum(
+                dim=(1, 2, 3)
+            )
         )
         gs.append(g)
     g = torch.cat(gs)
@@ -101,7 +104,11 @@ def run_candidate(
     t = config.train
     kw = {"k": 1, "seed": seed}
     train_set = RopeWindows(
-        data, split="train", augment=t.augment, max_shift=t.augment_shift, vflip=t.augment_vflip,
+        data,
+        split="train",
+        augment=t.augment,
+        max_shift=t.augment_shift,
+        vflip=t.augment_vflip,
         **kw,
     )
     val_set = RopeWindows(data, split="val", **kw)

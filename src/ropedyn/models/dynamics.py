@@ -62,7 +62,9 @@ class LatentDynamics(nn.Module):
     as the paper's psi_c(x, u) sees u: the action autoencoder's reconstruction loss alone
     does not make a carry what the motion needs (docs/models.md).
 
-    K0 starts at the identity and U, P at zero, so training starts from "nothing moves" and the
+    K0 starts at the identity and L0, U, P at zero, so training starts from "nothing moves"
+    (a random L0 sent three-step latent rollouts far off the decoder's range, and the first
+    epoch's prediction loss to 10^6 per window, docs/models.md) and the
     state-dependent part grows only as far as the data asks. The product K g costs
     p^2 + 2pr instead of building K; a step costs about 2 H (p + q + 2 p r) multiply-adds."""
 
@@ -73,7 +75,7 @@ class LatentDynamics(nn.Module):
         p, r, h = cfg.latent_state, cfg.rank, cfg.head_hidden
         self.p, self.q, self.r = p, q, r
         self.k0 = nn.Parameter(torch.eye(p))
-        self.l0 = nn.Parameter(torch.empty(p, q).uniform_(-1 / math.sqrt(q), 1 / math.sqrt(q)))
+        self.l0 = nn.Parameter(torch.zeros(p, q))
         self.v = nn.Parameter(torch.randn(p, r) / math.sqrt(p))
         self.qf = nn.Parameter(torch.randn(q, r) / math.sqrt(q))
         self.state_trunk = mlp((p, h), final_relu=True)
@@ -109,7 +111,7 @@ class LatentDynamics(nn.Module):
 class GlobalDynamics(nn.Module):
     """The globally linear ablation (SPEC 1): constant learned K (p x p) and L (p x q).
 
-    K starts at the identity (ours; the paper does not say), L like a default nn.Linear."""
+    K starts at the identity and L at zero (ours; the paper does not say): "nothing moves"."""
 
     needs_image = False
 
@@ -117,7 +119,7 @@ class GlobalDynamics(nn.Module):
         super().__init__()
         p = cfg.latent_state
         self.k = nn.Parameter(torch.eye(p))
-        self.l = nn.Parameter(torch.empty(p, q).uniform_(-1 / math.sqrt(q), 1 / math.sqrt(q)))
+        self.l = nn.Parameter(torch.zeros(p, q))
 
     def matrices(
         self, g: torch.Tensor, a: torch.Tensor, u_n: torch.Tensor, x: torch.Tensor | None = None

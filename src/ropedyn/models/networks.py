@@ -150,7 +150,11 @@ class MaskRefiner(nn.Module):
     planes. Four 3x3 convs with dilations 1, 2, 4, 1 (a 17 px receptive field, more than the
     longest drag at the bottom of the image, about 11 px) return logits B x 1 x 50 x 50.
     The decoder's coarse next shape says where the rope goes; x(t) keeps what does not move
-    sharp, which an 80-number bottleneck alone cannot."""
+    sharp, which an 80-number bottleneck alone cannot.
+
+    The convs add to a learned multiple of (2 x(t) - 1), which starts at 4 (probability 0.98
+    on the rope, 0.02 off it) while the last conv starts at zero: an untrained refiner copies
+    x(t), and training learns what changes."""
 
     IN_CHANNELS = 6
 
@@ -161,8 +165,12 @@ class MaskRefiner(nn.Module):
         for dilation in (1, 2, 4):
             layers += [nn.Conv2d(c_in, width, 3, 1, dilation, dilation=dilation), nn.ReLU()]
             c_in = width
-        layers.append(nn.Conv2d(width, 1, 3, 1, 1))
+        last = nn.Conv2d(width, 1, 3, 1, 1)
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+        layers.append(last)
         self.net = nn.Sequential(*layers).to(memory_format=NHWC)
+        self.copy_gain = nn.Parameter(torch.tensor(4.0))
         centres = torch.arange(IMAGE_SIZE, dtype=torch.float32) + 0.5
         self.register_buffer("centres", centres, persistent=False)
 
@@ -176,7 +184,7 @@ class MaskRefiner(nn.Module):
         planes = torch.stack([l_n, torch.cos(u[:, 3]), torch.sin(u[:, 3])], dim=1)
         planes = planes.to(decoded.dtype)[:, :, None, None].expand(b, 3, IMAGE_SIZE, IMAGE_SIZE)
         h = torch.cat([decoded, x_prev, blob.to(decoded.dtype), planes], dim=1)
-        return self.net(h.contiguous(memory_format=NHWC))
+        return self.net(h.contiguous(memory_format=NHWC)) + self.copy_gain * (2 * x_prev - 1)
 
 
 def mlp(sizes: tuple[int, ...], final_relu: bool) -> nn.Sequential:

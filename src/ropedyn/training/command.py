@@ -31,6 +31,7 @@ OVERRIDES = {
     "patience": "train.patience",
     "batch_size": "train.batch_size",
     "lr": "train.lr",
+    "lr_dynamics": "train.lr_dynamics",
     "augment": "train.augment",
     "seed": "train.seed",
     "device": "train.device",
@@ -43,6 +44,7 @@ OVERRIDES = {
     "theta_as_trig": "model_config.theta_as_trig",
     "action_loss_units": "model_config.action_loss_units",
     "window": "train.window",
+    "init_autoencoder": "train.init_autoencoder",
     "augment_shift": "train.augment_shift",
     "augment_vflip": "train.augment_vflip",
     "w_action": "model_config.w_action",
@@ -67,6 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--patience", type=int, help="epochs without improvement before a stage stops (0: off)")
     add("--batch-size", type=int)
     add("--lr", type=float, help="Adam learning rate")
+    add("--lr-dynamics", type=float, help="learning rate of the dynamics stage (0: --lr)")
     add("--w-action", type=float, help="lambda_1, weight of the action loss (paper: 450)")
     add("--w-dyn", type=float, help="lambda_2, weight of the dynamics loss (paper: 900)")
     add("--w-pred", type=float, help="lambda_3, weight of the prediction loss (paper: 10)")
@@ -78,6 +81,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--theta-as-trig", action=argparse.BooleanOptionalAction, help="theta as (cos, sin)")
     add("--action-loss-units", choices=ACTION_LOSS_UNITS, help="units of the action loss")
     add("--window", type=int, help="transitions per training window (k)")
+    add("--init-autoencoder", metavar="RUN", help="start from RUN's autoencoders, skip their stage")
     add("--augment", action=argparse.BooleanOptionalAction, help="shift/flip training windows")
     add("--augment-shift", type=int, help="largest translation in pixels (0: none)")
     add("--augment-vflip", action=argparse.BooleanOptionalAction, help="vertical flips too")

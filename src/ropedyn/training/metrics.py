@@ -12,7 +12,18 @@ from pathlib import Path
 from typing import Any
 
 # Loss terms logged per epoch; the E2C baselines add their VAE and KL terms.
-TERMS = ("total", "state", "action", "dyn", "pred", "pred_decoder", "recon", "recon_next", "kl_prior", "kl_trans")
+TERMS = (
+    "total",
+    "state",
+    "action",
+    "dyn",
+    "pred",
+    "pred_decoder",
+    "recon",
+    "recon_next",
+    "kl_prior",
+    "kl_trans",
+)
 COLUMNS = (
     "global_epoch",
     "stage",

@@ -79,12 +79,19 @@ def train(
         torch.set_num_threads(config.train.num_threads)
     torch.manual_seed(config.train.seed)  # initialisation; the trainer owns later randomness
     model = build_model(config.model, config.model_config).to(device)
+    if config.train.init_autoencoder and resume is None:
+        init_autoencoder(model, config, config.train.init_autoencoder)
     data = load_dataset(data_path)
     k, seed = config.train.window, config.train.seed
     t = config.train
     train_set = RopeWindows(
-        data, k=k, split="train", augment=t.augment, seed=seed,
-        max_shift=t.augment_shift, vflip=t.augment_vflip,
+        data,
+        k=k,
+        split="train",
+        augment=t.augment,
+        seed=seed,
+        max_shift=t.augment_shift,
+        vflip=t.augment_vflip,
     )
     val_set = RopeWindows(data, k=k, split="val", augment=False, seed=seed)
 
@@ -94,6 +101,51 @@ def train(
     if resume is not None:
         trainer.load_state_dict(resume)  # load_state_dict moves tensors to the model's device
     return trainer.fit(max_epochs_this_call=max_epochs_this_call)
+
+
+AUTOENCODER_FIELDS = (
+    "latent_state",
+    "latent_action",
+    "latent_activation",
+    "encoder_channels",
+    "decoder_channels",
+    "action_hidden",
+    "normalize_action_input",
+    "theta_as_trig",
+)
+"""ModelConfig fields that must agree for one run's autoencoders to be another's."""
+
+
+def init_autoencoder(model: LatentDynamicsModel, config: RunConfig, source: str | Path) -> None:
+    """Load the state (and action) autoencoders of `source` (a run folder or a checkpoint
+    file) into `model`. Raises ValueError naming what differs when they are not the same
+    networks, FileNotFoundError / CheckpointError when the source is missing or unreadable."""
+    path = Path(source)
+    if path.is_dir():
+        path = path / "checkpoints" / "best.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"init_autoencoder: no checkpoint at {path}")
+    donor, donor_config = model_from_checkpoint(path)
+    differ = [
+        f"{name}: {getattr(donor_config.model_config, name)!r} there, "
+        f"{getattr(config.model_config, name)!r} here"
+        for name in AUTOENCODER_FIELDS
+        if getattr(donor_config.model_config, name) != getattr(config.model_config, name)
+    ]
+    if differ:
+        raise ValueError(f"init_autoencoder {path}: other autoencoders ({'; '.join(differ)})")
+    mine, theirs = model.module_groups(), donor.module_groups()
+    parts = [name for name in model.AUTOENCODER_PARTS if name in mine]
+    missing = [name for name in parts if name not in theirs]
+    if missing:
+        raise ValueError(
+            f"init_autoencoder {path}: its {donor_config.model} model has no {', '.join(missing)}"
+        )
+    for name in parts:
+        try:
+            mine[name].load_state_dict(theirs[name].state_dict())
+        except RuntimeError as err:
+            raise ValueError(f"init_autoencoder {path}: {name} does not fit: {err}") from None
 
 
 def load_run(

@@ -39,6 +39,8 @@ def stage_plan(train: TrainConfig) -> list[tuple[str, int]]:
     """(stage, maximum epochs) in order."""
     if train.order == "joint":
         return [("joint", train.epochs_joint)]
+    if train.init_autoencoder:  # the autoencoders come trained from another run
+        return [("dynamics", train.epochs_dynamics)]
     return [("autoencoder", train.epochs_autoencoder), ("dynamics", train.epochs_dynamics)]
 
 
@@ -152,7 +154,13 @@ class Trainer:
         trainable = {id(p) for p in params}
         for p in self.model.parameters():  # frozen parts get no weight gradients at all
             p.requires_grad_(id(p) in trainable)
-        self.optimizer = torch.optim.Adam(params, lr=self.cfg.lr)
+        self.optimizer = torch.optim.Adam(params, lr=self.stage_lr(stage))
+
+    def stage_lr(self, stage: str) -> float:
+        """The learning rate of a stage: `lr_dynamics` for the dynamics stage when set."""
+        if stage == "dynamics" and self.cfg.lr_dynamics > 0:
+            return self.cfg.lr_dynamics
+        return self.cfg.lr
 
     def _finish_stage(self) -> None:
         if self.best_state is not None:  # the stage's best validation weights go forward
@@ -191,7 +199,7 @@ class Trainer:
             **{f"train_{k}": v for k, v in train.items()},
             **{f"val_{k}": v for k, v in val.items()},
             "best": int(improved),
-            "lr": self.cfg.lr,
+            "lr": self.stage_lr(stage),
             "seconds": round(seconds, 3),
             "samples_per_s": round(len(self.train_set) / seconds, 1),
         }
