@@ -92,6 +92,9 @@ class ModelConfig:
     image_loss: str = "bce"
     """'bce': summed binary cross-entropy (the reference code, SPEC 3); 'mse': summed squared
     error (as the paper writes L_state and L_pred, SPEC 1)."""
+    dice_weight: float = 0.0
+    """Weight of a soft Dice loss per mask added to every image term (ours; 0: the paper's
+    image loss alone). Summed BCE lets an uncertain prediction fade below 0.5 everywhere."""
     w_action: float = 450.0
     """lambda_1, weight of L_action (SPEC 1: 450)."""
     w_dyn: float = 900.0
@@ -113,7 +116,7 @@ class ModelConfig:
         _choice(owner, self, "latent_activation", LATENT_ACTIVATIONS)
         _choice(owner, self, "action_loss_units", ACTION_LOSS_UNITS)
         _choice(owner, self, "pred_rollout", PRED_ROLLOUTS)
-        for name in ("w_action", "w_dyn", "w_pred"):
+        for name in ("w_action", "w_dyn", "w_pred", "dice_weight"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
                 _fail(owner, name, value, "must be a number >= 0")

@@ -536,3 +536,40 @@ def test_summary_says_lld_skip_draws_every_step() -> None:
     out = summary_table("lld-skip", "tiny")
     assert "latent rollout: stays in latent space" not in out
     assert "latent rollout: decodes every step" in out
+
+
+# -- Dice term ------------------------------------------------------------------------------
+
+
+def test_dice_loss_values_and_weight() -> None:
+    from ropedyn.models.losses import dice_loss, image_loss
+
+    target = torch.zeros(2, 1, 50, 50)
+    target[:, 0, 10, 5:15] = 1  # 10 rope pixels
+    assert torch.allclose(dice_loss(target, target), torch.zeros(2))
+    empty = torch.zeros_like(target)
+    assert torch.allclose(dice_loss(empty, target), torch.full((2,), 1 - 1 / 11))
+    half = target * 0.5  # a rope faded to 0.5: 1 - (10 + 1) / (15 + 1)
+    assert torch.allclose(dice_loss(half, target), torch.full((2,), 1 - 11 / 16))
+    logits = torch.randn(2, 1, 50, 50)
+    plain = image_loss(logits, target, "bce")
+    with_dice = image_loss(logits, target, "bce", dice_weight=7.0)
+    expected = plain + 7.0 * dice_loss(torch.sigmoid(logits), target).sum()
+    assert torch.allclose(with_dice, expected)
+    assert torch.equal(image_loss(logits, target, "bce", dice_weight=0.0), plain)
+
+
+def test_dice_weight_reaches_every_image_term() -> None:
+    config = replace(TINY, dice_weight=50.0)
+    torch.manual_seed(0)
+    masks = (torch.rand(2, 3, 1, 50, 50) > 0.95).float()
+    u = torch.tensor([[[10.0, 20.0, 0.05, 1.0], [30.0, 25.0, 0.1, 4.0]]] * 2)
+    for name in ("lld", "lld-skip"):
+        torch.manual_seed(1)
+        plain = build_model(name, TINY)
+        torch.manual_seed(1)
+        dice = build_model(name, config)
+        for stage in ("autoencoder", "dynamics"):
+            a, b = plain.loss(masks, u, stage), dice.loss(masks, u, stage)
+            for term in set(a) & {"state", "pred", "pred_decoder"}:
+                assert b[term] > a[term] + 1.0, (name, stage, term)

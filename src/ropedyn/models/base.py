@@ -260,7 +260,9 @@ class LatentDynamicsModel(nn.Module):
                 a = self._encode_action(u_in)
             g_now = g_all[:, :k].reshape(b * k, -1)
         if stage in ("autoencoder", "joint"):
-            terms["state"] = image_loss(self._decode_logits(g_now), x_now, cfg.image_loss)
+            terms["state"] = image_loss(
+                self._decode_logits(g_now), x_now, cfg.image_loss, cfg.dice_weight
+            )
             if self.has_action_autoencoder:
                 terms["action"] = action_loss(self._decode_action(a), u, cfg.action_loss_units)
         if stage in ("dynamics", "joint"):
@@ -309,10 +311,12 @@ class LatentDynamicsModel(nn.Module):
         x_next = masks[:, 1:]
         terms = {
             "dyn": dynamics_loss(torch.stack(g_preds, dim=1), g_all[:, 1:]),
-            "pred": image_loss(torch.stack(logits, dim=1), x_next, kind),
+            "pred": image_loss(torch.stack(logits, dim=1), x_next, kind, self.config.dice_weight),
         }
         if plain:
-            terms["pred_decoder"] = image_loss(torch.stack(plain, dim=1), x_next, kind)
+            terms["pred_decoder"] = image_loss(
+                torch.stack(plain, dim=1), x_next, kind, self.config.dice_weight
+            )
         return terms
 
     def module_groups(self) -> dict[str, nn.Module]:

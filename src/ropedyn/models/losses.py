@@ -15,17 +15,35 @@ import torch.nn.functional as F
 from ropedyn.actions import ACTION_SCALE
 
 
-def image_loss(logits: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
-    """Summed image loss of predicted logits against target masks, any matching shapes.
+def image_loss(
+    logits: torch.Tensor, target: torch.Tensor, kind: str, dice_weight: float = 0.0
+) -> torch.Tensor:
+    """Summed image loss of predicted logits against target masks (..., 1, 50, 50).
 
     'bce': binary cross-entropy of sigmoid(logits), computed from the logits for numerical
     stability (same value as the reference's BCE on probabilities, without its log clamp).
-    'mse': squared error of sigmoid(logits), as the paper writes it (SPEC 1)."""
+    'mse': squared error of sigmoid(logits), as the paper writes it (SPEC 1).
+    dice_weight > 0 adds that many times the soft Dice loss of each mask, summed
+    (`dice_loss`)."""
     if kind == "bce":
-        return F.binary_cross_entropy_with_logits(logits, target, reduction="sum")
-    if kind == "mse":
-        return (torch.sigmoid(logits) - target).square().sum()
-    raise ValueError(f"image_loss={kind!r}: must be 'bce' or 'mse'")
+        loss = F.binary_cross_entropy_with_logits(logits, target, reduction="sum")
+    elif kind == "mse":
+        loss = (torch.sigmoid(logits) - target).square().sum()
+    else:
+        raise ValueError(f"image_loss={kind!r}: must be 'bce' or 'mse'")
+    if dice_weight > 0:
+        loss = loss + dice_weight * dice_loss(torch.sigmoid(logits), target).sum()
+    return loss
+
+
+def dice_loss(p: torch.Tensor, target: torch.Tensor, smooth: float = 1.0) -> torch.Tensor:
+    """1 - soft Dice coefficient of each mask (..., 1, 50, 50) -> (...,), in [0, 1].
+
+    1 - (2 sum(p t) + s) / (sum p + sum t + s): a soft IoU-like score that, unlike summed BCE,
+    counts a faded rope (p < 0.5 on its pixels) as a miss in proportion to the rope's size."""
+    inter = (p * target).sum(dim=(-3, -2, -1))
+    total = p.sum(dim=(-3, -2, -1)) + target.sum(dim=(-3, -2, -1))
+    return 1 - (2 * inter + smooth) / (total + smooth)
 
 
 def action_loss(u_hat: torch.Tensor, u: torch.Tensor, units: str = "canonical") -> torch.Tensor:

@@ -50,6 +50,7 @@ OVERRIDES = {
     "w_action": "model_config.w_action",
     "w_dyn": "model_config.w_dyn",
     "w_pred": "model_config.w_pred",
+    "dice_weight": "model_config.dice_weight",
 }
 
 
@@ -73,6 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--w-action", type=float, help="lambda_1, weight of the action loss (paper: 450)")
     add("--w-dyn", type=float, help="lambda_2, weight of the dynamics loss (paper: 900)")
     add("--w-pred", type=float, help="lambda_3, weight of the prediction loss (paper: 10)")
+    add("--dice-weight", type=float, help="weight of a soft Dice term per mask (0: none)")
     add("--latent-state", type=int, help="p, latent state size (paper: 80)")
     add("--latent-action", type=int, help="q, latent action size (paper: 80)")
     add("--image-loss", choices=IMAGE_LOSSES, help="summed BCE (reference) or squared error")
