@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from ropedyn.sim import RopeSim
+from ropedyn.sim import RopeSim, SimConfig
 
 from .helpers import angle_deg, is_connected8, mask_scores, pixel_of, touches_border, wavy_shape
 
@@ -36,8 +36,26 @@ def test_set_shape_lays_the_rope_where_asked(sim: RopeSim) -> None:
     shape = wavy_shape(sim, *SHAPES[0])
     sim.set_shape(shape)
     line = sim.centreline()
-    assert np.abs(line[:, :2] - shape).max() < 1e-3  # settling moves it well under a mm
+    # The cable's elastic rest shape is straight: at the default stiffness (bending length
+    # about 5 cm, docs/simulator.md) a laid wavy shape springs back by up to about 1.3 cm while
+    # it settles, and only towards straight; friction holds the rest.
+    assert np.abs(line[:, :2] - shape).max() < 0.015
+    assert total_turn(line[:, :2]) <= total_turn(shape) + 1e-6
     assert np.abs(line[:, 2] - sim.config.rope_radius).max() < 5e-4  # lying on the table
+
+
+def total_turn(vertices: np.ndarray) -> float:
+    """Sum of the absolute turning angles of a planar polyline (V, 2), radians."""
+    d = np.diff(vertices, axis=0)
+    heading = np.arctan2(d[:, 1], d[:, 0])
+    return float(np.abs((np.diff(heading) + np.pi) % (2 * np.pi) - np.pi).sum())
+
+
+def test_a_softer_rope_keeps_the_laid_shape() -> None:
+    soft = RopeSim(SimConfig(bend_stiffness=3e3, twist_stiffness=3e3, joint_damping=2e-5))
+    shape = wavy_shape(soft, *SHAPES[0])
+    soft.set_shape(shape)
+    assert np.abs(soft.centreline()[:, :2] - shape).max() < 1e-3  # well under a mm
 
 
 @pytest.mark.parametrize("shape", SHAPES)
