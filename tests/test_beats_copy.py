@@ -1,0 +1,66 @@
+"""A model trained for a minute on simulated ropes beats copying the input on held-out ropes.
+
+The data is simulated here with MuJoCo: 500 training transitions (seed 0) and 150 held-out ones
+(seed 1, another seed than training). `lld-skip` with a tiny autoencoder, whose refiner starts
+as an exact copy of x(t), is trained for 10 + 25 epochs; it must then predict the next mask
+better than `copy` (x(t+1) = x(t)) in the symmetric Chamfer distance and in the centreline
+error, at step 1. If it learnt nothing about the actions' effect it would score exactly as
+`copy` (the refiner's start), and fail.
+
+Measured when this test was written (seeds 0, 1, 2 of training): Chamfer 1.159, 1.147, 1.171 px
+against copy's 1.200. Its IoU (0.306, 0.320, 0.307) stays below copy's 0.325 at this size: a
+minute of training moves the dragged part in roughly the right direction, but not confidently
+enough to add pixels above 0.5 (docs/models.md, where the full-size runs are).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from ropedyn.config import get_preset
+from ropedyn.data.format import load_dataset
+from ropedyn.data.windows import RopeWindows
+from ropedyn.evaluation.baselines import CopyBaseline
+from ropedyn.evaluation.rollouts import evaluate_windows
+from ropedyn.sim.camera import Camera
+from ropedyn.sim.collect import collect
+from ropedyn.training.run import load_run, train
+
+
+@pytest.fixture(scope="module")
+def rope_files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("ropes")
+    train_file = collect(folder / "train.h5", 500, seed=0, workers=1, progress=False)
+    test_file = collect(folder / "test.h5", 150, seed=1, workers=1, progress=False)
+    return train_file, test_file
+
+
+@pytest.mark.slow
+def test_trained_model_beats_copy_at_step_one(rope_files, tmp_path) -> None:
+    train_file, test_file = rope_files
+    config = get_preset("tiny").with_overrides(
+        {
+            "model": "lld-skip",
+            "train.epochs_autoencoder": 10,
+            "train.epochs_dynamics": 25,
+            "train.batch_size": 16,
+            "model_config.refiner_channels": 8,
+            "model_config.dice_weight": 100.0,
+        }
+    )
+    train(config, train_file, tmp_path / "run")
+    model, _ = load_run(tmp_path / "run")
+    test = load_dataset(test_file)
+    windows = RopeWindows(test, k=1, split="all")
+    camera, every = Camera.from_dict(test.camera), np.arange(len(windows))
+    with torch.no_grad():
+        ours, _ = evaluate_windows(model, windows, every, mode="image", camera=camera)
+        copy, _ = evaluate_windows(CopyBaseline(), windows, every, mode="image", camera=camera)
+    for metric in ("chamfer_px", "centreline_m"):
+        ours_v = float(ours[metric][:, 0].nanmean())
+        copy_v = float(copy[metric][:, 0].nanmean())
+        assert ours_v < 0.985 * copy_v, (metric, ours_v, copy_v)
+    assert float(ours["empty"][:, 0].float().mean()) == 0.0  # no rope erased
+    assert np.isfinite(float(ours["iou"][:, 0].mean()))
