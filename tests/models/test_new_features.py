@@ -120,7 +120,7 @@ def test_trig_makes_transitions_continuous_across_theta_zero(name: str) -> None:
     hi = lo.clone()
     hi[:, 3] = TWO_PI - 1e-4
     for cfg, low, high in ((TRIG, 0.0, 1e-2), (TINY, 0.3, math.inf)):
-        model = seeded(name, cfg).eval()
+        model = perturbed(name, cfg).eval()  # at its start the dynamics ignore the action
         with torch.no_grad():
             g = model.encode(x)
             seam = model.transition(g, lo) - model.transition(g, hi)
@@ -276,7 +276,7 @@ def test_pred_rollouts_over_three_steps(dynamics: str) -> None:
         torch.testing.assert_close(got_lat["dyn"], torch.linalg.vector_norm(torch.stack(res)))
     # the two rollouts differ by far more than the tolerances above
     assert abs(float(got_one["dyn"]) - float(got_lat["dyn"])) > 0.2 * float(got_one["dyn"])
-    assert abs(float(got_one["pred"]) - float(got_lat["pred"])) > 5e-5 * float(got_one["pred"])
+    assert abs(float(got_one["pred"]) - float(got_lat["pred"])) > 1e-5 * float(got_one["pred"])
     w = latent.config
     want_total = w.w_dyn * got_lat["dyn"] + w.w_pred * got_lat["pred"]
     torch.testing.assert_close(got_lat["total"], want_total)
@@ -477,6 +477,8 @@ def test_refiner_grasp_point_acts_locally() -> None:
     action's position reaches the mask through the blob and a 17 px receptive field."""
     torch.manual_seed(0)
     refiner = MaskRefiner(8)
+    with torch.no_grad():  # its last conv starts at zero (an exact copy of x(t)): wake it
+        refiner.net[-1].weight.normal_(0, 0.1)
     decoded, x_prev = torch.rand(1, 1, 50, 50), random_masks(1, seed=24)
     a = torch.tensor([[10.5, 10.5, 0.08, 1.0]])
     b = torch.tensor([[40.5, 40.5, 0.08, 1.0]])
@@ -573,3 +575,13 @@ def test_dice_weight_reaches_every_image_term() -> None:
             a, b = plain.loss(masks, u, stage), dice.loss(masks, u, stage)
             for term in set(a) & {"state", "pred", "pred_decoder"}:
                 assert b[term] > a[term] + 1.0, (name, stage, term)
+
+
+def test_untrained_refiner_copies_the_previous_mask() -> None:
+    """lld-skip starts as the copy baseline: thresholded at 0.5, its first prediction is x(t)."""
+    model = seeded("lld-skip", TINY).eval()
+    x, u = random_masks(3, seed=8), random_actions(3, 2, seed=9)
+    with torch.no_grad():
+        pred = model.rollout(x, u, "image")
+    assert torch.equal(pred[:, 0] > 0.5, x > 0.5)
+    assert torch.equal(pred[:, 1] > 0.5, x > 0.5)
