@@ -37,6 +37,13 @@ def _positive(owner: str, obj: Any, names: tuple[str, ...]) -> None:
             _fail(owner, name, value, "must be a positive number")
 
 
+def _non_negative(owner: str, obj: Any, names: tuple[str, ...]) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+            _fail(owner, name, value, "must be a number >= 0")
+
+
 def _choice(owner: str, obj: Any, name: str, options: tuple[str, ...]) -> None:
     if getattr(obj, name) not in options:
         _fail(owner, name, getattr(obj, name), f"must be one of {', '.join(options)}")
@@ -116,10 +123,7 @@ class ModelConfig:
         _choice(owner, self, "latent_activation", LATENT_ACTIVATIONS)
         _choice(owner, self, "action_loss_units", ACTION_LOSS_UNITS)
         _choice(owner, self, "pred_rollout", PRED_ROLLOUTS)
-        for name in ("w_action", "w_dyn", "w_pred", "dice_weight"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
-                _fail(owner, name, value, "must be a number >= 0")
+        _non_negative(owner, self, ("w_action", "w_dyn", "w_pred", "dice_weight"))
 
 
 @dataclass(frozen=True)
@@ -188,12 +192,7 @@ class TrainConfig:
             _fail(owner, "num_threads", self.num_threads, "must be an integer >= 0")
         if not 0.0 <= self.min_delta < 1.0:
             _fail(owner, "min_delta", self.min_delta, "must lie in [0, 1)")
-        if (
-            isinstance(self.lr_dynamics, bool)
-            or not isinstance(self.lr_dynamics, (int, float))
-            or self.lr_dynamics < 0
-        ):
-            _fail(owner, "lr_dynamics", self.lr_dynamics, "must be a number >= 0")
+        _non_negative(owner, self, ("lr_dynamics",))
         if not isinstance(self.init_autoencoder, str):
             _fail(owner, "init_autoencoder", self.init_autoencoder, "must be a path string")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):

@@ -48,33 +48,21 @@ CANDIDATES: dict[str, dict[str, Any]] = {
 }
 
 
-@torch.no_grad()
-def reconstruction(model: torch.nn.Module, masks: np.ndarray, batch: int = 512) -> dict[str, Any]:
-    """Mean IoU, Chamfer (px), summed BCE per mask and live units of decode(encode(x))."""
-    from ropedyn.evaluation.metrics import chamfer_px, iou
+def reconstruction(model: torch.nn.Module, masks: np.ndarray) -> dict[str, Any]:
+    """Mean IoU, Chamfer (px), BCE summed per mask, and live units of decode(encode(x)).
 
-    model.eval()
-    ious, chamfers, bces, gs = [], [], [], []
-    for lo in range(0, len(masks), batch):
-        x = torch.from_numpy(masks[lo : lo + batch].astype(np.float32)).unsqueeze(1)
-        g = model.encode(x)
-        logits = model.decode_logits(g)
-        p = torch.sigmoid(logits)
-        ious.append(iou(p, x))
-        chamfers.append(chamfer_px(p, x))
-        bces.append(
-            torch.nn.functional.binary_cross_entropy_with_logits(logits, x, reduction="none").sum(
-                dim=(1, 2, 3)
-            )
-        )
-        gs.append(g)
-    g = torch.cat(gs)
+    The scores and the live-unit rule are `ropedyn evaluate`'s (`evaluation.reconstruction`);
+    its per-pixel BCE is reported here as the sum over the 2,500 pixels of a mask."""
+    from ropedyn.evaluation.reconstruction import live_units, reconstruct
+
+    scores, latents = reconstruct(model, torch.from_numpy(np.ascontiguousarray(masks))[:, None])
+    units = live_units(latents)
     return {
-        "iou": float(torch.cat(ious).mean()),
-        "chamfer_px": float(torch.cat(chamfers).mean()),
-        "bce": float(torch.cat(bces).mean()),
-        "live_units": int((g.std(dim=0) > 1e-6).sum()),
-        "latent_units": int(g.shape[1]),
+        "iou": float(scores["iou"].mean()),
+        "chamfer_px": float(scores["chamfer_px"].mean()),
+        "bce": float(scores["bce"].mean()) * masks.shape[-1] * masks.shape[-2],
+        "live_units": units["live"],
+        "latent_units": units["total"],
         "n_frames": int(len(masks)),
     }
 
@@ -84,8 +72,8 @@ def run_candidate(
 ) -> dict[str, Any]:
     """Train candidate `name`'s autoencoder stage for budget_s seconds; the per-epoch curve."""
     from ropedyn.data.format import load_dataset
-    from ropedyn.data.windows import RopeWindows
     from ropedyn.models import build_model
+    from ropedyn.training.run import training_windows
     from ropedyn.training.trainer import Trainer
 
     overrides = {
@@ -101,17 +89,7 @@ def run_candidate(
     torch.manual_seed(seed)
     model = build_model(config.model, config.model_config)
     data, test = load_dataset(train_path), load_dataset(test_path)
-    t = config.train
-    kw = {"k": 1, "seed": seed}
-    train_set = RopeWindows(
-        data,
-        split="train",
-        augment=t.augment,
-        max_shift=t.augment_shift,
-        vflip=t.augment_vflip,
-        **kw,
-    )
-    val_set = RopeWindows(data, split="val", **kw)
+    train_set, val_set = training_windows(data, config.train, k=1)
     trainer = Trainer(model, config, train_set, val_set)
     curve, start = [], time.perf_counter()
     while time.perf_counter() - start < budget_s:

@@ -20,8 +20,8 @@ from typing import Any
 
 import torch
 
-from ropedyn.config import RunConfig
-from ropedyn.data.format import load_dataset
+from ropedyn.config import RunConfig, TrainConfig
+from ropedyn.data.format import RopeData, load_dataset
 from ropedyn.data.windows import RopeWindows
 from ropedyn.models import LatentDynamicsModel, build_model
 from ropedyn.training.checkpoint import (
@@ -81,19 +81,7 @@ def train(
     model = build_model(config.model, config.model_config).to(device)
     if config.train.init_autoencoder and resume is None:
         init_autoencoder(model, config, config.train.init_autoencoder)
-    data = load_dataset(data_path)
-    k, seed = config.train.window, config.train.seed
-    t = config.train
-    train_set = RopeWindows(
-        data,
-        k=k,
-        split="train",
-        augment=t.augment,
-        seed=seed,
-        max_shift=t.augment_shift,
-        vflip=t.augment_vflip,
-    )
-    val_set = RopeWindows(data, k=k, split="val", augment=False, seed=seed)
+    train_set, val_set = training_windows(load_dataset(data_path), config.train)
 
     run_dir.mkdir(parents=True, exist_ok=True)
     _write_json(run_dir / "config.json", {**config.to_dict(), "data": str(data_path)})
@@ -101,6 +89,25 @@ def train(
     if resume is not None:
         trainer.load_state_dict(resume)  # load_state_dict moves tensors to the model's device
     return trainer.fit(max_epochs_this_call=max_epochs_this_call)
+
+
+def training_windows(
+    data: RopeData, train: TrainConfig, k: int | None = None
+) -> tuple[RopeWindows, RopeWindows]:
+    """The train split's windows, augmented as `train` says, and the val split's, plain.
+
+    k: transitions per window; None takes `train.window`."""
+    k = train.window if k is None else k
+    train_set = RopeWindows(
+        data,
+        k=k,
+        split="train",
+        augment=train.augment,
+        seed=train.seed,
+        max_shift=train.augment_shift,
+        vflip=train.augment_vflip,
+    )
+    return train_set, RopeWindows(data, k=k, split="val", augment=False, seed=train.seed)
 
 
 AUTOENCODER_FIELDS = (
