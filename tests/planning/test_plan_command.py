@@ -47,7 +47,8 @@ def run_dir(data_file, tmp_path_factory):
 
 def plan_args(run_dir, data_file, out, *extra) -> list[str]:
     return ["plan", "--runs", str(run_dir), "--data", str(data_file), "--out", str(out)] + [
-        "--trials", "3", "--multi-step-trials", "1", "--seed", "0", *extra
+        "--trials", "3", "--goal-steps", "2", "3", "--goal-trials", "1", "--max-actions", "3",
+        "--random-draws", "2", "--seed", "0", *extra
     ]  # fmt: skip
 
 
@@ -78,30 +79,57 @@ def test_plan_writes_documented_results(planned) -> None:
     for key in scores:
         assert set(run[key]) == {"mean", "std"}
     assert run["state_score_sum"]["mean"] == pytest.approx(2500 * run["state_score"]["mean"])
-    for part in ("closed_loop", "multi_step"):
-        assert {"iou", "chamfer_px", "centreline_m", "normalised"} <= set(run[part])
-        assert {"mean", "std", "n", "skipped"} <= set(run[part]["normalised"])
-        assert 0.0 <= run[part]["iou"]["mean"] <= 1.0
-    assert run["closed_loop"]["normalised"]["n"] + run["closed_loop"]["normalised"]["skipped"] == 3
-    truth, rand = report["baselines"]["ground_truth"], report["baselines"]["random"]
-    for part in ("closed_loop", "multi_step"):  # replaying the true actions is exact
-        assert truth[part]["iou"]["mean"] > 0.999 and truth[part]["chamfer_px"]["mean"] < 1e-6
-        assert truth[part]["centreline_m"]["mean"] < 1e-5
-        assert rand[part]["iou"]["mean"] < 1.0
+    closed = run["closed_loop"]
+    assert {"iou", "chamfer_px", "centreline_m", "normalised", "normalised_vs_no_op"} <= set(closed)
+    for key in ("normalised", "normalised_vs_no_op"):
+        assert {"mean", "std", "n", "skipped"} <= set(closed[key])
+        assert closed[key]["n"] + closed[key]["skipped"] == 3
+    assert 0.0 <= closed["iou"]["mean"] <= 1.0
+    base = report["baselines"]
+    assert set(base) == {"ground_truth", "random", "no_op"}
+    truth, rand, no_op = base["ground_truth"], base["random"], base["no_op"]
+    # replaying the true action is exact; doing nothing is x(t) against x(t+1)
+    assert truth["closed_loop"]["iou"]["mean"] > 0.999
+    assert truth["closed_loop"]["centreline_m"]["mean"] < 1e-5
+    assert rand["closed_loop"]["iou"]["mean"] < 1.0 and rand["draws_per_trial"] == 2
     assert rand["action_score"]["mean"] > 0
+    assert 0.0 < no_op["closed_loop"]["iou"]["mean"] < 1.0
+    rows = list(csv.DictReader(open(planned / "trials.csv")))
+    one = [r for r in rows if r["kind"] == "one_step"]
+    mean_no_op = np.mean([float(r["no_op_iou"]) for r in one])
+    assert no_op["closed_loop"]["iou"]["mean"] == pytest.approx(mean_no_op)
+    gain = [float(r["sim_iou"]) - float(r["no_op_iou"]) for r in one]
+    assert closed["iou_minus_no_op"]["mean"] == pytest.approx(np.mean(gain))
+
+    for policy in (run, truth, rand, no_op):  # goals keyed by k, as documented
+        assert set(policy["goals"]) == {"2", "3"}
+        for g in policy["goals"].values():
+            assert g["trials"] == 1 and g["max_actions"] == 3 and len(g["success_curve"]) == 3
+            assert all(0.0 <= v <= 1.0 for v in g["success_curve"])
+            assert g["success_curve"] == sorted(g["success_curve"])  # success is kept
+            assert g["success_rate"] == g["success_curve"][-1]
+            assert {"mean", "std"} <= set(g["iou"]) and {"mean", "std"} <= set(g["actions_taken"])
+    for k in ("2", "3"):  # the true actions reach the goal after exactly k of them
+        g = truth["goals"][k]
+        assert g["success_rate"] == 1.0 and g["actions_taken"]["mean"] == int(k)
+        assert g["success_curve"][int(k) - 1] == 1.0 and g["centreline_m"]["mean"] < 1e-5
+        assert no_op["goals"][k]["actions_taken"]["mean"] == 0
+    assert all(1 <= run["goals"][k]["actions_taken"]["mean"] <= 3 for k in ("2", "3"))
+
     settings = report["settings"]
     assert settings["trials"] == 3 and len(settings["frames"]) == 3
-    assert settings["multi_step_trials"] == 1 and settings["closed_loop"] is True
+    assert settings["goal_steps"] == [2, 3] and settings["goal_trials"] == {"2": 1, "3": 1}
+    assert settings["closed_loop"] is True and settings["cost"] == "bce"
     assert settings["cem"]["population"] == 100 and settings["horizon"] == 1
     values = list(numbers(report))
     assert values and all(math.isfinite(v) for _, v in values), [p for p, v in values]
 
-    rows = list(csv.DictReader(open(planned / "trials.csv")))
-    assert [r["kind"] for r in rows] == ["one_step"] * 3 + ["multi_step"]
-    assert {"planned_x", "true_t", "sim_iou", "truth_iou"} <= set(rows[0])
-    assert all(float(r["truth_iou"]) > 0.999 for r in rows)
-    png = (planned / "overlay.png").read_bytes()
-    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    assert [r["kind"] for r in rows] == ["one_step"] * 3 + ["goal_2", "goal_3"] * 4
+    assert {"planned_x", "true_t", "sim_iou", "truth_iou", "random_iou"} <= set(rows[0])
+    assert all(float(r["truth_iou"]) > 0.999 for r in one)
+    for name in ("overlay.png", "episode.png", "success.png"):
+        png = (planned / name).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
 
 def test_plans_are_seeded_and_independent_of_the_simulator(
@@ -112,7 +140,7 @@ def test_plans_are_seeded_and_independent_of_the_simulator(
     again = json.loads((tmp_path / "plan.json").read_text())["runs"]["tiny-lld"]
     for key in ("action_score", "state_score", "cost", "iterations"):
         assert again[key] == first[key]
-    assert again["closed_loop"] is None and again["multi_step"] is None
+    assert again["closed_loop"] is None and again["goals"] is None
     assert (tmp_path / "overlay.png").exists()
 
 
@@ -154,7 +182,7 @@ def test_centreline_distance_ignores_which_end_is_first() -> None:
 
 
 def test_normalised_scores_skip_zero_denominators() -> None:
-    s = normalised_scores([0.5, 0.9, 0.3], random=[0.0, 0.5, 0.3], truth=[1.0, 1.0, 0.3])
+    s = normalised_scores([0.5, 0.9, 0.3], zero=[0.0, 0.5, 0.3], truth=[1.0, 1.0, 0.3])
     assert s["n"] == 2 and s["skipped"] == 1
     assert s["mean"] == pytest.approx((0.5 + 0.8) / 2)
     assert normalised_scores([0.2], [0.4], [0.4])["mean"] is None

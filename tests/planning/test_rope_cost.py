@@ -7,9 +7,9 @@ from ropedyn.actions import ACTION_HIGH, ACTION_LOW
 from ropedyn.planning import (
     CEMConfig,
     CEMOptimizer,
+    GraspOnRope,
     bce_to_goal,
     make_rope_cost,
-    make_snap_transform,
     rope_pixels,
     snap_to_rope,
 )
@@ -84,7 +84,7 @@ def test_empty_mask_raises():
     with pytest.raises(ValueError, match="empty"):
         snap_to_rope(random_actions(3, 1, 0), torch.zeros(50, 50))
     with pytest.raises(ValueError, match="empty"):
-        make_snap_transform(torch.zeros(50, 50))
+        GraspOnRope(torch.zeros(50, 50))
 
 
 def test_bce_lowest_for_goal_itself():
@@ -115,6 +115,6 @@ def test_rope_cost_plans_with_cem():
     low = torch.tensor(ACTION_LOW, dtype=torch.float32)[None]
     high = torch.tensor(ACTION_HIGH, dtype=torch.float32)[None]
     opt = CEMOptimizer(CEMConfig(), low, high, torch.Generator().manual_seed(0))
-    result = opt.optimize(cost, sample_transform=make_snap_transform(start))
+    result = opt.optimize(cost, constraint=GraspOnRope(start))
     assert float(result.best[0, 0]) == pytest.approx(30.0, abs=1.0)
     assert on_mask(result.best[:, :2], start).item() == 1

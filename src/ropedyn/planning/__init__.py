@@ -7,6 +7,7 @@ from ropedyn.planning.cem import (
     CEMConfig,
     CEMOptimizer,
     CEMResult,
+    SampleConstraint,
     gaussian_kl,
     score_one_at_a_time,
     shift_warm_start,
@@ -14,26 +15,35 @@ from ropedyn.planning.cem import (
 from ropedyn.planning.closed_loop import centreline_distance_m
 from ropedyn.planning.planner import PlanResult, RopePlanner
 from ropedyn.planning.rope_cost import (
+    COSTS,
+    GraspOnRope,
     bce_to_goal,
+    chamfer_cost,
+    make_goal_cost,
     make_rope_cost,
-    make_snap_transform,
     rope_pixels,
     snap_to_rope,
+    uniform_on_rope,
 )
 
 __all__ = [
+    "COSTS",
     "CEMConfig",
     "CEMOptimizer",
     "CEMResult",
+    "GraspOnRope",
     "PlanResult",
     "RopePlanner",
     "bce_to_goal",
     "centreline_distance_m",
     "gaussian_kl",
+    "SampleConstraint",
+    "chamfer_cost",
+    "make_goal_cost",
     "make_rope_cost",
-    "make_snap_transform",
     "rope_pixels",
     "score_one_at_a_time",
     "shift_warm_start",
     "snap_to_rope",
+    "uniform_on_rope",
 ]

@@ -1,26 +1,53 @@
 """A generic batched cross-entropy method over boxed action sequences (SPEC section 6).
 
 This module knows nothing of ropes: it minimises any cost over sequences of shape H x A inside
-[lower, upper]. The rope-specific parts (BCE to the goal mask, grasp points on the rope) live in
-`rope_cost` and reach the optimiser as `cost_fn` and `sample_transform`.
+[lower, upper], some of whose dimensions may be angles (`periodic`: wrapped, never clipped). The
+rope-specific parts (the costs to the goal mask, grasp points on the rope) live in `rope_cost`
+and reach the optimiser as `cost_fn` and a `SampleConstraint`.
 
 Algorithm 1 of the paper: Q = uniform over the bounds; repeat { sample N from Q, score, keep the
 K lowest, fit a multivariate normal Q' to them; stop when KL(Q' || Q) < threshold, else Q = Q' }.
 Internally everything runs in box-normalised coordinates z = (u - lower) / (upper - lower), in
 float64, so one covariance regulariser and one KL threshold suit dimensions of any unit (pixels,
 metres, radians); KL is invariant under this affine map, so the stopping rule is unchanged.
+
+Periodic dimensions have period 1 in those coordinates. A sample is wrapped into [0, 1); the
+elites are unwrapped around their circular mean before the normal is fitted, so a cluster that
+straddles the seam (theta near 0 and near 2 pi) fits as one narrow Gaussian, not a wide one.
+
+A constraint (e.g. "the first grasp point lies on the rope") shapes the search as Algorithm 1
+intends: the uniform first iteration comes from the constraint's own sampler (uniform over the
+feasible set), and later samples that are infeasible are redrawn from the same Gaussian, up to
+`CEMConfig.max_resamples` times; only the few still infeasible after that are repaired.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import torch
 from torch import Tensor
 
 CostFn = Callable[[Tensor], Tensor]
 Callback = Callable[[int, Tensor, Tensor], None]
+
+
+class SampleConstraint(Protocol):
+    """A feasible set for candidates N x H x A (raw units), known to the optimiser by sampling.
+
+    initial(uniform, generator): the first iteration's candidates, given N uniform ones to
+        change where the set asks for it (e.g. grasp points drawn uniformly over rope pixels).
+    feasible(candidates): bool, shape N.
+    repair(candidates, generator): candidates made feasible, for those the resampling missed.
+    """
+
+    def initial(self, uniform: Tensor, generator: torch.Generator) -> Tensor: ...
+
+    def feasible(self, candidates: Tensor) -> Tensor: ...
+
+    def repair(self, candidates: Tensor, generator: torch.Generator) -> Tensor: ...
 
 
 @dataclass
@@ -51,8 +78,17 @@ class CEMConfig:
     warm_start: bool = False
     """When True and `optimize` gets no x0, start from the shifted mean of the previous call
     (receding horizon, TD-MPC2 style); `reset()` forgets it."""
+    max_resamples: int = 10
+    """Rounds of redrawing infeasible samples from the same Gaussian (rejection sampling, as
+    Algorithm 1 intends) before the rest are repaired by the constraint. With the Gaussian
+    pulled 2.5 px off a rope (tests/planning/test_sampling_costs.py), 67 % of draws needed a
+    repair without resampling and 8 % with ten rounds."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.max_resamples, int) or self.max_resamples < 0:
+            raise ValueError(
+                f"CEMConfig.max_resamples must be an integer >= 0, got {self.max_resamples!r}"
+            )
         for name in ("population", "elites", "max_iterations"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -104,6 +140,19 @@ def gaussian_kl(mean_p: Tensor, cov_p: Tensor, mean_q: Tensor, cov_q: Tensor) ->
     return 0.5 * (trace + maha - d + logdet_q - logdet_p)
 
 
+def circular_mean(z: Tensor) -> Tensor:
+    """Circular mean of values with period 1 along dim 0 (shape K x D -> D), in [0, 1)."""
+    angle = 2 * torch.pi * z
+    mean = torch.atan2(angle.sin().mean(dim=0), angle.cos().mean(dim=0)) / (2 * torch.pi)
+    mean = mean % 1.0  # -1e-17 % 1.0 is 1.0 in floating point: fold it back to 0
+    return torch.where(mean >= 1.0, torch.zeros_like(mean), mean)
+
+
+def unwrap_around(z: Tensor, centre: Tensor) -> Tensor:
+    """Shift values of period 1 by whole periods into [centre - 0.5, centre + 0.5)."""
+    return centre + (z - centre + 0.5) % 1.0 - 0.5
+
+
 def shift_warm_start(mean: Tensor, lower: Tensor, upper: Tensor) -> Tensor:
     """Receding-horizon warm start: drop the first step and repeat the last (TD-MPC2 style).
 
@@ -135,7 +184,8 @@ class CEMOptimizer:
 
     One `cost_fn` call per iteration on all N candidates; samples outside the box are clipped to
     it, not resampled: clipping is bounded in time and puts mass on the boundary, where the
-    optimum of a boxed problem often lies. The random stream comes only from `generator`.
+    optimum of a boxed problem often lies. Periodic dimensions (angles) are wrapped instead.
+    The random stream comes only from `generator`.
     """
 
     def __init__(
@@ -145,11 +195,14 @@ class CEMOptimizer:
         upper: Tensor,
         generator: torch.Generator | None = None,
         device: torch.device | str = "cpu",
+        periodic: Tensor | None = None,
     ) -> None:
         """lower, upper: shape H x A (their dtype is the candidates' dtype).
 
         generator: the only source of randomness; it must live on `device`. None -> a new one
-        seeded 0, so that runs are reproducible by default.
+        seeded 0, so that runs are reproducible by default. periodic: bool, shape H x A (or A,
+        broadcast over H): dimensions whose [lower, upper) is one period, e.g. an angle in
+        [0, 2 pi); None -> none.
         """
         self.config = config
         self.device = torch.device(device)
@@ -175,26 +228,54 @@ class CEMOptimizer:
         if generator is None:
             generator = torch.Generator(device=self.device).manual_seed(0)
         self.generator = generator
+        if periodic is None:
+            periodic = torch.zeros(self.shape, dtype=torch.bool)
+        periodic = torch.as_tensor(periodic, dtype=torch.bool, device=self.device)
+        self.periodic = periodic.expand(self.shape).reshape(-1).clone()  # shape D
         self._previous_mean: Tensor | None = None
 
     def reset(self) -> None:
         """Forget the previous solution, so the next call starts cold (or from its own x0)."""
         self._previous_mean = None
 
+    def _into_box(self, z: Tensor) -> Tensor:
+        """Unit coordinates into the unit box: periodic dimensions wrapped, the others clipped."""
+        return torch.where(self.periodic, z % 1.0, z.clamp(0.0, 1.0))
+
     def _to_raw(self, z: Tensor) -> Tensor:
-        u = (self._low + z * self._range).to(self.dtype).reshape(-1, *self.shape)
-        return torch.clamp(u, self.lower, self.upper)  # rounding must not leave the box
+        u = (self._low + self._into_box(z) * self._range).to(self.dtype)
+        return torch.clamp(u.reshape(-1, *self.shape), self.lower, self.upper)  # after rounding
 
     def _to_unit(self, u: Tensor) -> Tensor:
-        return ((u.double().reshape(u.shape[0], -1) - self._low) / self._range).clamp(0.0, 1.0)
+        return self._into_box((u.double().reshape(u.shape[0], -1) - self._low) / self._range)
 
-    def _sample(self, mean: Tensor | None, chol: Tensor | None) -> Tensor:
-        """N samples in unit coordinates, shape N x D: uniform if mean is None, else normal."""
-        n, d, g = self.config.population, self.dim, self.generator
-        opts = {"generator": g, "device": self.device, "dtype": torch.float64}
+    def _draw(self, n: int, mean: Tensor | None, chol: Tensor | None) -> Tensor:
+        """n samples in unit coordinates, shape n x D: uniform if mean is None, else normal."""
+        opts = {"generator": self.generator, "device": self.device, "dtype": torch.float64}
         if mean is None:
-            return torch.rand(n, d, **opts)
-        return (mean + torch.randn(n, d, **opts) @ chol.T).clamp(0.0, 1.0)
+            return torch.rand(n, self.dim, **opts)
+        return self._into_box(mean + torch.randn(n, self.dim, **opts) @ chol.T)
+
+    def _sample(
+        self, mean: Tensor | None, chol: Tensor | None, constraint: SampleConstraint | None
+    ) -> Tensor:
+        """The population in raw units, shape N x H x A, feasible under `constraint`."""
+        candidates = self._to_raw(self._draw(self.config.population, mean, chol))
+        if constraint is None:
+            return candidates
+        if mean is None:
+            candidates = constraint.initial(candidates, self.generator)
+        else:
+            for _ in range(self.config.max_resamples):
+                miss = ~constraint.feasible(candidates)
+                n_miss = int(miss.sum())
+                if n_miss == 0:
+                    break
+                candidates[miss] = self._to_raw(self._draw(n_miss, mean, chol))
+        miss = ~constraint.feasible(candidates)
+        if miss.any():
+            candidates[miss] = constraint.repair(candidates[miss], self.generator)
+        return torch.clamp(candidates, self.lower, self.upper)
 
     def _fit(
         self, elites: Tensor, mean: Tensor | None, cov: Tensor | None
@@ -205,6 +286,11 @@ class CEMOptimizer:
         there is no previous Gaussian to blend with.
         """
         cfg = self.config
+        if self.periodic.any():  # unwrap each angle around the elites' circular mean
+            centre = circular_mean(elites)
+            if mean is not None:  # the same period as the previous mean, for KL and momentum
+                centre = unwrap_around(centre, mean)
+            elites = torch.where(self.periodic, unwrap_around(elites, centre), elites)
         new_mean = elites.mean(dim=0)
         centred = elites - new_mean
         eye = torch.eye(self.dim, dtype=torch.float64, device=self.device)
@@ -219,7 +305,7 @@ class CEMOptimizer:
         cost_fn: CostFn,
         x0: Tensor | None = None,
         callback: Callback | None = None,
-        sample_transform: Callable[[Tensor], Tensor] | None = None,
+        constraint: SampleConstraint | None = None,
     ) -> CEMResult:
         """Minimise cost_fn over the box.
 
@@ -228,8 +314,8 @@ class CEMOptimizer:
         x0: shape H x A; the first iteration samples N(x0, (init_std_frac * range)^2) instead of
             the uniform. None -> uniform, or the shifted previous mean if config.warm_start.
         callback(iteration, candidates N x H x A, costs N): called after each scoring.
-        sample_transform: shape N x H x A -> N x H x A, applied to fresh samples before scoring
-            (e.g. snapping grasp points onto the rope); the fit uses the transformed samples.
+        constraint: the feasible set (see `SampleConstraint`): the uniform first iteration is
+            its `initial`, later infeasible draws are redrawn, then repaired; None -> the box.
         """
         cfg = self.config
         if x0 is None and cfg.warm_start and self._previous_mean is not None:
@@ -245,11 +331,8 @@ class CEMOptimizer:
         best, best_cost, history, converged = None, float("inf"), [], False
         iteration = 0
         while iteration < cfg.max_iterations:
-            z = self._sample(mean, chol)  # shape N x D, unit box
-            candidates = self._to_raw(z)  # shape N x H x A
-            if sample_transform is not None:
-                candidates = torch.clamp(sample_transform(candidates), self.lower, self.upper)
-                z = self._to_unit(candidates)
+            candidates = self._sample(mean, chol, constraint)  # shape N x H x A
+            z = self._to_unit(candidates)  # shape N x D
             costs = torch.as_tensor(cost_fn(candidates), device=self.device)
             if costs.shape != (cfg.population,):
                 raise ValueError(

@@ -108,16 +108,16 @@ class ClosedLoop:
         )
 
 
-def normalised_scores(planned, random, truth, eps: float = 1e-9) -> dict[str, float]:
-    """Per-trial (planned - random) / (truth - random) on IoU, averaged.
+def normalised_scores(planned, zero, truth, eps: float = 1e-9) -> dict[str, float]:
+    """Per-trial (planned - zero) / (truth - zero) on IoU, averaged.
 
-    1 means as good as the ground-truth action, 0 no better than a random one. Trials whose
-    denominator is below eps in magnitude (the random action did as well as the truth) are
-    left out of the average and counted in `skipped` (mean and std are None when all are).
-    `of_means` is the same ratio of the
+    zero: the reference that scores 0, e.g. the mean of random actions or doing nothing; 1
+    means as good as the ground-truth action. Trials whose denominator is below eps in
+    magnitude (the reference did as well as the truth) are left out of the average and counted
+    in `skipped` (mean and std are None when all are). `of_means` is the same ratio of the
     three means, which no single trial can dominate.
     """
-    p, r, t = (np.asarray(v, dtype=np.float64) for v in (planned, random, truth))
+    p, r, t = (np.asarray(v, dtype=np.float64) for v in (planned, zero, truth))
     den = t - r
     ok = np.abs(den) >= eps
     per_trial = (p[ok] - r[ok]) / den[ok]

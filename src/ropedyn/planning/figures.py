@@ -94,3 +94,80 @@ def overlay_figure(cases: list[OverlayCase], ppm: float, path: str | Path) -> Pa
     path = Path(path)
     fig.savefig(path, dpi=100)
     return path
+
+
+EPISODE_COLUMNS = 6
+
+
+def episode_figure(
+    episode, start_mask: np.ndarray, goal_mask: np.ndarray, ppm: float, label: str, path
+) -> Path:
+    """A multi-step episode (`goals.Episode`): the start, then the rope after each action, each
+    panel showing the action executed from it (red), with the goal's outline; the goal last.
+    Long episodes wrap onto several rows."""
+    panels = [(start_mask, "start")]
+    panels += [(m, f"after {j + 1}") for j, m in enumerate(episode.masks)]
+    panels.append((goal_mask, "goal"))
+    cols = min(EPISODE_COLUMNS, len(panels))
+    rows = -(-len(panels) // cols)
+    fig = Figure(figsize=(1.9 * cols, 2.0 * rows + 0.3), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    for j, ax in enumerate(axes):
+        if j >= len(panels):
+            ax.axis("off")
+            continue
+        mask, title = panels[j]
+        if j < len(panels) - 1:
+            score = episode.start if j == 0 else episode.scores[j - 1]
+            title += f": {100 * score['centreline_m']:.1f} cm"
+        _show(ax, mask, title)
+        centres = np.arange(50) + 0.5  # pixel (r, c) has its centre at (c + 0.5, r + 0.5)
+        ax.contour(
+            centres,
+            centres,
+            np.asarray(goal_mask, dtype=float),
+            levels=[0.5],
+            colors=TRUE_COLOUR,
+            linewidths=0.6,
+        )
+        if j < len(episode.actions):
+            _arrow(ax, episode.actions[j], ppm, PLAN_COLOUR, "executed")
+        ax.set_xlim(0, 50)
+        ax.set_ylim(50, 0)
+    done = "reached" if episode.success_at is not None else "not reached"
+    fig.suptitle(
+        f"{label}: goal {done} after {episode.actions_taken} actions "
+        "(blue: goal outline; centreline error per panel)",
+        fontsize=8,
+    )
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def success_figure(curves: dict[str, dict[str, dict]], path) -> Path:
+    """Success rate against actions taken, one panel per goal distance k.
+
+    curves: policy name -> k (str) -> plan.json's goal entry (success_curve, max_actions).
+    """
+    ks = sorted({k for by_k in curves.values() for k in by_k}, key=int)
+    if not ks:
+        raise ValueError("success_figure needs at least one goal distance")
+    fig = Figure(figsize=(3.6 * len(ks), 3.0), layout="constrained")
+    axes = fig.subplots(1, len(ks), squeeze=False)[0]
+    for ax, k in zip(axes, ks, strict=True):
+        for name, by_k in curves.items():
+            if k not in by_k:
+                continue
+            curve = by_k[k]["success_curve"]
+            style = "--" if name in ("ground_truth", "random", "no_op") else "-"
+            ax.plot(range(1, len(curve) + 1), curve, style, marker="o", ms=3, label=name)
+        ax.set_title(f"goals {k} true actions away", fontsize=9)
+        ax.set_xlabel("actions taken")
+        ax.set_ylabel("success rate")
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    return path

@@ -3,9 +3,10 @@
 Three layers, as in mbrl-lib: `cem.CEMOptimizer` minimises any cost over boxed H x A sequences;
 `RopePlanner` owns the horizon, the action bounds (`ropedyn.actions`, shape H x 4) and the
 random stream, and closes over a model: for a current and a goal mask it builds the cost
-(predict the final mask of every candidate with one batched model call, BCE to the goal) and
-the sample transform (first-step grasp points snapped onto the rope), runs the optimiser, and
-returns the lowest-cost sequence.
+(predict the final mask, or latent state, of every candidate with one batched model call and
+score it against the goal with one of `rope_cost.COSTS`) and the constraint (first-step grasp
+points on the rope), runs the optimiser with theta as a periodic dimension, and returns the
+lowest-cost sequence.
 
 `plan_unbatched` scores the same candidates one model call at a time, the way the reference
 planner does; it exists only to measure the batched path against it (benchmarks/plan.py).
@@ -30,7 +31,7 @@ from ropedyn.planning.cem import (
     CEMResult,
     score_one_at_a_time,
 )
-from ropedyn.planning.rope_cost import make_rope_cost, make_snap_transform
+from ropedyn.planning.rope_cost import COST_INPUT, COSTS, GraspOnRope, make_goal_cost
 
 MODES = ("latent", "image")
 
@@ -46,7 +47,7 @@ class PlanResult:
     predicted_final: Tensor
     """The model's final mask under `sequence`, probabilities, shape 50 x 50."""
     cost: float
-    """BCE (mean over pixels) of `predicted_final` to the goal, as the optimiser scored it."""
+    """The planner's cost of `sequence` (its `cost` name), as the optimiser scored it."""
     iterations: int
     converged: bool
     """True when the KL stop fired before CEMConfig.max_iterations."""
@@ -88,6 +89,8 @@ class RopePlanner:
     on the 2-core test machine the default preset's transposed-conv decoder, which takes most
     of a plan's time, ran about twice as fast at batch 100 with torch's native kernels
     (benchmarks/plan.py measures both); the results agree to float rounding.
+    cost: one of `rope_cost.COSTS` ('bce' is the paper's); 'latent' compares latent states and
+    never decodes a candidate.
     """
 
     def __init__(
@@ -99,7 +102,10 @@ class RopePlanner:
         generator: torch.Generator | None = None,
         device: torch.device | str = "cpu",
         cpu_onednn: bool = False,
+        cost: str = "bce",
     ) -> None:
+        if cost not in COSTS:
+            raise ValueError(f"cost={cost!r}: must be one of {', '.join(COSTS)}")
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         if mode not in MODES:
@@ -108,6 +114,7 @@ class RopePlanner:
         self.config = cem_config or CEMConfig()
         self.horizon = horizon
         self.mode = mode
+        self.cost = cost
         self.device = torch.device(device)
         self.cpu_onednn = bool(cpu_onednn)
         if generator is None:
@@ -117,8 +124,9 @@ class RopePlanner:
         high = torch.tensor(ACTION_HIGH, dtype=torch.float32, device=self.device)
         self.lower = low.expand(horizon, ACTION_DIM).clone()  # shape H x 4
         self.upper = high.expand(horizon, ACTION_DIM).clone()
+        periodic = torch.tensor([False, False, False, True])  # theta is an angle
         self.optimizer = CEMOptimizer(
-            self.config, self.lower, self.upper, self.generator, self.device
+            self.config, self.lower, self.upper, self.generator, self.device, periodic
         )
 
     def reset(self, seed: int | None = None) -> None:
@@ -128,12 +136,15 @@ class RopePlanner:
             self.generator.manual_seed(int(seed))
 
     # -- prediction --------------------------------------------------------------------------
-    def predictor(self, current: Tensor) -> Callable[[Tensor], Tensor]:
+    def predictor(self, current: Tensor, output: str = "mask") -> Callable[[Tensor], Tensor]:
         """`predict_final` closed over one current mask (1 x 1 x 50 x 50), encoded only once.
 
-        The returned function maps N x H x 4 -> N x 1 x 50 x 50; it is the batched cost's
-        model call, once per CEM iteration.
+        The returned function maps N x H x 4 -> N x 1 x 50 x 50 (output 'mask') or to the
+        final latent states N x p (output 'latent', which never decodes); it is the batched
+        cost's model call, once per CEM iteration.
         """
+        if output == "latent":
+            return self._latent_predictor(current)
         latent = (
             self.mode == "latent"
             and isinstance(self.model, LatentDynamicsModel)
@@ -158,6 +169,28 @@ class RopePlanner:
 
         return predict
 
+    def _latent_predictor(self, current: Tensor) -> Callable[[Tensor], Tensor]:
+        if not isinstance(self.model, LatentDynamicsModel):
+            raise ValueError(
+                "the 'latent' cost needs a LatentDynamicsModel (encode, latent_rollout)"
+            )
+        with torch.no_grad(), self._cpu_kernels():
+            g0 = self.model.encode(current)  # shape 1 x p
+
+        def predict(actions: Tensor) -> Tensor:
+            n = actions.shape[0]
+            x0 = current.expand(n, *current.shape[1:])
+            x_in = None if self.model.supports_latent_rollout else x0
+            with torch.no_grad(), self._cpu_kernels():
+                return self.model.latent_rollout(g0.expand(n, -1), actions, x_in)[:, -1]
+
+        return predict
+
+    def encode_goal(self, goal: Tensor) -> Tensor:
+        """The latent state of a goal mask (50 x 50), shape p: the 'latent' cost's target."""
+        with torch.no_grad(), self._cpu_kernels():
+            return self.model.encode(_mask(goal, "goal_mask", self.device))[0]
+
     def predict_final(self, current: Tensor, actions: Tensor) -> Tensor:
         """Final predicted masks of N sequences from one current mask, in one batched call.
 
@@ -177,16 +210,19 @@ class RopePlanner:
     def make_cost_fn(
         self, current_mask: Tensor, goal_mask: Tensor, batched: bool = True
     ) -> Callable[[Tensor], Tensor]:
-        """The optimiser's cost: candidates N x H x 4 -> BCE of the final prediction, shape N.
+        """The optimiser's cost: candidates N x H x 4 -> the planner's cost of each, shape N.
 
         batched=False scores them one at a time, each by a whole model call from the mask
         (encoding included), as the reference does.
         """
         current = _mask(current_mask, "current_mask", self.device)
         goal = _mask(goal_mask, "goal_mask", self.device)[0, 0]
+        output = COST_INPUT[self.cost]
+        target = self.encode_goal(goal) if output == "latent" else goal
         if batched:
-            return make_rope_cost(self.predictor(current), goal)
-        single = make_rope_cost(lambda u: self.predict_final(current, u), goal)
+            return make_goal_cost(self.cost, self.predictor(current, output), target)
+        # A fresh predictor per candidate: each call encodes the current mask again.
+        single = make_goal_cost(self.cost, lambda u: self.predictor(current, output)(u), target)
         return lambda candidates: score_one_at_a_time(lambda c: single(c[None])[0], candidates)
 
     # -- planning ----------------------------------------------------------------------------
@@ -226,10 +262,10 @@ class RopePlanner:
     ) -> PlanResult:
         current = _mask(current_mask, "current_mask", self.device)
         cost_fn = self.make_cost_fn(current, goal_mask, batched)
-        snap = make_snap_transform(current[0, 0], self.generator)
+        on_rope = GraspOnRope(current[0, 0])
         if warm_start is not None:
             warm_start = torch.as_tensor(warm_start, device=self.device).to(self.lower.dtype)
-        result: CEMResult = self.optimizer.optimize(cost_fn, warm_start, callback, snap)
+        result: CEMResult = self.optimizer.optimize(cost_fn, warm_start, callback, on_rope)
         sequence = result.best  # shape H x 4
         final = self.predict_final(current, sequence[None])[0, 0]  # shape 50 x 50
         return PlanResult(

@@ -1,8 +1,18 @@
-"""The rope-specific half of the planner (SPEC section 6): grasp points on the rope, BCE to goal.
+"""The rope-specific half of the planner (SPEC section 6): grasp points on the rope, goal costs.
 
-The generic optimiser in `cem` sees only two closures from here: `make_snap_transform`, its
-`sample_transform`, and `make_rope_cost`, its `cost_fn`. No model code is imported; the caller
-passes the predictor in, already closed over the current mask.
+The generic optimiser in `cem` sees only two things from here: `GraspOnRope`, its
+`SampleConstraint`, and a cost from `make_goal_cost`, its `cost_fn`. No model code is imported;
+the caller passes the predictor in, already closed over the current mask.
+
+Costs (`COSTS`) of a predicted final mask p (probabilities) against the binary goal g:
+- `bce`: the paper's, binary cross-entropy per pixel. On thin ropes it goes nearly flat: a
+  prediction one pixel off the goal costs about as much as one ten pixels off.
+- `blur`: BCE to the goal blurred by a Gaussian of `BLUR_SIGMA_PX`, so near misses cost less.
+- `chamfer`: a Chamfer-like distance in pixels: the mean distance of the predicted mass to the
+  goal (p weighted by the goal's distance transform) plus the mean distance of the goal's
+  pixels to the predicted rope (p > 0.5), averaged. It grows with the distance of a miss.
+- `latent`: squared distance between the predicted final latent state and the encoded goal;
+  it needs no decoding (the planner hands it latents, `COST_INPUT`).
 
 Actions follow `ropedyn.actions`: u = (x, y, l, theta) with the grasp point (x, y) in pixel
 coordinates, pixel (row r, column c) covering [c, c + 1) x [r, r + 1).
@@ -13,9 +23,15 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from ropedyn.actions import IMAGE_SIZE
+from ropedyn.evaluation.metrics import EMPTY_CHAMFER_PENALTY, squared_distance_to_mask
+
+COSTS = ("bce", "blur", "chamfer", "latent")
+COST_INPUT = {"bce": "mask", "blur": "mask", "chamfer": "mask", "latent": "latent"}
+BLUR_SIGMA_PX = 1.5
 
 # Jitter stays this far inside the pixel's edges: in float32, 49 + (1 - 2^-24) rounds to 50.0,
 # which would floor onto the next pixel.
@@ -71,17 +87,45 @@ def snap_to_rope(actions: Tensor, mask: Tensor, generator: torch.Generator | Non
     return out
 
 
-def make_snap_transform(
-    mask: Tensor, generator: torch.Generator | None = None
-) -> Callable[[Tensor], Tensor]:
-    """`sample_transform` for CEMOptimizer.optimize: N x H x A -> N x H x A onto this mask."""
-    if rope_pixels(mask).shape[0] == 0:
-        raise ValueError("make_snap_transform: the current mask is empty, no rope pixel to grasp")
+def uniform_on_rope(n: int, mask: Tensor, generator: torch.Generator | None = None) -> Tensor:
+    """n grasp points (x, y), shape n x 2: a rope pixel uniformly at random, then a uniform
+    point inside it (kept 1e-3 inside its edges). Every rope pixel has probability 1 / P."""
+    on = _as_mask(mask) > 0.5
+    rows, cols = torch.nonzero(on, as_tuple=True)
+    if rows.numel() == 0:
+        raise ValueError("uniform_on_rope: the mask is empty, no rope pixel to grasp")
+    device = mask.device
+    pick = torch.randint(rows.numel(), (n,), generator=generator, device=device)
+    inside = torch.rand(n, 2, generator=generator, device=device) * (1 - 2 * _EDGE_MARGIN)
+    corner = torch.stack([cols[pick], rows[pick]], dim=1).to(torch.float32)
+    return corner + _EDGE_MARGIN + inside
 
-    def transform(actions: Tensor) -> Tensor:
-        return snap_to_rope(actions, mask, generator)
 
-    return transform
+class GraspOnRope:
+    """The planner's `SampleConstraint`: the first action's grasp point lies on the rope.
+
+    mask: the current mask, 50 x 50. The first CEM iteration draws grasp points uniformly over
+    rope pixels (`uniform_on_rope`); later draws that miss are redrawn by the optimiser, and the
+    few that still miss are snapped (`snap_to_rope`). Steps 2..H keep their grasp points: the
+    masks they act on are predictions, not the current mask.
+    """
+
+    def __init__(self, mask: Tensor) -> None:
+        self.mask = _as_mask(mask) > 0.5
+        if not self.mask.any():
+            raise ValueError("the current mask is empty: there is no rope pixel to grasp")
+
+    def initial(self, uniform: Tensor, generator: torch.Generator | None) -> Tensor:
+        out = uniform.clone()
+        mask = self.mask.to(uniform.device)
+        out[:, 0, :2] = uniform_on_rope(len(out), mask, generator).to(out)
+        return out
+
+    def feasible(self, candidates: Tensor) -> Tensor:
+        return _on_rope(candidates[:, 0, :2], self.mask.to(candidates.device))
+
+    def repair(self, candidates: Tensor, generator: torch.Generator | None) -> Tensor:
+        return snap_to_rope(candidates, self.mask.float(), generator)
 
 
 def bce_to_goal(pred: Tensor, goal: Tensor, eps: float = 1e-6) -> Tensor:
@@ -103,20 +147,85 @@ def bce_to_goal(pred: Tensor, goal: Tensor, eps: float = 1e-6) -> Tensor:
     return bce.mean(dim=(-2, -1))
 
 
-def make_rope_cost(
-    predict_final: Callable[[Tensor], Tensor], goal: Tensor
-) -> Callable[[Tensor], Tensor]:
-    """`cost_fn` for CEMOptimizer.optimize: BCE of the predicted final mask to the goal.
+def blurred(goal: Tensor, sigma: float = BLUR_SIGMA_PX) -> Tensor:
+    """The goal (50 x 50) convolved with a normalised Gaussian of `sigma` px, then scaled so
+    that its maximum is 1 (a rope pixel stays a rope pixel); shape 50 x 50."""
+    radius = max(1, int(3 * sigma + 0.5))
+    x = torch.arange(-radius, radius + 1, dtype=torch.float32, device=goal.device)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    k = k / k.sum()
+    g = _as_mask(goal, "goal").float()[None, None]
+    g = F.conv2d(F.pad(g, (radius, radius, 0, 0)), k.reshape(1, 1, 1, -1))
+    g = F.conv2d(F.pad(g, (0, 0, radius, radius)), k.reshape(1, 1, -1, 1))[0, 0]
+    return g / g.max().clamp_min(1e-12)
 
-    predict_final: action sequences shape N x H x 4 -> final predicted masks shape N x 50 x 50
-    (or N x 1 x 50 x 50), already closed over the current mask. goal: shape 50 x 50. The
-    returned function maps N x H x 4 -> costs shape N and runs without autograd; NaN from the
-    model is passed through, and the optimiser ranks it worst.
+
+def chamfer_cost(pred: Tensor, goal: Tensor) -> Tensor:
+    """The `chamfer` cost (pixels) of predictions N x (1 x) 50 x 50 against a binary goal.
+
+    0.5 * (sum p * D_goal / sum p + mean over goal pixels of D_pred), D_goal the distance to the
+    nearest goal pixel, D_pred that to the nearest predicted pixel (p > 0.5). A prediction with
+    no pixel above 0.5 gets EMPTY_CHAMFER_PENALTY for the second term; one with no mass at all
+    gets it for both. Returns shape N.
     """
-    goal = _as_mask(goal, "goal")
+    if pred.ndim == 4 and pred.shape[1] == 1:
+        pred = pred[:, 0]
+    g = _as_mask(goal, "goal") > 0.5
+    if not g.any():
+        raise ValueError("chamfer cost: the goal mask is empty")
+    d_goal = squared_distance_to_mask(g[None].to(pred.device))[0].sqrt()  # shape 50 x 50
+    mass = pred.sum(dim=(-2, -1))
+    forward = (pred * d_goal).sum(dim=(-2, -1)) / mass.clamp_min(1e-6)
+    forward = torch.where(mass > 1e-6, forward, torch.full_like(forward, EMPTY_CHAMFER_PENALTY))
+    d_pred = squared_distance_to_mask(pred > 0.5)  # inf where a prediction is empty
+    backward = d_pred.sqrt()[:, g.to(pred.device)].mean(dim=1)
+    backward = torch.nan_to_num(backward, posinf=EMPTY_CHAMFER_PENALTY).clamp_max(
+        EMPTY_CHAMFER_PENALTY
+    )
+    value = 0.5 * (forward + backward)
+    bad = torch.isnan(pred).flatten(1).any(dim=1)  # NaN from the model must rank worst
+    return torch.where(bad, torch.full_like(value, float("nan")), value)
+
+
+def latent_cost(g_pred: Tensor, g_goal: Tensor) -> Tensor:
+    """Squared Euclidean distance of latent states N x p to the goal's latent (p or 1 x p)."""
+    return (g_pred - g_goal.reshape(1, -1)).pow(2).sum(dim=-1)
+
+
+def make_goal_cost(
+    name: str, predict_final: Callable[[Tensor], Tensor], goal: Tensor
+) -> Callable[[Tensor], Tensor]:
+    """`cost_fn` for CEMOptimizer.optimize: the cost `name` (see `COSTS`) of each final prediction.
+
+    predict_final: action sequences shape N x H x 4 -> the final prediction, already closed over
+    the current mask: masks N x (1 x) 50 x 50 for the mask costs, latent states N x p for
+    `latent` (see `COST_INPUT`). goal: a 50 x 50 mask, or for `latent` the goal's latent state.
+    The returned function maps N x H x 4 -> costs shape N, without autograd; NaN from the model
+    is passed through, and the optimiser ranks it worst.
+    """
+    if name not in COSTS:
+        raise ValueError(f"unknown planning cost {name!r}: choose one of {', '.join(COSTS)}")
+    if name == "latent":
+        score = lambda pred: latent_cost(pred, goal)  # noqa: E731
+    else:
+        goal = _as_mask(goal, "goal")
+        if name == "bce":
+            score = lambda pred: bce_to_goal(pred, goal)  # noqa: E731
+        elif name == "blur":
+            soft = blurred(goal)
+            score = lambda pred: bce_to_goal(pred, soft)  # noqa: E731
+        else:
+            score = lambda pred: chamfer_cost(pred, goal)  # noqa: E731
 
     def cost(actions: Tensor) -> Tensor:
         with torch.no_grad():
-            return bce_to_goal(predict_final(actions), goal)
+            return score(predict_final(actions))
 
     return cost
+
+
+def make_rope_cost(
+    predict_final: Callable[[Tensor], Tensor], goal: Tensor
+) -> Callable[[Tensor], Tensor]:
+    """The paper's cost, BCE of the predicted final mask to the goal (`make_goal_cost("bce")`)."""
+    return make_goal_cost("bce", predict_final, goal)

@@ -7,17 +7,17 @@ One-step trial at frame t: plan from x(t) to the goal x(t+1), then score
   in [-pi, pi] instead. x and y dominate either way (pixels against metres);
 - the state score: pixel MSE (mean over the 2500 pixels) between the model's one-step
   prediction under the planned action and x(t+1); `state_score_sum` is the sum over pixels;
-- in closed loop: IoU, Chamfer and centreline error of the simulated result against the goal.
+- in closed loop: IoU, Chamfer and centreline error of the simulated result against the goal,
+  beside three model-free references from the same state: the true action replayed, the mean
+  of `random_draws` random on-rope actions, and doing nothing (x(t) itself against the goal).
 
-Multi-step trial at frame s: the goal is x(s+3); plan, execute the first action in the
-simulator, observe, replan (MPC), three actions in all; the final rope is compared with the goal.
+Goals k > 1 actions away, in closed loop with replanning, are `goals`.
 Trials are chosen and seeded from (seed, trial index) alone, so any run can be repeated.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,16 +26,18 @@ import torch
 from ropedyn.data.format import RopeData
 from ropedyn.data.windows import split_episodes, window_starts
 from ropedyn.evaluation.metrics import pixel_mse, pixel_sse
-from ropedyn.planning.closed_loop import ClosedLoop, Outcome
+from ropedyn.planning.closed_loop import ClosedLoop, Outcome, compare
 from ropedyn.planning.planner import RopePlanner
 
-MULTI_STEPS = 3
-_ONE_STEP, _MULTI_STEP = 1, 2  # stream tags, so one-step and multi-step seeds never collide
+RANDOM_DRAWS = 10
+# Stream tags, so that the seeds of one-step trials, goal trials and random draws never collide.
+ONE_STEP, RANDOM, GOAL, GOAL_RANDOM = 1, 2, 3, 4
 
 
-def trial_seed(seed: int, kind: int, index: int) -> int:
-    """A 63-bit seed for trial `index` of one kind, from the run's seed."""
-    return int(np.random.SeedSequence([seed, kind, index]).generate_state(2, np.uint64)[0] >> 1)
+def trial_seed(seed: int, kind: int, index: int, *more: int) -> int:
+    """A 63-bit seed for trial `index` of one kind (and any further keys), from the run's seed."""
+    entropy = [seed, kind, index, *more]
+    return int(np.random.SeedSequence(entropy).generate_state(2, np.uint64)[0] >> 1)
 
 
 def candidate_frames(data: RopeData, split: str, k: int = 1) -> np.ndarray:
@@ -71,23 +73,37 @@ def action_scores(planned: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, n
 
 @dataclass
 class Baselines:
-    """Ground-truth and random actions executed from each trial's state (model-free)."""
+    """Model-free references for each one-step trial, executed from the trial's state."""
 
     truth: list[Outcome] = field(default_factory=list)
-    random: list[Outcome] = field(default_factory=list)
+    random: list[list[Outcome]] = field(default_factory=list)  # `draws` per trial
+    no_op: list[dict[str, float]] = field(default_factory=list)  # x(t) against the goal
+
+    def per_trial(self, which: str, metric: str) -> np.ndarray:
+        """One value per trial: random is the mean over its draws."""
+        if which == "truth":
+            return np.array([getattr(o, metric) for o in self.truth])
+        if which == "random":
+            return np.array([np.mean([getattr(o, metric) for o in d]) for d in self.random])
+        if which == "no_op":
+            return np.array([s[metric] for s in self.no_op])
+        raise ValueError(f"unknown baseline {which!r}")
 
 
 def run_baselines(
-    loop: ClosedLoop, data: RopeData, frames: np.ndarray, seed: int, steps: int
+    loop: ClosedLoop, data: RopeData, frames: np.ndarray, seed: int, draws: int = RANDOM_DRAWS
 ) -> Baselines:
-    """Replay the true actions t..t+steps-1 and `steps` random on-rope ones from each frame."""
-    out, kind = Baselines(), _ONE_STEP if steps == 1 else _MULTI_STEP
+    """Replay the true action, `draws` random on-rope actions and no action from each frame."""
+    if draws < 1:
+        raise ValueError(f"random draws must be >= 1, got {draws}")
+    out = Baselines()
     for i, t in enumerate(frames):
-        goal_mask, goal_line = data.masks[t + steps], data.centrelines[t + steps]
+        goal_mask, goal_line = data.masks[t + 1], data.centrelines[t + 1]
         state = data.sim_states[t]
-        out.truth.append(loop.replay(state, data.actions[t : t + steps], goal_mask, goal_line))
-        rng = np.random.default_rng([seed, kind, int(i)])
-        out.random.append(loop.random(state, steps, rng, goal_mask, goal_line))
+        out.truth.append(loop.replay(state, data.actions[t : t + 1], goal_mask, goal_line))
+        rngs = [np.random.default_rng(trial_seed(seed, RANDOM, i, j)) for j in range(draws)]
+        out.random.append([loop.random(state, 1, r, goal_mask, goal_line) for r in rngs])
+        out.no_op.append(compare(data.masks[t], data.centrelines[t], goal_mask, goal_line))
     return out
 
 
@@ -112,7 +128,7 @@ def run_one_step(
     for i, t in enumerate(frames):
         current = torch.as_tensor(data.masks[t], device=dev).float()
         goal = torch.as_tensor(data.masks[t + 1], device=dev).float()
-        planner.reset(trial_seed(seed, _ONE_STEP, i))
+        planner.reset(trial_seed(seed, ONE_STEP, i))
         start = time.perf_counter()
         plan = planner.plan(current, goal)
         seconds = time.perf_counter() - start
@@ -150,31 +166,3 @@ def run_one_step(
         out.predictions.append(pred[0].float().cpu().numpy())
         out.simulated.append(simulated)
     return out
-
-
-def run_multi_step(
-    planner: RopePlanner, loop: ClosedLoop, data: RopeData, starts: np.ndarray, seed: int
-) -> list[Outcome]:
-    """MPC towards x(s + 3) from each start s: plan, execute the first action, observe, replan."""
-    out = []
-    for i, s in enumerate(starts):
-        goal_mask, goal_line = data.masks[s + MULTI_STEPS], data.centrelines[s + MULTI_STEPS]
-        planner.reset(trial_seed(seed, _MULTI_STEP, i))
-        policy = mpc_policy(planner, goal_mask)
-        out.append(loop.run(data.sim_states[s], policy, MULTI_STEPS, goal_mask, goal_line))
-    return out
-
-
-def mpc_policy(
-    planner: RopePlanner, goal_mask: np.ndarray
-) -> Callable[[np.ndarray, int], np.ndarray]:
-    """observed mask, step -> the first action of a fresh plan towards the goal (shape 4)."""
-    goal = torch.as_tensor(goal_mask, device=planner.device).float()
-
-    def policy(mask: np.ndarray, _k: int) -> np.ndarray:
-        if not mask.any():  # the rope left the view: nothing to grasp, and a miss is harmless
-            return np.array([0.5, 0.5, 0.01, 0.0])
-        current = torch.as_tensor(mask, device=planner.device).float()
-        return planner.plan(current, goal).action.double().cpu().numpy()
-
-    return policy

@@ -1,0 +1,157 @@
+"""The planning study as one function: Table I's one-step trials and the multi-step goals.
+
+`run_study(study, data, runs)` chooses the trials from `study.seed`, runs the model-free
+references once (ground truth, random, no-op), then each model's planner; it returns every
+per-trial result, for `report` to summarise and write. No flags, files or printing here:
+`ropedyn plan` (`command`) is a thin layer over it, and so can any other experiment be.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ropedyn.data.format import RopeData
+from ropedyn.planning import goals
+from ropedyn.planning import trials as table1
+from ropedyn.planning.cem import CEMConfig
+from ropedyn.planning.closed_loop import ClosedLoop
+from ropedyn.planning.planner import RopePlanner
+
+
+@dataclass
+class PlanStudy:
+    """What to run; every field lands in plan.json's settings."""
+
+    trials: int = 100
+    """One-step trials (paper Table I: 100)."""
+    split: str = "test"
+    seed: int = 0
+    horizon: int = 1
+    mode: str = "latent"
+    cost: str = "bce"
+    cem: CEMConfig = field(default_factory=CEMConfig)
+    closed_loop: bool = True
+    random_draws: int = table1.RANDOM_DRAWS
+    """Random on-rope actions per one-step trial; the random reference is their mean."""
+    goal_steps: tuple[int, ...] = goals.GOAL_STEPS
+    goal_trials: int = goals.DEFAULT_GOAL_TRIALS
+    max_actions: int = goals.MAX_ACTIONS
+    success_m: float = goals.SUCCESS_M
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        for name in ("trials", "horizon", "random_draws", "max_actions"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.goal_trials < 0:
+            raise ValueError(f"goal_trials must be >= 0, got {self.goal_trials}")
+        if any(k < 1 for k in self.goal_steps) or len(set(self.goal_steps)) != len(self.goal_steps):
+            raise ValueError(f"goal steps must be distinct integers >= 1, got {self.goal_steps}")
+        if not self.success_m > 0:
+            raise ValueError(f"success_m must be > 0, got {self.success_m}")
+
+
+@dataclass
+class RunResult:
+    one_step: table1.OneStep
+    goals: dict[int, list[goals.Episode]] = field(default_factory=dict)
+
+
+@dataclass
+class StudyResult:
+    study: PlanStudy
+    frames: np.ndarray
+    goal_frames: dict[int, np.ndarray]
+    runs: dict[str, RunResult] = field(default_factory=dict)
+    baselines: table1.Baselines | None = None
+    goal_baselines: dict[str, dict[int, list[goals.Episode]]] = field(default_factory=dict)
+    """'ground_truth', 'random', 'no_op' -> k -> one episode per trial."""
+
+
+def choose_trials(study: PlanStudy, data: RopeData) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """The one-step frames and, per goal distance k, the start frames (ValueError if too few)."""
+    frames = table1.select_transitions(data, study.split, study.trials, study.seed)
+    n_goals = study.goal_trials if study.closed_loop else 0
+    starts = {
+        k: table1.select_transitions(data, study.split, n_goals, study.seed, k=k)
+        for k in (study.goal_steps if n_goals else ())
+    }
+    return frames, starts
+
+
+def _goal_seed(study: PlanStudy, kind: int, k: int, i: int) -> int:
+    return table1.trial_seed(study.seed, kind, i, k)
+
+
+def run_references(result: StudyResult, data: RopeData, loop: ClosedLoop) -> None:
+    """Ground truth, random and no-op on every trial (model-free, so run once for all runs)."""
+    study = result.study
+    result.baselines = table1.run_baselines(
+        loop, data, result.frames, study.seed, study.random_draws
+    )
+    refs: dict[str, dict[int, list[goals.Episode]]] = {"ground_truth": {}, "random": {}}
+    refs["no_op"] = {}
+    for k, starts in result.goal_frames.items():
+        refs["ground_truth"][k], refs["random"][k], refs["no_op"][k] = [], [], []
+        for i, s in enumerate(starts):
+            truth = goals.replay_policy(data.actions[s : s + k])
+            n_truth = min(k, study.max_actions)
+            refs["ground_truth"][k].append(
+                goals.run_episode(loop, data, s, k, truth, n_truth, study.success_m)
+            )
+            rng = np.random.default_rng(_goal_seed(study, table1.GOAL_RANDOM, k, i))
+            refs["random"][k].append(
+                goals.run_episode(
+                    loop, data, s, k, goals.random_policy(rng), study.max_actions, study.success_m
+                )
+            )
+            refs["no_op"][k].append(
+                goals.run_episode(loop, data, s, k, None, study.max_actions, study.success_m)
+            )
+    result.goal_baselines = refs
+
+
+def run_model(result: StudyResult, data: RopeData, model, loop: ClosedLoop | None) -> RunResult:
+    """One model's one-step trials and goal episodes, with a planner seeded from the study."""
+    study = result.study
+    generator = torch.Generator(device=study.device).manual_seed(study.seed)
+    planner = RopePlanner(
+        model, study.cem, study.horizon, study.mode, generator, study.device, cost=study.cost
+    )
+    out = RunResult(table1.run_one_step(planner, data, result.frames, study.seed, loop))
+    for k, starts in result.goal_frames.items():
+        out.goals[k] = []
+        for i, s in enumerate(starts):
+            planner.reset(_goal_seed(study, table1.GOAL, k, i))
+            policy = goals.mpc_policy(planner, data.masks[s + k])
+            out.goals[k].append(
+                goals.run_episode(loop, data, s, k, policy, study.max_actions, study.success_m)
+            )
+    return out
+
+
+def run_study(study: PlanStudy, data: RopeData, models: dict, progress=None) -> StudyResult:
+    """Every trial of `study` on `data` for each model in `models` (name -> model, eval mode).
+
+    progress(message) is called before each stage, if given.
+    """
+    frames, starts = choose_trials(study, data)
+    result = StudyResult(study, frames, starts)
+    loop = None
+    if study.closed_loop:
+        from ropedyn.sim.config import SimConfig
+        from ropedyn.sim.rope import RopeSim
+
+        loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
+        if progress:
+            progress("references: ground truth, random, no-op")
+        run_references(result, data, loop)
+    for name, model in models.items():
+        if progress:
+            progress(f"planning with {name}")
+        result.runs[name] = run_model(result, data, model, loop)
+    return result
