@@ -1,4 +1,5 @@
-"""Seconds per converged CEM plan step (N = 100), batched, beside the one-at-a-time reference.
+"""Seconds per converged CEM plan step (N = 100) for each cost, beside the one-at-a-time
+reference, and one full 10-action MPC episode in the simulator.
 
     python benchmarks/plan.py                   # an untrained `default`-preset lld model
     python benchmarks/plan.py --run runs/lld    # a trained run folder
@@ -8,7 +9,9 @@ section 6), from a uniform start. The current and goal masks are one simulated t
 (a random rope and a random on-rope drag, seeded). Each mode is timed over --reps steps
 after two warm-up steps, each step with its own seed; the reference mode (`plan_unbatched`,
 one model call per candidate) over fewer. The batched mode runs twice: with torch's native
-CPU kernels (the planner's default) and with oneDNN. Results go to
+CPU kernels (the planner's default) and with oneDNN, and once per planning cost. The MPC
+episode plans towards a rope five random drags away and executes ten planned actions in MuJoCo
+(no early stop), timing planning and simulation apart. Results go to
 benchmarks/results/plan.json with the machine they were measured on. Target (SPEC section 8):
 under 0.1 s per converged step on the CPU.
 """
@@ -25,7 +28,8 @@ import numpy as np
 import torch
 
 from machine import machine_info  # benchmarks/machine.py, beside this script
-from ropedyn.planning import CEMConfig, RopePlanner
+from ropedyn.planning import COSTS, CEMConfig, RopePlanner
+from ropedyn.planning.command import DEFAULT_COST
 
 RESULTS = Path(__file__).parent / "results" / "plan.json"
 
@@ -54,6 +58,39 @@ def transition(seed: int) -> tuple[np.ndarray, np.ndarray]:
     current = sim.reset(rng)
     sim.execute(sample_action(rng, current, p_off_rope=0.0))
     return current, sim.observe()
+
+
+def mpc_episode(model, seed: int, actions: int, cost: str) -> dict:
+    """Seconds of one MPC episode: `actions` times plan (H = 1) from the observed mask, execute."""
+    from ropedyn.sim.episodes import sample_action
+    from ropedyn.sim.rope import RopeSim
+
+    sim, rng = RopeSim(), np.random.default_rng(seed)
+    start = sim.reset(rng)
+    state = sim.get_state()
+    for _ in range(5):
+        sim.execute(sample_action(rng, sim.observe(), p_off_rope=0.0))
+    goal = torch.as_tensor(sim.observe()).float()
+    sim.set_state(state)
+    planner = RopePlanner(model, CEMConfig(), cost=cost)
+    planner.reset(seed=seed)
+    plan_s = sim_s = 0.0
+    mask = start
+    for _ in range(actions):
+        t0 = time.perf_counter()
+        u = planner.plan(torch.as_tensor(mask).float(), goal).action.double().numpy()
+        t1 = time.perf_counter()
+        sim.execute(u)
+        mask = sim.observe()
+        t2 = time.perf_counter()
+        plan_s, sim_s = plan_s + t1 - t0, sim_s + t2 - t1
+    return {
+        "actions": actions,
+        "cost": cost,
+        "total_s": plan_s + sim_s,
+        "plan_s": plan_s,
+        "simulate_s": sim_s,
+    }
 
 
 def time_steps(planner: RopePlanner, current, goal, reps: int, batched: bool) -> dict:
@@ -97,12 +134,12 @@ def main() -> None:
     current, goal = (torch.as_tensor(m).float() for m in transition(args.seed))
     config = CEMConfig()  # N = 100, K = 50, the KL stop
     modes = {}
-    for name, batched, onednn, reps in (
-        ("batched", True, False, args.reps),
-        ("batched, oneDNN kernels", True, True, args.reps),
-        ("one at a time (reference)", False, False, args.unbatched_reps),
-    ):
-        planner = RopePlanner(model, config, cpu_onednn=onednn)
+    runs = [("batched", True, False, args.reps, "bce")]
+    runs += [("batched, oneDNN kernels", True, True, args.reps, "bce")]
+    runs += [(f"batched, cost {c}", True, False, args.reps, c) for c in COSTS if c != "bce"]
+    runs += [("one at a time (reference)", False, False, args.unbatched_reps, "bce")]
+    for name, batched, onednn, reps, cost in runs:
+        planner = RopePlanner(model, config, cpu_onednn=onednn, cost=cost)
         modes[name] = time_steps(planner, current, goal, reps, batched)
     reference = modes["one at a time (reference)"]["seconds_per_iteration"]
     for m in modes.values():
@@ -123,6 +160,11 @@ def main() -> None:
         print("note: some steps hit CEMConfig.max_iterations (an untrained model's cost is flat)")
     target = modes["batched"]["median_s"] < 0.1
     print(f"target < 0.1 s per converged step (batched median): {'met' if target else 'MISSED'}")
+    episode = mpc_episode(model, args.seed, 10, DEFAULT_COST)
+    print(
+        f"MPC episode, 10 actions, cost {DEFAULT_COST}: {episode['total_s']:.2f} s "
+        f"(planning {episode['plan_s']:.2f} s, simulation {episode['simulate_s']:.2f} s)"
+    )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     report = {
@@ -130,6 +172,7 @@ def main() -> None:
         "cem": {"population": config.population, "elites": config.elites, "horizon": 1},
         "kl_threshold": config.kl_threshold,
         "modes": modes,
+        "mpc_episode": episode,
         "target_s": 0.1,
         "target_met": target,
         "machine": machine_info(torch=torch.__version__, torch_threads=torch.get_num_threads()),

@@ -8,11 +8,15 @@ happens at import time.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
+import select
 import sys
 
 # Defined outside this module so that `python -m ropedyn.cli` (which imports this file twice,
 # once as __main__) and the commands agree on one class.
+from ropedyn.atomic import DISK_FULL
 from ropedyn.errors import CommandError
 
 # name -> (module, one-line help)
@@ -46,6 +50,11 @@ __all__ = ["COMMANDS", "CommandError", "build_parser", "main"]
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; returns its exit status.
+
+    0 success, 2 an error (one line on stderr, no traceback), 130 Ctrl-C (interrupted
+    simulation and training resume when the same command runs again), 1 stdout closed early
+    (`ropedyn info F | head -1`: the rest of the output is dropped quietly)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command if command in COMMANDS else None)
@@ -53,12 +62,52 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 1
-    module = importlib.import_module(COMMANDS[args.command][0])
+    name = f"ropedyn {args.command}"
     try:
-        return int(module.run(args) or 0)
+        module = importlib.import_module(COMMANDS[args.command][0])
+        status = int(module.run(args) or 0)
+        sys.stdout.flush()  # a closed pipe fails here, not at exit with a traceback
+        return status
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        if not _stdout_closed():
+            raise
+        # Python flushes stdout once more at exit: point it at devnull so that is quiet too.
+        with contextlib.suppress(AttributeError, OSError, ValueError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        return 1
     except (CommandError, FileNotFoundError, ValueError) as err:
-        print(f"ropedyn {args.command}: error: {err}", file=sys.stderr)
+        print(f"{name}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        if err.errno in DISK_FULL:
+            where = f" while writing {err.filename}" if err.filename else ""
+            full = os.strerror(err.errno).lower()
+            hint = "free some space and rerun the same command"
+            print(f"{name}: error: {full}{where}; {hint}", file=sys.stderr)
+        elif isinstance(err, PATH_ERRORS):  # a path that cannot be used as given
+            what = f"{err.strerror}: {err.filename}" if err.strerror and err.filename else err
+            print(f"{name}: error: {what}", file=sys.stderr)
+        else:
+            raise
+        return 2
+
+
+PATH_ERRORS = (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError)
+
+
+def _stdout_closed() -> bool:
+    """Whether stdout is a pipe whose reader has gone (so a BrokenPipeError was stdout's)."""
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & (select.POLLERR | select.POLLHUP) for _, events in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll() or no file descriptor: assume so
+        return True
 
 
 if __name__ == "__main__":

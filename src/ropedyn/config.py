@@ -10,6 +10,7 @@ command line's `section.field=value` changes and validates again.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -30,17 +31,24 @@ def _fail(owner: str, name: str, value: Any, why: str) -> None:
     raise ValueError(f"{owner}.{name}={value!r}: {why}")
 
 
+def _number(value: Any) -> bool:
+    """An int or a finite float, not a bool (NaN would pass every `value <= 0` check)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    return isinstance(value, int) or math.isfinite(value)
+
+
 def _positive(owner: str, obj: Any, names: tuple[str, ...]) -> None:
     for name in names:
         value = getattr(obj, name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
+        if not _number(value) or value <= 0:
             _fail(owner, name, value, "must be a positive number")
 
 
 def _non_negative(owner: str, obj: Any, names: tuple[str, ...]) -> None:
     for name in names:
         value = getattr(obj, name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+        if not _number(value) or value < 0:
             _fail(owner, name, value, "must be a number >= 0")
 
 

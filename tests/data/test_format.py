@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
+import os
 
 import h5py
 import numpy as np
@@ -89,6 +91,24 @@ def test_atomic_write_keeps_old_file(tmp_path, data, make_rope, monkeypatch):
     calls.clear()
     with pytest.raises(RuntimeError):
         save_dataset(tmp_path / "new.h5", data)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"]
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+def test_a_full_disk_names_the_file_and_leaves_no_temporary_file(tmp_path, data):
+    path = tmp_path / "d.h5"
+    # This process's temporary file writes to /dev/full, which is always full.
+    (tmp_path / f".d.h5.tmp-{os.getpid()}").symlink_to("/dev/full")
+    with pytest.raises(OSError, match=f"No space left on device: '{path}'") as caught:
+        save_dataset(path, data)
+    assert caught.value.errno == errno.ENOSPC and caught.value.filename == str(path)
+    assert sorted(tmp_path.iterdir()) == []
+
+
+def test_a_folder_is_not_overwritten(tmp_path, data):
+    (tmp_path / "d.h5").mkdir()
+    with pytest.raises(DatasetError, match="d.h5 is a folder"):
+        save_dataset(tmp_path / "d.h5", data)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"]
 
 

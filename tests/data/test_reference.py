@@ -40,6 +40,23 @@ def test_cli_writes_dataset(ref, tmp_path, capsys):
     np.testing.assert_array_equal(load_dataset(tmp_path / "r.h5").masks, data.masks)
 
 
+def test_cli_refuses_to_overwrite_and_to_write_a_folder(ref, tmp_path, capsys, dead_pid):
+    folder, data = ref
+    out = tmp_path / "r.h5"
+    out.write_bytes(b"an earlier import")
+    assert main(["import-reference", str(folder), "--out", str(out)]) == 2
+    assert f"{out} already exists; pass --overwrite" in capsys.readouterr().err
+    assert out.read_bytes() == b"an earlier import"
+    stale = tmp_path / f".r.h5.tmp-{dead_pid}"  # left by an import that was killed
+    stale.write_bytes(b"half a file")
+    assert main(["import-reference", str(folder), "--out", str(out), "--overwrite"]) == 0
+    np.testing.assert_array_equal(load_dataset(out).masks, data.masks)
+    assert not stale.exists()
+    assert main(["import-reference", str(folder), "--out", str(tmp_path)]) == 2
+    assert f"--out {tmp_path} is a folder" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5", "ref"]
+
+
 def test_short_action_file_is_padded_and_last_row_forced_invalid(ref):
     folder, data = ref
     r = rows(folder)

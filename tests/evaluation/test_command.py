@@ -136,6 +136,27 @@ def test_predict_writes_png(tmp_path, camera_rope_file, tiny_runs, capsys) -> No
     assert out.read_bytes()[:8] == PNG and "IoU at step 1" in capsys.readouterr().out
 
 
+def test_predict_names_the_file_it_writes(tmp_path, camera_rope_file, tiny_runs, capsys) -> None:
+    folder = tmp_path / "figures"  # an --out without a suffix (here a folder) gets .png
+    folder.mkdir()
+    args = ["predict", "--run", str(tiny_runs[0]), "--data", str(camera_rope_file)]
+    assert main([*args, "--index", "0", "--steps", "2", "--out", str(folder)]) == 0
+    written = tmp_path / "figures.png"
+    assert capsys.readouterr().out.startswith(f"wrote {written}: IoU")
+    assert written.read_bytes()[:8] == PNG and not any(folder.iterdir())
+
+
+def test_evaluate_refuses_a_file_as_out_before_any_work(
+    tmp_path, camera_rope_file, tiny_runs, capsys
+) -> None:
+    out = tmp_path / "eval"
+    out.write_text("a file")
+    assert main(evaluate(tiny_runs, camera_rope_file, out)) == 2
+    err = capsys.readouterr().err
+    assert err == f"ropedyn evaluate: error: --out {out} is a file, not a folder\n"
+    assert out.read_text() == "a file"
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [

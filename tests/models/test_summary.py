@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ropedyn.cli import main
+from ropedyn.config import get_preset
 from ropedyn.models import build_model
 from ropedyn.models.summary import parameter_counts, step_flops
 
@@ -28,3 +29,15 @@ def test_cli_prints_a_table(capsys) -> None:
     out = capsys.readouterr().out
     for word in ("state_encoder", "dynamics", "total", "image step", "latent step"):
         assert word in out
+
+
+def test_a_model_too_large_is_refused_before_allocating(capsys) -> None:
+    from ropedyn.models.registry import MAX_PARAMETERS, parameter_count
+
+    paper = get_preset("paper").with_overrides({"model_config.latent_state": 1_000_000})
+    assert parameter_count("lld", paper.model_config) > 1e15
+    # a 4 TB model: refused from its count on the meta device, in well under a second
+    assert main(["model-summary", "--preset", "paper", "--latent-state", "1000000"]) == 2
+    err = capsys.readouterr().err
+    assert "latent_state=1000000" in err and f"at most {MAX_PARAMETERS:,}" in err
+    assert parameter_count("lld", TINY) == parameter_counts(build_model("lld", TINY))["total"]

@@ -206,3 +206,55 @@ def test_arrows_follow_the_camera() -> None:
     assert dx == pytest.approx(0.1 * ppm) and dy == pytest.approx(0.0)
     dx, dy = arrow_delta(np.array([25, 25, 0.1, np.pi / 2]), ppm)  # world +y is image up
     assert dx == pytest.approx(0.0, abs=1e-9) and dy == pytest.approx(-0.1 * ppm)
+
+
+def test_planning_study_matches_plan_and_resumes(run_dir, data_file, tmp_path, capsys) -> None:
+    """The study script plans each cost on the same trials as `ropedyn plan`, and resumes."""
+    from ropedyn.experiments.planning import main as study
+
+    common = ["--trials", "3", "--goal-steps", "2", "--goal-trials", "1", "--max-actions", "2"]
+    args = ["--data", str(data_file), "--run", f"tiny={run_dir}", "--costs", "bce", "latent"]
+    assert study(args + common + ["--out", str(tmp_path / "study")]) == 0
+    planned = [*common, "--random-draws", "10", "--cost", "latent"]
+    base = ["plan", "--runs", str(run_dir), "--data", str(data_file), "--seed", "0"]
+    assert main(base + planned + ["--out", str(tmp_path / "plan")]) == 0
+    report = json.loads((tmp_path / "plan" / "plan.json").read_text())
+    entry = json.loads((tmp_path / "study" / "tiny-latent-H1.json").read_text())
+    refs = json.loads((tmp_path / "study" / "baselines.json").read_text())
+    assert entry["closed_loop"] == report["runs"]["tiny-lld"]["closed_loop"]
+    assert entry["goals"] == report["runs"]["tiny-lld"]["goals"]
+    assert refs["baselines"] == report["baselines"]
+    assert entry["cost"] == "latent" and entry["horizon"] == 1 and "machine" in entry
+    summary = (tmp_path / "study" / "summary.md").read_text()
+    assert "tiny-bce-H1" in summary and "tiny-latent-H1" in summary and "no_op" in summary
+
+    capsys.readouterr()
+    before = (tmp_path / "study" / "tiny-bce-H1.json").stat().st_mtime_ns
+    assert study(args + common + ["--out", str(tmp_path / "study")]) == 0
+    assert "tiny-bce-H1: done before, skipped" in capsys.readouterr().out
+    assert (tmp_path / "study" / "tiny-bce-H1.json").stat().st_mtime_ns == before
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--goal-steps", "3", "3"], "--goal-steps must be distinct"),
+        (["--goal-steps", "0"], "--goal-steps must be distinct integers >= 1"),
+        (["--random-draws", "0"], "--random-draws must be at least 1"),
+        (["--max-actions", "0"], "--max-actions must be at least 1"),
+        (["--success-m", "0"], "--success-m must be > 0"),
+        (["--goal-trials", "-1"], "--goal-trials must be >= 0"),
+        (["--threads", "-2"], "--threads must be >= 0"),
+    ],
+)
+def test_goal_flags_are_checked(run_dir, data_file, tmp_path, capsys, extra, message) -> None:
+    assert main(plan_args(run_dir, data_file, tmp_path / "o", *extra)) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_out_naming_a_file_is_refused(run_dir, data_file, tmp_path, capsys) -> None:
+    (tmp_path / "taken").write_text("x")
+    assert main(plan_args(run_dir, data_file, tmp_path / "taken")) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert (tmp_path / "taken").read_text() == "x"

@@ -341,7 +341,7 @@ def test_latent_cost_is_squared_distance() -> None:
 
 
 def test_unknown_cost_is_named() -> None:
-    assert COSTS == ("bce", "blur", "chamfer", "latent")
+    assert COSTS == ("bce", "blur", "chamfer", "latent", "mixed")
     with pytest.raises(ValueError, match="nope.*bce, blur, chamfer, latent"):
         make_goal_cost("nope", lambda a: a, thin_goal())
 
@@ -365,7 +365,7 @@ def straight(row: int) -> torch.Tensor:
     return m
 
 
-@pytest.mark.parametrize("cost", ["latent", "chamfer"])
+@pytest.mark.parametrize("cost", ["latent", "chamfer", "mixed"])
 def test_planner_plans_with_each_cost(cost: str) -> None:
     model = tiny_model()
     current, goal = straight(25), straight(15)
@@ -399,6 +399,14 @@ def test_planner_plans_with_each_cost(cost: str) -> None:
         with torch.no_grad():
             pred = model.rollout(current[None, None], u[None, None], mode="latent")[:, -1]
         want = float(chamfer_cost(pred, goal)[0])
+        if cost == "mixed":  # each term relative to doing nothing
+            with torch.no_grad():
+                g0, g_goal = model.encode(current[None, None]), model.encode(goal[None, None])
+                g_final = model.latent_rollout(g0, u[None, None])[:, -1]
+            no_op_latent = float(((g0 - g_goal) ** 2).sum())
+            no_op_chamfer = float(chamfer_cost(current[None], goal)[0])
+            assert no_op_chamfer == pytest.approx(10.0)  # the rope 10 rows from the goal
+            want = want / no_op_chamfer + float(((g_final - g_goal) ** 2).sum()) / no_op_latent
         assert decoded == [20, 20, 20, 1]
     assert result.cost == pytest.approx(want, rel=1e-4, abs=1e-6)
 

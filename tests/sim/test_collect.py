@@ -6,6 +6,7 @@ One uninterrupted single-worker run is the reference every other run must match 
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
@@ -170,3 +171,136 @@ def test_info_reads_the_result(reference: Path, capsys) -> None:
     assert main(["info", "--json", str(reference)]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["transitions"] == TRANSITIONS and summary["seed"] == SEED
+
+
+def test_out_folder_is_refused_before_simulating(tmp_path: Path, capsys) -> None:
+    folder = tmp_path / "sim.h5"
+    folder.mkdir()
+    assert main(simulate_args(folder, "--overwrite")) == 2
+    assert f"--out {folder} is a folder" in capsys.readouterr().err
+    assert not shard_dir(folder).exists()  # nothing was simulated
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_full_disk_keeps_the_shards_and_the_rerun_cleans_up(
+    reference: Path, tmp_path: Path, capsys, dead_pid: int
+) -> None:
+    out = tmp_path / "full.h5"
+    # This process's temporary data file writes to /dev/full, which is always full.
+    (tmp_path / f".full.h5.tmp-{os.getpid()}").symlink_to("/dev/full")
+    assert main(simulate_args(out)) == 2
+    err = capsys.readouterr().err
+    assert err == f"ropedyn simulate: error: no space left on device while writing {out}; " + (
+        "free some space and rerun the same command\n"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == [shard_dir(out).name]  # no temp file
+    shards = sorted(p.name for p in shard_dir(out).glob("episode_*.npz"))
+    assert shards  # the simulated episodes are kept
+    # temporary files of processes killed while writing: removed by the next run
+    stale = [tmp_path / f".full.h5.tmp-{dead_pid}", shard_dir(out) / f".{shards[0]}.tmp-{dead_pid}"]
+    for path in stale:
+        path.write_bytes(b"half a file")
+    assert main(simulate_args(out)) == 0
+    assert_same_data(load_dataset(out), load_dataset(reference))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["full.h5"]
+
+
+def test_a_shard_on_a_full_disk_leaves_no_temporary_file(tmp_path: Path, monkeypatch) -> None:
+    from ropedyn.sim.collect import _write_atomic_npz
+
+    def full(fh, **arrays):
+        fh.write(b"the first bytes of a shard")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(np, "savez", full)
+    shard = tmp_path / "episode_000000.npz"
+    with pytest.raises(OSError, match="No space left on device") as caught:
+        _write_atomic_npz(shard, {"masks": np.zeros(3)})
+    assert caught.value.errno == errno.ENOSPC and caught.value.filename == str(shard)
+    assert list(tmp_path.iterdir()) == []
+
+
+def live_children(pid: int) -> list[int]:
+    """Child processes of pid that are not zombies, from /proc."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, ppid = stat.read_text().rsplit(")", 1)[1].split()[:2]
+        except (OSError, IndexError):
+            continue  # gone meanwhile
+        if int(ppid) == pid and state != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+def running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_workers_stop_when_the_parent_is_killed(tmp_path: Path) -> None:
+    """SIGKILL of the main process alone (not its group): its workers stop within a second."""
+    args = simulate_args(tmp_path / "orphans.h5")
+    args[args.index("--transitions") + 1] = "400"
+    args[args.index("--max-episode-actions") + 1] = "60"  # seconds per episode
+    args[args.index("--workers") + 1] = "2"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ropedyn.cli", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        while len(workers) < 2:
+            assert proc.poll() is None and time.monotonic() < deadline, "no workers started"
+            workers = [
+                pid
+                for pid in live_children(proc.pid)
+                if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()
+            ]
+            time.sleep(0.05)
+        time.sleep(1.0)  # the workers are simulating their first episodes
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 3
+        while any(running(pid) for pid in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not [pid for pid in workers if running(pid)], "workers outlived their parent"
+    finally:
+        for pid in [proc.pid, *workers]:
+            if running(pid):
+                os.kill(pid, signal.SIGKILL)
+        proc.wait()
+
+
+def test_ctrl_c_is_a_message_and_the_shards_stay(tmp_path: Path) -> None:
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) exits 130 quietly."""
+    out = tmp_path / "interrupted.h5"
+    parts = shard_dir(out)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not list(parts.glob("episode_*.npz")):
+            assert proc.poll() is None, proc.stderr.read().decode()
+            assert time.monotonic() < deadline, "no shard appeared within 60 s"
+            time.sleep(0.02)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert proc.returncode == 130, err.decode()
+    assert err.decode() == "ropedyn simulate: interrupted; rerun the same command to resume\n"
+    assert not out.exists() and list(parts.glob("episode_*.npz"))
+    assert not [p for p in parts.iterdir() if ".tmp-" in p.name]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import os
 
 import pytest
 import torch
@@ -19,6 +20,13 @@ from ropedyn.training.checkpoint import (
 
 class Foreign:
     """An arbitrary object: unpickling it would run code, so loading must refuse it."""
+
+
+class RunsACommand:
+    """Unpickled, this would call os.system: the classic malicious checkpoint."""
+
+    def __reduce__(self):
+        return (os.system, ("echo this must never run",))
 
 
 def test_save_load_round_trip_is_exact(tmp_path, tiny_config) -> None:
@@ -56,6 +64,15 @@ def test_foreign_checkpoints_are_refused(tmp_path, tiny_config) -> None:
     torch.save({"kind": "ropedyn-checkpoint", "obj": Foreign()}, pickled)
     with pytest.raises(CheckpointError, match="other than tensors and primitives"):
         load_checkpoint(pickled)
+
+
+def test_a_checkpoint_that_would_run_code_is_refused_as_unsafe(tmp_path, capfd) -> None:
+    evil = tmp_path / "evil.pt"
+    torch.save({"kind": "ropedyn-checkpoint", "model": RunsACommand()}, evil)
+    with pytest.raises(CheckpointError, match=r"\(posix.system\); refused as unsafe") as caught:
+        load_checkpoint(evil)
+    assert "corrupt" not in str(caught.value)
+    assert "must never run" not in capfd.readouterr().out
 
 
 def test_other_format_version_and_mismatched_weights(tmp_path, tiny_config) -> None:

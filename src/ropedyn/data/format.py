@@ -20,6 +20,7 @@ import h5py
 import numpy as np
 
 from ropedyn.actions import ACTION_DIM, ACTION_HIGH, ACTION_LOW, IMAGE_SIZE, validate_actions
+from ropedyn.atomic import atomic_path
 
 FORMAT_NAME = "ropedyn-dataset"
 FORMAT_VERSION = 1
@@ -235,16 +236,18 @@ class RopeData:
 def save_dataset(path: str | Path, data: RopeData, compression: str | None = "gzip") -> Path:
     """Write `data` to `path` atomically: a temporary file in the same folder, then a rename.
 
-    A failure at any point leaves `path` as it was (absent or the old file) and no temporary
-    file behind. compression: "gzip", "lzf" or None. Returns the path written.
+    A failure at any point (a full disk included: OSError(ENOSPC) naming `path`) leaves
+    `path` as it was (absent or the old file) and no temporary file behind. compression:
+    "gzip", "lzf" or None. Returns the path written.
     """
     path = Path(path)
+    if path.is_dir():
+        raise DatasetError(f"{path} is a folder; a dataset is written to a file")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     opts = {"compression": compression}
     if compression == "gzip":
         opts["compression_opts"] = 4  # level 4: near level 9's size on masks, much faster
-    try:
+    with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = FORMAT_NAME
             f.attrs["format_version"] = np.int64(FORMAT_VERSION)
@@ -262,10 +265,6 @@ def save_dataset(path: str | Path, data: RopeData, compression: str | None = "gz
                     f.create_dataset(name, data=getattr(data, name), **opts)
         with open(tmp, "rb+") as fh:  # on disk before the rename makes the file visible
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from PIL import Image
 
 from ropedyn.actions import IMAGE_SIZE, from_reference, to_reference
+from ropedyn.atomic import remove_stale_temps
 from ropedyn.data.format import (
     DatasetError,
     RopeData,
@@ -172,11 +173,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--resize", action="store_true", help="resize images that are not 50x50 (bilinear)"
     )
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
 
 
 def run(args: argparse.Namespace) -> int:
+    out: Path = args.out
+    if out.is_dir():  # both checked before thousands of images are read
+        raise DatasetError(f"--out {out} is a folder; give the dataset file to write")
+    if out.exists() and not args.overwrite:
+        raise DatasetError(f"{out} already exists; pass --overwrite to replace it")
+    remove_stale_temps(out.parent, out.name)  # of an import killed while writing
     data = import_reference(args.dir, threshold=args.threshold, resize=args.resize)
-    save_dataset(args.out, data)
+    save_dataset(out, data)
     n_valid = int(data.valid.sum())
-    print(f"wrote {args.out}: {data.n_frames} frames, {n_valid} of {data.n_frames - 1} valid")
+    print(f"wrote {out}: {data.n_frames} frames, {n_valid} of {data.n_frames - 1} valid")
     return 0

@@ -129,6 +129,9 @@ def run(args: argparse.Namespace) -> int:
     from ropedyn.evaluation.rollouts import evaluate_windows
     from ropedyn.evaluation.tables import reconstruction_table, step_tables
 
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {out} is a file, not a folder")
     names = run_names(args.runs, args.names)
     for r in args.runs:  # every folder checked before any work
         check_run(r, args.checkpoint)
@@ -171,7 +174,6 @@ def run(args: argparse.Namespace) -> int:
         baselines[name] = baseline_entry(name, steps, scores)
         kept_baselines.append(pred[:, :, 0].numpy())
 
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     metrics = {
         "runs": results,

@@ -29,7 +29,11 @@ _CELL = 0.9  # inches per mask image
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
+    """Save the figure; returns the file written. A path without a suffix gets .png, which
+    savefig would add unasked, so that callers name the file that is really there."""
     path = Path(path)
+    if not path.suffix:
+        path = path.with_name(path.name + ".png")
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=100)

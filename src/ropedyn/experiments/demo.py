@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
             "all",
             "--trials",
             str(args.trials),
-            "--multi-step-trials",
+            "--goal-trials",
             str(max(1, args.trials // 5)),
             "--out",
             str(out / "plan"),
@@ -142,13 +142,16 @@ def run(args: argparse.Namespace) -> int:
     )
     print(
         f"{'run':<10} {'IoU@1':>7} {'IoU@10':>7} {'Chamfer@1':>10} "
-        f"{'action score':>13} {'normalised':>11}"
+        f"{'action score':>13} {'norm. random':>13} {'norm. no-op':>12}"
     )
     for name, m in metrics.items():
         p = plan.get(name, {})
-        norm = p.get("closed_loop", {}).get("normalised", {}).get("mean", float("nan"))
+        closed = p.get("closed_loop") or {}
+        norms = [(closed.get(k) or {}).get("mean") for k in ("normalised", "normalised_vs_no_op")]
+        norms = [float("nan") if v is None else v for v in norms]
         print(
             f"{name:<10} {m['iou']['mean'][0]:7.3f} {m['iou']['mean'][-1]:7.3f} "
-            f"{m['chamfer_px']['mean'][0]:10.2f} {p['action_score']['mean']:13.2f} {norm:11.2f}"
+            f"{m['chamfer_px']['mean'][0]:10.2f} {p['action_score']['mean']:13.2f} "
+            f"{norms[0]:13.2f} {norms[1]:12.2f}"
         )
     return 0

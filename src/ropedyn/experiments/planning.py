@@ -6,10 +6,11 @@
 
 Chooses the one-step trials and the goal trials once from the seed, runs the model-free
 references on them once (ground truth, the mean of random on-rope actions, no-op), then plans
-every (run, cost, horizon) combination on exactly those trials (`protocol.run_model`), so
-that candidates differ only in what is studied. Each combination is written to
-OUT/NAME-COST-HH.json as soon as it finishes (the runs.NAME entry of plan.json, its wall
-time and the machine) and skipped when that file exists, so an interrupted study resumes.
+every (run, cost, horizon) combination, with one CEM population, on exactly those trials
+(`protocol.run_model`), so that candidates differ only in what is studied. Each combination
+is written to OUT/NAME-COST-HH[-NN].json as soon as it finishes (the runs.NAME entry of
+plan.json, its wall time and the machine) and skipped when that file exists, so an
+interrupted study resumes.
 OUT/baselines.json holds the references and the settings, OUT/summary.md one table of all.
 """
 
@@ -27,6 +28,7 @@ import torch
 
 from ropedyn.atomic import write_text_atomic
 from ropedyn.planning import report
+from ropedyn.planning.cem import CEMConfig
 from ropedyn.planning.protocol import PlanStudy, StudyResult, choose_trials, run_model
 from ropedyn.planning.rope_cost import COSTS
 
@@ -52,6 +54,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--goal-trials", type=int, default=20)
     p.add_argument("--goal-steps", nargs="+", type=int, default=[3, 5])
     p.add_argument("--max-actions", type=int, default=10)
+    p.add_argument("--population", type=int, default=100, help="CEM samples N")
+    p.add_argument("--elites", type=int, default=50, help="CEM elites K")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", required=True)
@@ -79,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
         goal_steps=tuple(args.goal_steps),
         goal_trials=args.goal_trials,
         max_actions=args.max_actions,
+        cem=CEMConfig(population=args.population, elites=args.elites),
     )
+    suffix = "" if (args.population, args.elites) == (100, 50) else f"-N{args.population}"
     frames, starts = choose_trials(study, data)
     result = StudyResult(study, frames, starts)
     loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
@@ -97,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         model, config = load_run(run_dir, "best", "cpu")
         for cost in args.costs:
             for h in args.horizons:
-                label = f"{name}-{cost}-H{h}"
+                label = f"{name}-{cost}-H{h}{suffix}"
                 path = out / f"{label}.json"
                 if path.exists():
                     summaries[label] = json.loads(path.read_text())

@@ -34,8 +34,32 @@ def register_model(name: str) -> Callable[[Builder], Builder]:
     return wrap
 
 
-def build_model(name: str, model_config: ModelConfig) -> LatentDynamicsModel:
-    """A freshly initialised model (uses the global torch RNG: seed before calling)."""
+MAX_PARAMETERS = 1_000_000_000
+"""The largest model built: 4 GB of float32 weights (the paper's lld has 116 M parameters; a
+latent state of 300, beyond the sizes the paper found useful, 764 M)."""
+
+
+def parameter_count(name: str, model_config: ModelConfig) -> int:
+    """The parameters model `name` would have, counted on torch's meta device: no memory is
+    allocated and the global RNG is left as it was."""
+    import torch
+
     if name not in _BUILDERS:
         raise ValueError(f"model={name!r}: must be one of {', '.join(MODEL_NAMES)}")
+    with torch.random.fork_rng(devices=[]), torch.device("meta"):
+        model = _BUILDERS[name](model_config)
+    return sum(p.numel() for p in model.parameters())
+
+
+def build_model(name: str, model_config: ModelConfig) -> LatentDynamicsModel:
+    """A freshly initialised model (uses the global torch RNG: seed before calling).
+
+    Raises ValueError, before allocating anything, for a model of more than MAX_PARAMETERS."""
+    n = parameter_count(name, model_config)
+    if n > MAX_PARAMETERS:
+        raise ValueError(
+            f"model {name} with latent_state={model_config.latent_state}, latent_action="
+            f"{model_config.latent_action} would have {n:,} parameters ({4 * n / 1e9:,.0f} GB "
+            f"of float32 weights); at most {MAX_PARAMETERS:,} are built"
+        )
     return _BUILDERS[name](model_config)

@@ -120,6 +120,8 @@ def _check_args(args: argparse.Namespace) -> list[str]:
             raise CommandError(
                 f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}"
             )
+    if args.threads < 0:
+        raise CommandError(f"--threads must be >= 0 (0: torch's default), got {args.threads}")
     if args.goal_trials is not None and args.goal_trials < 0:
         raise CommandError(f"--goal-trials must be >= 0, got {args.goal_trials}")
     if any(k < 1 for k in args.goal_steps) or len(set(args.goal_steps)) != len(args.goal_steps):

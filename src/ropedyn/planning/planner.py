@@ -31,7 +31,13 @@ from ropedyn.planning.cem import (
     CEMResult,
     score_one_at_a_time,
 )
-from ropedyn.planning.rope_cost import COST_INPUT, COSTS, GraspOnRope, make_goal_cost
+from ropedyn.planning.rope_cost import (
+    COST_INPUT,
+    COSTS,
+    GraspOnRope,
+    MixedGoal,
+    make_goal_cost,
+)
 
 MODES = ("latent", "image")
 
@@ -139,12 +145,23 @@ class RopePlanner:
     def predictor(self, current: Tensor, output: str = "mask") -> Callable[[Tensor], Tensor]:
         """`predict_final` closed over one current mask (1 x 1 x 50 x 50), encoded only once.
 
-        The returned function maps N x H x 4 -> N x 1 x 50 x 50 (output 'mask') or to the
-        final latent states N x p (output 'latent', which never decodes); it is the batched
-        cost's model call, once per CEM iteration.
+        The returned function maps N x H x 4 -> N x 1 x 50 x 50 (output 'mask'), to the
+        final latent states N x p (output 'latent', which never decodes) or to both as a pair
+        (output 'both'); it is the batched cost's model call, once per CEM iteration.
         """
         if output == "latent":
             return self._latent_predictor(current)
+        if output == "both":
+            latent, mask = self._latent_predictor(current), self.predictor(current, "mask")
+            if self.model.decoder_sees_previous_mask:
+                return lambda actions: (latent(actions), mask(actions))
+
+            def both(actions: Tensor) -> tuple[Tensor, Tensor]:
+                g = latent(actions)
+                with torch.no_grad(), self._cpu_kernels():
+                    return g, self.model.decode(g)
+
+            return both
         latent = (
             self.mode == "latent"
             and isinstance(self.model, LatentDynamicsModel)
@@ -218,7 +235,12 @@ class RopePlanner:
         current = _mask(current_mask, "current_mask", self.device)
         goal = _mask(goal_mask, "goal_mask", self.device)[0, 0]
         output = COST_INPUT[self.cost]
-        target = self.encode_goal(goal) if output == "latent" else goal
+        target = goal
+        if output == "latent":
+            target = self.encode_goal(goal)
+        elif output == "both":
+            g0 = self.encode_goal(current)
+            target = MixedGoal.from_current(self.encode_goal(goal), goal, g0, current[0, 0])
         if batched:
             return make_goal_cost(self.cost, self.predictor(current, output), target)
         # A fresh predictor per candidate: each call encodes the current mask again.

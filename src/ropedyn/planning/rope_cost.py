@@ -13,6 +13,8 @@ Costs (`COSTS`) of a predicted final mask p (probabilities) against the binary g
   pixels to the predicted rope (p > 0.5), averaged. It grows with the distance of a miss.
 - `latent`: squared distance between the predicted final latent state and the encoded goal;
   it needs no decoding (the planner hands it latents, `COST_INPUT`).
+- `mixed`: `latent` plus `chamfer`, each divided by its value for doing nothing (the current
+  state against the goal), so each term is the fraction of the way still to go.
 
 Actions follow `ropedyn.actions`: u = (x, y, l, theta) with the grasp point (x, y) in pixel
 coordinates, pixel (row r, column c) covering [c, c + 1) x [r, r + 1).
@@ -21,6 +23,7 @@ coordinates, pixel (row r, column c) covering [c, c + 1) x [r, r + 1).
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -29,8 +32,12 @@ from torch import Tensor
 from ropedyn.actions import IMAGE_SIZE
 from ropedyn.evaluation.metrics import EMPTY_CHAMFER_PENALTY, squared_distance_to_mask
 
-COSTS = ("bce", "blur", "chamfer", "latent")
+COSTS = ("bce", "blur", "chamfer", "latent", "mixed")
 COST_INPUT = {"bce": "mask", "blur": "mask", "chamfer": "mask", "latent": "latent"}
+COST_INPUT["mixed"] = "both"
+# Floors of the `mixed` cost's no-op scales: a current state already at the goal must not
+# divide by zero (a quarter pixel of Chamfer distance; latent states are O(1) per unit).
+_MIN_CHAMFER_SCALE, _MIN_LATENT_SCALE = 0.25, 1e-6
 BLUR_SIGMA_PX = 1.5
 
 # Jitter stays this far inside the pixel's edges: in float32, 49 + (1 - 2^-24) rounds to 50.0,
@@ -192,14 +199,37 @@ def latent_cost(g_pred: Tensor, g_goal: Tensor) -> Tensor:
     return (g_pred - g_goal.reshape(1, -1)).pow(2).sum(dim=-1)
 
 
+@dataclass(frozen=True)
+class MixedGoal:
+    """The `mixed` cost's goal: the goal's latent state and mask, and the no-op's two costs."""
+
+    latent: Tensor  # shape p
+    mask: Tensor  # shape 50 x 50
+    latent_scale: float
+    chamfer_scale: float
+
+    @classmethod
+    def from_current(cls, g_goal: Tensor, goal: Tensor, g0: Tensor, current: Tensor):
+        """Scales from the current state (latent g0, mask 50 x 50): the cost of doing nothing."""
+        latent_scale = float(latent_cost(g0.reshape(1, -1), g_goal)[0])
+        chamfer_scale = float(chamfer_cost(current.reshape(1, IMAGE_SIZE, IMAGE_SIZE), goal)[0])
+        return cls(
+            g_goal,
+            goal,
+            max(latent_scale, _MIN_LATENT_SCALE),
+            max(chamfer_scale, _MIN_CHAMFER_SCALE),
+        )
+
+
 def make_goal_cost(
-    name: str, predict_final: Callable[[Tensor], Tensor], goal: Tensor
+    name: str, predict_final: Callable[[Tensor], Tensor], goal
 ) -> Callable[[Tensor], Tensor]:
     """`cost_fn` for CEMOptimizer.optimize: the cost `name` (see `COSTS`) of each final prediction.
 
     predict_final: action sequences shape N x H x 4 -> the final prediction, already closed over
     the current mask: masks N x (1 x) 50 x 50 for the mask costs, latent states N x p for
-    `latent` (see `COST_INPUT`). goal: a 50 x 50 mask, or for `latent` the goal's latent state.
+    `latent`, both as a pair for `mixed` (see `COST_INPUT`). goal: a 50 x 50 mask, for
+    `latent` the goal's latent state, for `mixed` a `MixedGoal`.
     The returned function maps N x H x 4 -> costs shape N, without autograd; NaN from the model
     is passed through, and the optimiser ranks it worst.
     """
@@ -207,6 +237,13 @@ def make_goal_cost(
         raise ValueError(f"unknown planning cost {name!r}: choose one of {', '.join(COSTS)}")
     if name == "latent":
         score = lambda pred: latent_cost(pred, goal)  # noqa: E731
+    elif name == "mixed":
+
+        def score(pred):
+            g, mask = pred
+            latent = latent_cost(g, goal.latent) / goal.latent_scale
+            return latent + chamfer_cost(mask, goal.mask) / goal.chamfer_scale
+
     else:
         goal = _as_mask(goal, "goal")
         if name == "bce":

@@ -11,10 +11,14 @@ so a reader never sees a half-written dataset; the shards are removed afterwards
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import shutil
+import signal
 import sys
+import threading
+import time
 import zipfile
 from multiprocessing import get_context
 from pathlib import Path
@@ -22,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ropedyn.atomic import atomic_path, remove_stale_temps, write_text_atomic
 from ropedyn.sim.config import SimConfig
 from ropedyn.sim.episodes import Episode, simulate_episode
 
@@ -31,6 +36,7 @@ SHARD_FORMAT = "ropedyn-episode-shards"
 SIM_DATA_VERSION = 3
 
 _WORKER_SIM = None  # one RopeSim per worker process, built once
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def shard_dir(out: Path) -> Path:
@@ -42,12 +48,10 @@ def _shard_path(parts: Path, index: int) -> Path:
 
 
 def _write_atomic_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as fh:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
         fh.flush()
         os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _read_shard(path: Path) -> Episode | None:
@@ -61,11 +65,43 @@ def _read_shard(path: Path) -> Episode | None:
         return None
 
 
-def _init_worker(config: dict) -> None:
+def _init_worker(config: dict, parent: int) -> None:
     global _WORKER_SIM
     from ropedyn.sim.rope import RopeSim
 
+    # Ctrl-C reaches the whole process group; the parent alone turns it into its message and
+    # stops the pool, which terminates the workers (SIGTERM).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    _stop_with_parent(parent)
     _WORKER_SIM = RopeSim(SimConfig.from_dict(config))
+
+
+def _exit_on_sigterm(signum: int, frame: object) -> None:
+    """SIGTERM as SystemExit, so a shard being written removes its temporary file."""
+    raise SystemExit(128 + signum)
+
+
+def _stop_with_parent(parent: int) -> None:
+    """SIGTERM this worker when the process `parent` dies (killed, even by SIGKILL).
+
+    Linux: the kernel sends it (prctl PR_SET_PDEATHSIG); elsewhere a thread watches for the
+    worker being handed to another parent. Either way a worker never simulates on alone."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        armed = libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) == 0
+    except (AttributeError, OSError, TypeError):  # no prctl: not Linux
+        armed = False
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _watch_parent(parent: int, interval_s: float = 0.5) -> None:
+    while os.getppid() == parent:
+        time.sleep(interval_s)
+    os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _episode_job(job: tuple[int, int, str]) -> int:
@@ -91,9 +127,7 @@ def _check_meta(parts: Path, meta: dict) -> None:
             )
     else:
         parts.mkdir(parents=True, exist_ok=True)
-        tmp = meta_path.with_name(".meta.json.tmp")
-        tmp.write_text(json.dumps(meta, sort_keys=True))
-        os.replace(tmp, meta_path)
+        write_text_atomic(meta_path, json.dumps(meta, sort_keys=True))
 
 
 def collect(
@@ -114,6 +148,8 @@ def collect(
     from ropedyn.sim.camera import Camera
 
     out = Path(out)
+    if out.is_dir():  # checked now, not after the simulation
+        raise ValueError(f"{out} is a folder; the dataset is written to a file")
     if transitions < 1:
         raise ValueError(f"--transitions must be >= 1, got {transitions}")
     if workers < 1:
@@ -126,6 +162,8 @@ def collect(
         "seed": int(seed),
         "sim": config.to_dict(),
     }
+    remove_stale_temps(out.parent, out.name)  # of processes killed while writing
+    remove_stale_temps(parts)
     _check_meta(parts, meta)
 
     # Reuse finished shards in episode order; the first gap is where simulation resumes.
@@ -147,7 +185,8 @@ def collect(
     if sum(counts) < transitions:
         ctx = get_context("spawn")
         limit = len(counts) + max_episodes if max_episodes is not None else None
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(config.to_dict(),)) as pool:
+        initargs = (config.to_dict(), os.getpid())
+        with ctx.Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
             # Keep 2 x workers episodes in flight and take results in index order, so a slow
             # episode never idles the other workers. Episodes still in flight at the end are
             # cut off when the pool closes; their shards are written atomically, so at worst
@@ -226,6 +265,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     out: Path = args.out
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a folder; give the dataset file to write")
     if out.exists() and not args.overwrite:
         raise ValueError(f"{out} already exists; pass --overwrite to replace it")
     overrides = {}

@@ -11,11 +11,18 @@ from ropedyn.training.checkpoint import (
     model_from_checkpoint,
     save_checkpoint,
 )
-from ropedyn.training.run import load_run, read_run_config, resolve_device, train
+from ropedyn.training.run import (
+    RunFolderError,
+    load_run,
+    read_run_config,
+    resolve_device,
+    train,
+)
 from ropedyn.training.trainer import Trainer, TrainingError, stage_plan
 
 __all__ = [
     "CheckpointError",
+    "RunFolderError",
     "Trainer",
     "TrainingError",
     "load_checkpoint",

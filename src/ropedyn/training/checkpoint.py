@@ -1,8 +1,9 @@
 """Checkpoints: plain dicts of tensors and primitives, loaded without unpickling objects.
 
-A checkpoint is written with `torch.save` to a temporary file and renamed into place, so a
-crash never leaves a half-written file, and read back with `torch.load(weights_only=True)`,
-which refuses anything but tensors, containers and primitives. Layout:
+A checkpoint is written with `torch.save` to a temporary file and renamed into place
+(`ropedyn.atomic`), so a crash or a full disk never leaves a half-written file, and read back
+with `torch.load(weights_only=True)`, which refuses anything but tensors, containers and
+primitives (a file that would run code is reported as refused, not as corrupt). Layout:
 
     kind            "ropedyn-checkpoint"
     format_version  FORMAT_VERSION
@@ -14,7 +15,6 @@ which refuses anything but tensors, containers and primitives. Layout:
 
 from __future__ import annotations
 
-import os
 import pickle
 import re
 from pathlib import Path
@@ -22,6 +22,7 @@ from typing import Any
 
 import torch
 
+from ropedyn.atomic import atomic_path
 from ropedyn.config import RunConfig, config_differences
 from ropedyn.models import LatentDynamicsModel, build_model
 
@@ -36,16 +37,15 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
-    """Write payload (plus kind and format_version) atomically to path."""
+    """Write payload (plus kind and format_version) atomically to path.
+
+    A full disk raises OSError(ENOSPC) naming path, with no temporary file left behind."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        torch.save({"kind": KIND, "format_version": FORMAT_VERSION, **payload}, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        # A file object, not a path: torch then raises the OSError of a failed write itself
+        # instead of its own "unexpected pos" RuntimeError.
+        torch.save({"kind": KIND, "format_version": FORMAT_VERSION, **payload}, fh)
     return path
 
 
@@ -58,13 +58,15 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as err:
         # weights_only refuses arbitrary objects; name the object instead of torch's long text
-        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(err))
-        if found is None:
-            raise CheckpointError(f"{path} is not a readable checkpoint (corrupt?)") from err
-        raise CheckpointError(
-            f"{path} holds objects other than tensors and primitives ({found.group(1)}); "
-            "refused, since loading it would run arbitrary code"
-        ) from err
+        # ("Unsupported global: GLOBAL x.Y" for a class, "unsupported GLOBAL posix.system
+        # whose module posix is blocked" for a function such as os.system)
+        found = re.search(r"unsupported (?:global: )?GLOBAL (\S+)", str(err), re.IGNORECASE)
+        if found is not None:
+            raise CheckpointError(
+                f"{path} holds objects other than tensors and primitives ({found.group(1)}); "
+                "refused as unsafe, since loading it would run arbitrary code"
+            ) from err
+        raise CheckpointError(f"{path} is not a readable checkpoint (corrupt?)") from err
     except Exception as err:  # truncated zip, random bytes, ...
         raise CheckpointError(f"{path} is not a readable checkpoint (corrupt?): {err}") from err
     if not isinstance(ckpt, dict) or ckpt.get("kind") != KIND:

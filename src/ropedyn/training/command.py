@@ -117,7 +117,11 @@ def run(args: argparse.Namespace) -> int:
     from ropedyn.training.run import train
     from ropedyn.training.trainer import TrainingError
 
-    config = config_from_args(args)
+    for flag in ("epochs", "max_epochs_this_call"):  # 0 would train nothing, and say so
+        value = getattr(args, flag)
+        if value is not None and value < 1:
+            raise CommandError(f"--{flag.replace('_', '-')} must be at least 1, got {value}")
+    config = config_from_args(args)  # validated: no folder exists before the config is good
     try:
         history = train(config, args.data, args.out, args.force_new, args.max_epochs_this_call)
     except TrainingError as err:

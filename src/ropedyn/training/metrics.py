@@ -11,6 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+from ropedyn.atomic import atomic_path, reporting_full_disk
+
 # Loss terms logged per epoch; the E2C baselines add their VAE and KL terms.
 TERMS = (
     "total",
@@ -49,7 +51,7 @@ class MetricsLog:
     def reset(self, rows: list[dict[str, Any]]) -> None:
         """Start the CSV afresh with `rows` (the history so far); drop later TensorBoard steps."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "w", newline="") as f:
+        with atomic_path(self.path) as tmp, open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=COLUMNS)
             writer.writeheader()
             for row in rows:
@@ -62,7 +64,8 @@ class MetricsLog:
             self._writer = SummaryWriter(str(self.tb_dir), purge_step=len(rows) + 1)
 
     def append(self, row: dict[str, Any]) -> None:
-        with open(self.path, "a", newline="") as f:
+        # A row cut short by a full disk is rewritten by `reset` when the run resumes.
+        with reporting_full_disk(self.path), open(self.path, "a", newline="") as f:
             csv.DictWriter(f, fieldnames=COLUMNS).writerow(_csv_row(row))
         if self._writer is not None:
             step = row["global_epoch"]

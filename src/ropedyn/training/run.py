@@ -1,28 +1,38 @@
 """Run folders: `train` creates or resumes one, `load_run` reads a trained model back.
 
-    RUN_DIR/config.json            the resolved RunConfig (plus the data file it was run on)
+    RUN_DIR/config.json            the resolved RunConfig, plus the data file it was run on:
+                                   "data" (its path), "data_bytes" and "data_sha256"
     RUN_DIR/checkpoints/last.pt    model, optimizer, stage, epoch, RNG states, history
     RUN_DIR/checkpoints/best.pt    model weights of the best validation epoch so far
     RUN_DIR/metrics.csv            one row per epoch
     RUN_DIR/tb/                    TensorBoard scalars
+    RUN_DIR/.lock                  while a `train` call runs: its pid (`ropedyn.lock`)
 
 Calling `train` again on a folder with last.pt continues the run where it stopped, provided
-the config is the same (device, threads and display settings may differ).
+the config is the same (device, threads and display settings may differ) and so is the data
+file: the same bytes (size and SHA-256), wherever it lies now. One process at a time trains in
+a run folder. A call checks everything it can before it writes or removes a file of the run
+folder: the data file, the device, the autoencoders of `init_autoencoder`, and the folder's
+own checkpoint and data file; a folder with results but no last.pt is refused, not restarted.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
-import os
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from ropedyn.atomic import remove_stale_temps, write_text_atomic
 from ropedyn.config import RunConfig, TrainConfig
-from ropedyn.data.format import RopeData, load_dataset
+from ropedyn.data.format import DatasetError, RopeData, load_dataset
 from ropedyn.data.windows import RopeWindows
+from ropedyn.lock import LOCK_NAME, exclusive_lock
 from ropedyn.models import LatentDynamicsModel, build_model
 from ropedyn.training.checkpoint import (
     CheckpointError,
@@ -30,9 +40,16 @@ from ropedyn.training.checkpoint import (
     load_checkpoint,
     model_from_checkpoint,
 )
-from ropedyn.training.trainer import Trainer
+from ropedyn.training.trainer import Trainer, stage_plan
 
 RUN_FILES = ("config.json", "checkpoints", "metrics.csv", "tb")
+DATA_KEYS = ("data", "data_bytes", "data_sha256")
+"""The keys of config.json that describe the data file rather than the config."""
+
+
+class RunFolderError(ValueError):
+    """A run folder that a call cannot use as asked: a file in its place, results without a
+    checkpoint to resume from, or another data file than the run's."""
 
 
 def resolve_device(name: str) -> torch.device:
@@ -53,42 +70,151 @@ def train(
 ) -> list[dict[str, Any]]:
     """Train (or resume) a run; returns its history, one dict per epoch so far.
 
-    force_new: discard an existing run in run_dir instead of resuming it.
-    max_epochs_this_call: stop after this many epochs (the run stays resumable)."""
+    force_new: discard an existing run in run_dir instead of resuming it (only once the new
+    one is known to start). max_epochs_this_call: stop after this many epochs (>= 1; the run
+    stays resumable). Raises LockedError while another process trains in run_dir."""
     data_path, run_dir = Path(data_path), Path(run_dir)
+    if data_path.is_dir():
+        raise DatasetError(f"data file {data_path} is a directory, not a dataset file")
     if not data_path.is_file():
         raise FileNotFoundError(f"data file not found: {data_path}")
-    last = run_dir / "checkpoints" / "last.pt"
-    resume = None
-    if force_new:
-        for name in RUN_FILES:  # only what a run writes; anything else in the folder stays
-            path = run_dir / name
-            shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
-    elif last.exists():
-        resume = load_checkpoint(last)
-        try:
-            check_same_config(resume, config, last)
-        except CheckpointError as err:
-            raise CheckpointError(
-                f"{err}. Rerun with the original settings to resume, or pass --force-new "
-                f"(force_new=True) to start a new run in {run_dir}"
-            ) from None
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunFolderError(f"{run_dir} is a file, not a run folder")
+    if max_epochs_this_call is not None and max_epochs_this_call < 1:
+        raise ValueError(f"max_epochs_this_call must be at least 1, got {max_epochs_this_call}")
+    if not any(epochs for _, epochs in stage_plan(config.train)):
+        raise ValueError("every training stage has 0 epochs: there is nothing to train")
+    with _locked_run_folder(run_dir):
+        for folder in (run_dir, run_dir / "checkpoints"):
+            remove_stale_temps(folder)  # left by a killed process
+        data_file = data_fingerprint(data_path)
+        resume = None if force_new else _resume_state(config, run_dir, data_file)
 
-    device = resolve_device(config.train.device)
-    if config.train.num_threads > 0:
-        torch.set_num_threads(config.train.num_threads)
-    torch.manual_seed(config.train.seed)  # initialisation; the trainer owns later randomness
-    model = build_model(config.model, config.model_config).to(device)
-    if config.train.init_autoencoder and resume is None:
-        init_autoencoder(model, config, config.train.init_autoencoder)
-    train_set, val_set = training_windows(load_dataset(data_path), config.train)
+        device = resolve_device(config.train.device)
+        if config.train.num_threads > 0:
+            torch.set_num_threads(config.train.num_threads)
+        torch.manual_seed(config.train.seed)  # initialisation; the trainer owns later randomness
+        model = build_model(config.model, config.model_config).to(device)
+        if config.train.init_autoencoder and resume is None:
+            init_autoencoder(model, config, config.train.init_autoencoder)
+        train_set, val_set = training_windows(load_dataset(data_path), config.train)
 
+        if force_new:  # the new run can start: only now does the old one go
+            for name in RUN_FILES:  # only what a run writes; anything else in the folder stays
+                path = run_dir / name
+                shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+        run_config = {**config.to_dict(), **data_file}
+        write_text_atomic(run_dir / "config.json", json.dumps(run_config, indent=2) + "\n")
+        trainer = Trainer(model, config, train_set, val_set, device=device, run_dir=run_dir)
+        if resume is not None:
+            trainer.load_state_dict(resume)  # load_state_dict moves tensors to the model's device
+        return trainer.fit(max_epochs_this_call=max_epochs_this_call)
+
+
+@contextlib.contextmanager
+def _locked_run_folder(run_dir: Path) -> Iterator[None]:
+    """Create run_dir if needed and hold its lock; a folder this call created and left empty
+    (it failed before writing anything) is removed again."""
+    created = not run_dir.exists()
     run_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(run_dir / "config.json", {**config.to_dict(), "data": str(data_path)})
-    trainer = Trainer(model, config, train_set, val_set, device=device, run_dir=run_dir)
-    if resume is not None:
-        trainer.load_state_dict(resume)  # load_state_dict moves tensors to the model's device
-    return trainer.fit(max_epochs_this_call=max_epochs_this_call)
+    try:
+        with exclusive_lock(run_dir / LOCK_NAME, f"run folder {run_dir}"):
+            yield
+    finally:
+        if created:
+            with contextlib.suppress(OSError):  # rmdir refuses a folder that is not empty
+                run_dir.rmdir()
+
+
+def _resume_state(config: RunConfig, run_dir: Path, data_file: dict[str, Any]) -> dict | None:
+    """last.pt of run_dir when it continues this config on this data file; None for a new run.
+
+    Raises CheckpointError for another config, RunFolderError for another data file or for
+    results (best.pt, rows of metrics.csv) whose last.pt is missing."""
+    last = run_dir / "checkpoints" / "last.pt"
+    if not last.exists():
+        found = _results(run_dir)
+        if found:
+            raise RunFolderError(
+                f"{run_dir} holds the results of a run ({', '.join(found)}) but no "
+                "checkpoints/last.pt to resume it from; pass --force-new (force_new=True) to "
+                "discard them and start a new run there"
+            )
+        return None
+    resume = load_checkpoint(last)
+    try:
+        check_same_config(resume, config, last)
+    except CheckpointError as err:
+        raise CheckpointError(
+            f"{err}. Rerun with the original settings to resume, or pass --force-new "
+            f"(force_new=True) to start a new run in {run_dir}"
+        ) from None
+    check_same_data(run_dir, data_file)
+    return resume
+
+
+def _results(run_dir: Path) -> list[str]:
+    """The results of a run in run_dir: checkpoints/best.pt, metrics.csv with a row."""
+    found = []
+    if (run_dir / "checkpoints" / "best.pt").exists():
+        found.append("checkpoints/best.pt")
+    metrics = run_dir / "metrics.csv"
+    if metrics.is_file():
+        with open(metrics) as fh:
+            fh.readline()  # the header
+            if fh.readline().strip():
+                found.append("metrics.csv")
+    return found
+
+
+def data_fingerprint(path: str | Path) -> dict[str, Any]:
+    """{"data": path, "data_bytes": size, "data_sha256": hex digest} of a data file."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 20):
+            digest.update(chunk)
+    return {"data": str(path), "data_bytes": path.stat().st_size, "data_sha256": digest.hexdigest()}
+
+
+def check_same_data(run_dir: str | Path, data_file: dict[str, Any]) -> None:
+    """Raise RunFolderError when `data_file` (a data_fingerprint) is not the data file that
+    RUN_DIR/config.json names: the same bytes, wherever they lie now.
+
+    A config.json from before runs recorded a digest is compared by path, and by content
+    when its file still exists."""
+    run_dir = Path(run_dir)
+    path = run_dir / "config.json"
+    try:
+        recorded = json.loads(path.read_text())
+    except FileNotFoundError:
+        return  # nothing recorded to compare with
+    except ValueError as err:
+        message = f"{path} is not valid JSON ({err}); the run's data file cannot be checked"
+        raise RunFolderError(message) from None
+    old = {key: recorded.get(key) for key in DATA_KEYS}
+    if old["data"] is None:
+        return
+    if old["data_sha256"] is None:
+        if old["data"] == data_file["data"]:
+            return
+        if not Path(old["data"]).is_file():
+            raise RunFolderError(
+                f"{run_dir} was trained on {old['data']}, which is gone, so {data_file['data']} "
+                "cannot be checked against it; resume with the original file, or pass "
+                "--force-new (force_new=True) to start a new run"
+            )
+        old = data_fingerprint(old["data"])
+    if any(old[key] != data_file[key] for key in ("data_bytes", "data_sha256")):
+        raise RunFolderError(
+            f"{run_dir} was trained on {old['data']} ({_describe(old)}), and {data_file['data']} "
+            f"is another file ({_describe(data_file)}); resume with the original data file, or "
+            "pass --force-new (force_new=True) to start a new run on this one"
+        )
+
+
+def _describe(data_file: dict[str, Any]) -> str:
+    return f"{data_file['data_bytes']:,} bytes, sha256 {str(data_file['data_sha256'])[:12]}"
 
 
 def training_windows(
@@ -169,12 +295,10 @@ def read_run_config(run_dir: str | Path) -> RunConfig:
     path = Path(run_dir) / "config.json"
     if not path.is_file():
         raise FileNotFoundError(f"no config.json in run folder {run_dir}")
-    d = json.loads(path.read_text())
-    d.pop("data", None)
+    try:
+        d = json.loads(path.read_text())
+    except ValueError as err:
+        raise ValueError(f"{path} is not valid JSON: {err}") from None
+    for key in DATA_KEYS:
+        d.pop(key, None)
     return RunConfig.from_dict(d)
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, path)
