@@ -29,7 +29,7 @@ import torch
 
 from machine import machine_info  # benchmarks/machine.py, beside this script
 from ropedyn.planning import COSTS, CEMConfig, RopePlanner
-from ropedyn.planning.command import DEFAULT_COST
+from ropedyn.planning.rope_cost import DEFAULT_COST
 
 RESULTS = Path(__file__).parent / "results" / "plan.json"
 
@@ -134,32 +134,33 @@ def main() -> None:
     current, goal = (torch.as_tensor(m).float() for m in transition(args.seed))
     config = CEMConfig()  # N = 100, K = 50, the KL stop
     modes = {}
-    runs = [("batched", True, False, args.reps, "bce")]
-    runs += [("batched, oneDNN kernels", True, True, args.reps, "bce")]
-    runs += [(f"batched, cost {c}", True, False, args.reps, c) for c in COSTS if c != "bce"]
-    runs += [("one at a time (reference)", False, False, args.unbatched_reps, "bce")]
+    runs = [(f"batched, cost {c}", True, False, args.reps, c) for c in COSTS]
+    runs += [("batched, cost bce, oneDNN kernels", True, True, args.reps, "bce")]
+    runs += [("one at a time (reference), cost bce", False, False, args.unbatched_reps, "bce")]
     for name, batched, onednn, reps, cost in runs:
         planner = RopePlanner(model, config, cpu_onednn=onednn, cost=cost)
         modes[name] = time_steps(planner, current, goal, reps, batched)
-    reference = modes["one at a time (reference)"]["seconds_per_iteration"]
+    reference = modes["one at a time (reference), cost bce"]["seconds_per_iteration"]
     for m in modes.values():
         m["speedup_vs_reference"] = reference / m["seconds_per_iteration"]
 
     print(f"model: {described}; CEM N={config.population}, K={config.elites}, H=1")
     print(
-        f"{'mode':<28} {'median s':>9} {'p90 s':>8} {'iters':>6} {'conv.':>6} {'s/iter':>8} "
+        f"{'mode':<38} {'median s':>9} {'p90 s':>8} {'iters':>6} {'conv.':>6} {'s/iter':>8} "
         f"{'cand/s':>8}"
     )
     for name, m in modes.items():
         print(
-            f"{name:<28} {m['median_s']:>9.4f} {m['p90_s']:>8.4f} {m['iterations_median']:>6} "
+            f"{name:<38} {m['median_s']:>9.4f} {m['p90_s']:>8.4f} {m['iterations_median']:>6} "
             f"{m['converged_fraction']:>6.0%} {m['seconds_per_iteration']:>8.4f} "
             f"{m['candidates_per_s']:>8.0f}"
         )
-    if modes["batched"]["converged_fraction"] < 1:
+    main_mode = modes[f"batched, cost {DEFAULT_COST}"]
+    if main_mode["converged_fraction"] < 1:
         print("note: some steps hit CEMConfig.max_iterations (an untrained model's cost is flat)")
-    target = modes["batched"]["median_s"] < 0.1
-    print(f"target < 0.1 s per converged step (batched median): {'met' if target else 'MISSED'}")
+    target = main_mode["median_s"] < 0.1
+    verdict = "met" if target else "MISSED"
+    print(f"target < 0.1 s per converged step (default cost {DEFAULT_COST}): {verdict}")
     episode = mpc_episode(model, args.seed, 10, DEFAULT_COST)
     print(
         f"MPC episode, 10 actions, cost {DEFAULT_COST}: {episode['total_s']:.2f} s "

@@ -5,6 +5,7 @@ import json
 import pytest
 
 from ropedyn.cli import main
+from ropedyn.experiments import demo
 
 
 @pytest.mark.slow
@@ -36,3 +37,33 @@ def test_demo_runs_end_to_end(tmp_path) -> None:
         assert (out / name).stat().st_size > 0
     # a second run reuses the simulated data and the finished training runs
     assert main(argv) == 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--epochs", "-1"], "--epochs must be at least 1, got -1"),
+        (["--models", "nosuch"], "--models: unknown model 'nosuch'; choose from lld"),
+        (["--models", "lld", "lld"], "--models names lld more than once"),
+        (["--trials", "0"], "--trials must be at least 1, got 0"),
+        (["--transitions", "0"], "--transitions must be at least 1, got 0"),
+        (["--workers", "0"], "--workers must be at least 1, got 0"),
+        (["--test-transitions", "5"], "--test-transitions must be at least 10"),
+        (["--test-transitions", "20", "--trials", "30"], "--trials 30 is more than the 20"),
+    ],
+)
+def test_bad_arguments_are_refused_before_simulating(
+    tmp_path, monkeypatch, capsys, extra, message
+) -> None:
+    def never(argv):
+        raise AssertionError(f"the demo ran 'ropedyn {argv[0]}' before checking its flags")
+
+    monkeypatch.setattr(demo, "_cli", never)
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ropedyn demo: error: {message}") and err.count("\n") == 1
+    assert not out.exists()
+    out.write_text("a file")
+    assert main(["demo", "--out", str(out)]) == 2
+    assert f"--out {out} is a file, not a folder" in capsys.readouterr().err

@@ -13,11 +13,13 @@ import importlib
 import os
 import select
 import sys
+import warnings
+from collections.abc import Iterator
 
 # Defined outside this module so that `python -m ropedyn.cli` (which imports this file twice,
 # once as __main__) and the commands agree on one class.
 from ropedyn.atomic import DISK_FULL
-from ropedyn.errors import CommandError
+from ropedyn.errors import CommandError, Note
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -65,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     name = f"ropedyn {args.command}"
     try:
         module = importlib.import_module(COMMANDS[args.command][0])
-        status = int(module.run(args) or 0)
+        with _notes_as_lines(name):
+            status = int(module.run(args) or 0)
         sys.stdout.flush()  # a closed pipe fails here, not at exit with a traceback
         return status
     except KeyboardInterrupt:
@@ -98,6 +101,24 @@ def main(argv: list[str] | None = None) -> int:
 
 
 PATH_ERRORS = (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError)
+
+
+@contextlib.contextmanager
+def _notes_as_lines(name: str) -> Iterator[None]:
+    """Print the library's `Note` warnings as `NAME: note: MESSAGE` on stderr, every time;
+    other warnings are shown as Python shows them."""
+    with warnings.catch_warnings():  # restores the filters and showwarning afterwards
+        warnings.simplefilter("always", Note)
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, Note):
+                print(f"{name}: note: {message}", file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield
 
 
 def _stdout_closed() -> bool:

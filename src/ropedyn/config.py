@@ -21,6 +21,10 @@ PRED_ROLLOUTS = ("one-step", "latent")
 DYNAMICS_KINDS = ("image", "latent")
 ORDERS = ("two-stage", "joint")
 DEVICES = ("auto", "cpu", "cuda")
+DEFAULT_THREADS = 1
+"""torch CPU threads of `train`, `evaluate` and `predict` unless told otherwise (`plan` has its
+own default of 1): OpenMP threads that spin while another process holds a core fall off a
+cliff (benchmarks/threads.py; docs/reliability.md, "Threads")."""
 PRESET_NAMES = ("paper", "default", "tiny")
 # Fields that describe where and how visibly a run executes, not what it computes: a resumed
 # run may change them without counting as a different run.
@@ -174,8 +178,11 @@ class TrainConfig:
     several dynamics models can share one trained autoencoder. "" trains its own."""
     device: str = "auto"
     """'auto' picks CUDA when available, else CPU."""
-    num_threads: int = 0
-    """torch CPU threads; 0 leaves torch's default."""
+    num_threads: int = DEFAULT_THREADS
+    """torch CPU threads; 0 leaves torch's default (one per core). 1 by default: on a 2-core
+    machine with its cores busy, torch's 2 threads made a tiny epoch up to 80 times slower
+    (7.5 s against 0.09 s), while on a quieter one 2 threads gained at most 2x (the `paper`
+    dynamics stage); docs/reliability.md, "Threads"."""
     progress: bool = True
     """Show a progress bar (only on a terminal)."""
     tensorboard: bool = True

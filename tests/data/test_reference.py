@@ -29,14 +29,15 @@ def test_round_trip(ref):
     np.testing.assert_array_equal(out.masks, data.masks)  # these masks survive JPEG exactly
     np.testing.assert_allclose(out.actions, data.actions, atol=1e-6)
     np.testing.assert_array_equal(out.valid, data.valid)
-    assert out.episode_starts.tolist() == [0] and out.source == "reference"
+    assert out.episode_starts.tolist() == [0, 3] and out.source == "reference"  # after row 2
     assert out.settings["n_images"] == 8 and out.settings["threshold"] == 0.3
+    assert out.settings["n_episodes"] == 2 and out.settings["n_jumps"] == 0
 
 
 def test_cli_writes_dataset(ref, tmp_path, capsys):
     folder, data = ref
     assert main(["import-reference", str(folder), "--out", str(tmp_path / "r.h5")]) == 0
-    assert "8 frames, 6 of 7 valid" in capsys.readouterr().out
+    assert "8 frames, 6 of 7 valid, 2 episodes (0 started at a jump" in capsys.readouterr().out
     np.testing.assert_array_equal(load_dataset(tmp_path / "r.h5").masks, data.masks)
 
 
@@ -154,3 +155,71 @@ def test_layout_writer_names_files(tmp_path, make_rope):
         ACTIONS_FILE,
     ]
     np.testing.assert_allclose(rows(folder), to_reference(data.actions[:2], data.valid[:2]))
+
+
+def test_episodes_start_after_invalid_rows_and_at_jumps(tmp_path, make_rope, capsys):
+    data = make_rope((6, 6), invalid=(2,), extras=False)  # rows 2 and 5 (episode end) invalid
+    masks, actions, valid = data.masks.copy(), data.actions.copy(), data.valid.copy()
+    valid[5], actions[5] = True, (25.0, 25.0, 0.05, 1.0)  # the layout shows no episode end
+    masks[6:] = np.roll(masks[6:], -12, axis=1)  # the second episode 12 rows up: a jump
+    masks[6:, 38:] = 0  # (what wrapped round)
+    folder = write_reference_layout(tmp_path / "ref", masks, actions, valid)
+    out = import_reference(folder)
+    assert out.episode_starts.tolist() == [0, 3, 6]  # after invalid row 2, at the jump 5 -> 6
+    assert out.valid.tolist() == [1, 1, 0, 1, 1, 0, 1, 1, 1, 1, 1, 0]
+    np.testing.assert_allclose(out.actions[5], actions[5], atol=1e-6)  # kept, now invalid
+    assert out.settings["n_jumps"] == 1 and out.settings["max_jump_px"] == 6.0
+    assert out.settings["n_valid"] == 9
+    kept = import_reference(folder, max_jump_px=float("inf"))  # the jump rule turned off
+    assert kept.episode_starts.tolist() == [0, 3] and kept.valid[5]
+    assert kept.settings["max_jump_px"] is None  # strict JSON in the file
+    assert import_reference(folder, max_jump_px=100.0).episode_starts.tolist() == [0, 3]
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="max_jump_px must be > 0"):
+            import_reference(folder, max_jump_px=bad)
+    argv = ["import-reference", str(folder), "--out", str(tmp_path / "r.h5")]
+    assert main([*argv, "--max-jump-px", "0"]) == 2
+    assert "--max-jump-px must be > 0" in capsys.readouterr().err
+    assert not (tmp_path / "r.h5").exists()
+    assert main(argv) == 0
+    assert "12 frames, 9 of 11 valid, 3 episodes (1 started at a jump" in capsys.readouterr().out
+    assert main([*argv, "--overwrite", "--max-jump-px", "inf"]) == 0
+    assert load_dataset(tmp_path / "r.h5").settings["max_jump_px"] is None
+    assert "2 episodes (jump rule off)" in capsys.readouterr().out
+
+
+def test_an_empty_mask_after_a_rope_is_a_jump(tmp_path, make_rope):
+    data = make_rope((5,), invalid=(), extras=False)
+    masks = data.masks.copy()
+    masks[3] = 0  # the rope left the view
+    folder = write_reference_layout(tmp_path / "ref", masks, data.actions, data.valid)
+    out = import_reference(folder)
+    assert out.episode_starts.tolist() == [0, 3, 4] and out.settings["n_jumps"] == 2
+
+
+def test_valid_flags_must_be_0_or_1(ref):
+    folder, _ = ref
+    r = rows(folder)
+    for flag in (0.5, 2.0, np.nan, -1.0):
+        bad = r.copy()
+        bad[3, 4] = flag
+        bad[6, 4] = 0.5
+        np.save(folder / ACTIONS_FILE, bad)
+        with pytest.raises(DatasetError, match=rf"row 3 has the valid flag {flag!r}; .* 0 or 1 "):
+            import_reference(folder)
+    bad = r.copy()
+    bad[-1, 4] = np.nan  # the last row too, although its flag is forced to 0
+    np.save(folder / ACTIONS_FILE, bad)
+    with pytest.raises(DatasetError, match=r"row 7 has the valid flag nan; .*\(1 rows are"):
+        import_reference(folder)
+
+
+def test_random_bytes_are_not_a_npy_file(ref, capsys, tmp_path):
+    folder, _ = ref
+    (folder / ACTIONS_FILE).write_bytes(np.random.default_rng(0).bytes(300))
+    with pytest.raises(DatasetError, match=r"is not a valid \.npy file \(no NumPy header"):
+        import_reference(folder)
+    (folder / ACTIONS_FILE).write_bytes(b"")
+    assert main(["import-reference", str(folder), "--out", str(tmp_path / "r.h5")]) == 2
+    err = capsys.readouterr().err
+    assert "is not a valid .npy file" in err and "pickled" not in err

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from ropedyn.data import RopeWindows, split_episodes, window_starts
+from ropedyn.data import RopeWindows, split_episodes, split_frames, window_starts
+from ropedyn.data.windows import SPLITS
 
 
 def test_window_starts_exact(data):
@@ -93,3 +94,73 @@ def test_augmentation_reproducible(make_rope):
     assert torch.equal(a.batch(idx)[0], plain.batch(idx)[0])  # no rng: no augmentation
     # one transform per window: every frame keeps its rope pixel count
     assert torch.equal(x[0].sum(dim=(2, 3, 4)), plain.batch(idx)[0].sum(dim=(2, 3, 4)))
+
+
+def old_split_starts(data, k, split):
+    """The split before blocks of frames existed: by episode, always."""
+    return window_starts(data, k, split_episodes(data.n_episodes)[split])
+
+
+def test_files_with_enough_episodes_keep_their_split_exactly(make_rope) -> None:
+    rng = np.random.default_rng(5)
+    for n in (8, 9, 10, 23, 60):
+        lengths = tuple(int(v) for v in rng.integers(2, 14, n))
+        invalid = tuple(int(v) for v in rng.choice(sum(lengths), 6, replace=False))
+        data = make_rope(lengths, invalid=invalid, extras=False)
+        assert split_frames(data).by == "episodes"
+        for k in (1, 2, 3, 10):
+            for split in SPLITS:
+                expected = old_split_starts(data, k, split)
+                assert split_frames(data).starts(data, k, split).tolist() == expected.tolist()
+                if expected.size:
+                    assert RopeWindows(data, k=k, split=split).starts.tolist() == expected.tolist()
+    data = make_rope((5,) * 10, invalid=())  # pinned: the windows existing results were made on
+    assert RopeWindows(data, split="val").starts.tolist() == [40, 41, 42, 43]
+    assert RopeWindows(data, split="test").starts.tolist() == [45, 46, 47, 48]
+    assert len(RopeWindows(data, split="train")) == 32
+
+
+def test_one_long_episode_is_split_in_blocks_with_a_gap_of_k(make_rope) -> None:
+    data = make_rope((200,), invalid=(7, 100), extras=False)
+    split = split_frames(data)
+    assert split.by == "frames" and split.n_episodes == 1
+    (t0, t1), (v0, v1), (s0, s1) = (split.blocks[name] for name in ("train", "val", "test"))
+    assert (t0, t1 == v0, v1 == s0, s1) == (0, True, True, 200)
+    transitions = window_starts(data, 1)  # 197 valid: 158 / 19 / 20 by the episode rounding
+    assert v0 == transitions[158] and s0 == transitions[177]
+    for k in (1, 3, 10):
+        starts = {name: split.starts(data, k, name) for name in ("train", "val", "test")}
+        frames = {name: set((s[:, None] + np.arange(k + 1)).ravel()) for name, s in starts.items()}
+        assert not frames["train"] & frames["val"] and not frames["val"] & frames["test"]
+        assert not frames["train"] & frames["test"]
+        assert starts["train"].max() == v0 - k - 1  # the k starts before a block are the gap
+        assert starts["val"].min() == v0 and starts["val"].max() == s0 - k - 1
+        assert starts["test"].min() == s0 and starts["test"].max() == 200 - k - 1
+        everything = np.concatenate(list(starts.values()))
+        assert np.isin(everything, window_starts(data, k)).all()
+        assert len(window_starts(data, k)) - len(everything) <= 2 * k + 2 * k  # gaps, invalid
+        assert split.starts(data, k, "all").tolist() == window_starts(data, k).tolist()
+    ds = RopeWindows(data, k=2, split="val")
+    assert ds.starts.tolist() == split.starts(data, 2, "val").tolist()
+    assert ds.episodes.tolist() == [0]
+
+
+def test_few_episodes_are_split_in_blocks_inside_episodes(make_rope) -> None:
+    data = make_rope((40, 30, 50), invalid=(3,), extras=False)  # 3 episodes: test would be empty
+    assert split_episodes(3)["test"].size == 0
+    split = split_frames(data)
+    assert split.by == "frames"
+    of_frame = data.episode_of_frame()
+    for k in (1, 4):
+        for name in ("train", "val", "test"):
+            starts = split.starts(data, k, name)
+            assert starts.size and (of_frame[starts] == of_frame[starts + k]).all()
+    assert split.episodes["test"].tolist() == [2] and split.episodes["all"].tolist() == [0, 1, 2]
+    assert "blocks of frames" in split.describe("val")
+
+
+def test_a_block_without_windows_says_so(make_rope) -> None:
+    data = make_rope((30,), invalid=(), extras=False)
+    message = r"split 'test' has no windows of 5 .*\(frames 26\.\.29 of 30: too few episodes"
+    with pytest.raises(ValueError, match=message):
+        RopeWindows(data, k=5, split="test")

@@ -202,3 +202,21 @@ def test_select_windows_is_even_and_deterministic() -> None:
     assert select_windows(30, 5).tolist() == [0, 7, 14, 22, 29]
     assert select_windows(4, 3).tolist() == [0, 2, 3]
     assert select_windows(1, 3).tolist() == [0]
+
+
+def test_evaluate_and_predict_default_to_one_thread(
+    tmp_path, camera_rope_file, tiny_runs, capsys
+) -> None:
+    torch.set_num_threads(2)  # torch's default on a 2-core machine: the cliff beside a busy one
+    out = tmp_path / "eval"
+    assert main(evaluate(tiny_runs[:1], camera_rope_file, out, "--max-windows", "1")) == 0
+    assert torch.get_num_threads() == 1
+    torch.set_num_threads(2)
+    args = ["predict", "--run", str(tiny_runs[0]), "--data", str(camera_rope_file)]
+    assert main([*args, "--index", "0", "--steps", "2", "--out", str(tmp_path / "p.png")]) == 0
+    assert torch.get_num_threads() == 1
+    assert main([*args, "--index", "0", "--threads", "0", "--out", str(tmp_path / "q.png")]) == 0
+    assert torch.get_num_threads() == 1  # 0 leaves the count as it was
+    capsys.readouterr()
+    assert main(evaluate(tiny_runs[:1], camera_rope_file, tmp_path / "e2", "--threads", "-1")) == 2
+    assert "--threads must be >= 0" in capsys.readouterr().err and not (tmp_path / "e2").exists()

@@ -119,7 +119,7 @@ def test_plan_writes_documented_results(planned) -> None:
     settings = report["settings"]
     assert settings["trials"] == 3 and len(settings["frames"]) == 3
     assert settings["goal_steps"] == [2, 3] and settings["goal_trials"] == {"2": 1, "3": 1}
-    assert settings["closed_loop"] is True and settings["cost"] == "bce"
+    assert settings["closed_loop"] is True and settings["cost"] == "latent"
     assert settings["cem"]["population"] == 100 and settings["horizon"] == 1
     values = list(numbers(report))
     assert values and all(math.isfinite(v) for _, v in values), [p for p, v in values]

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from ropedyn.cli import main
+from ropedyn.config import PRESET_NAMES, TrainConfig, get_preset
 from ropedyn.training import CheckpointError, load_run, read_run_config, train
 
 
@@ -150,3 +151,13 @@ def test_dynamics_stage_has_its_own_learning_rate(tmp_path, rope_file, tiny_conf
     config = tiny_config.with_overrides({"train.lr_dynamics": 1e-4})
     history = train(config, rope_file, tmp_path / "run")
     assert [r["lr"] for r in history] == [1e-3, 1e-3, 1e-4, 1e-4]
+
+
+def test_train_defaults_to_one_thread(tmp_path, rope_file) -> None:
+    assert TrainConfig().num_threads == 1
+    assert {get_preset(name).train.num_threads for name in PRESET_NAMES} == {1}
+    torch.set_num_threads(2)  # torch's default on a 2-core machine: the cliff beside a busy one
+    argv = ["train", "--data", str(rope_file), "--out", str(tmp_path / "run"), "--preset", "tiny"]
+    assert main([*argv, "--epochs", "1", "--device", "cpu"]) == 0
+    assert torch.get_num_threads() == 1
+    assert read_run_config(tmp_path / "run").train.num_threads == 1

@@ -24,7 +24,7 @@ from ropedyn.data.format import (
 )
 from ropedyn.data.info import summarise
 from ropedyn.data.reference import import_reference, write_reference_layout
-from ropedyn.data.windows import RopeWindows, split_episodes, window_starts
+from ropedyn.data.windows import RopeWindows, Split, split_episodes, split_frames, window_starts
 
 __all__ = [
     "FORMAT_NAME",
@@ -32,6 +32,7 @@ __all__ = [
     "DatasetError",
     "RopeData",
     "RopeWindows",
+    "Split",
     "actions_in_bounds",
     "allowed_shifts",
     "augment_batch",
@@ -43,6 +44,7 @@ __all__ = [
     "read_attrs",
     "save_dataset",
     "split_episodes",
+    "split_frames",
     "summarise",
     "translate_masks",
     "window_starts",

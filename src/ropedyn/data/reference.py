@@ -2,8 +2,12 @@
 
 The layout is a folder of 50x50 grey images `img_00000.jpg`, `img_00001.jpg`, ... and
 `simplified_clean_actions_all_size50.npy` with rows (x, y, theta, l, valid); row i is the
-action taken at image i, leading to image i + 1. The folder becomes one episode; invalid
-transitions stay in the data with valid False, as everywhere in this project.
+action taken at image i, leading to image i + 1. The layout has no episode boundaries, so
+they are recovered from what it shows (docs/dataset-format.md): a new episode starts after
+every invalid row, and after every row flagged valid whose two masks are farther apart than
+one drag can move a rope (symmetric Chamfer distance above `max_jump_px`, 6 px by default);
+such a row is then stored as invalid. Invalid transitions stay in the data with valid False,
+as everywhere in this project.
 """
 
 from __future__ import annotations
@@ -28,6 +32,12 @@ from ropedyn.data.format import (
 ACTIONS_FILE = "simplified_clean_actions_all_size50.npy"
 IMAGE_NAME = re.compile(r"img_(\d{5})\.jpg")
 DEFAULT_THRESHOLD = 0.3  # the reference preprocessing binarised at > 0.3
+# Largest symmetric Chamfer distance (pixels) between the masks of one transition. Measured on
+# this project's simulator (20,000 transitions, docs/dataset-format.md): valid transitions had
+# at most 9.9 px and 3 above 6 px; consecutive frames across an episode reset had a median of
+# 7.0 px and 59 % above 6 px.
+DEFAULT_MAX_JUMP_PX = 6.0
+NPY_MAGIC = b"\x93NUMPY"
 
 
 def image_name(i: int) -> str:
@@ -73,8 +83,15 @@ def read_reference_actions(path: Path, n_images: int) -> tuple[np.ndarray, np.nd
 
     Accepts F rows (the last one's valid is forced False: its image leads nowhere) or F - 1
     (padded). Invalid rows may hold garbage: their action is kept when it is finite and in
-    bounds, else zeroed. A valid row with NaN or out of bounds is an error naming the row.
+    bounds, else zeroed. A valid row with NaN or out of bounds, and a valid flag other than 0
+    or 1, are errors naming the row.
     """
+    with open(path, "rb") as fh:
+        magic = fh.read(len(NPY_MAGIC))
+    if magic != NPY_MAGIC:  # np.load would try to unpickle it and call it pickled data
+        raise DatasetError(
+            f"{path} is not a valid .npy file (no NumPy header; it starts with {magic!r})"
+        )
     try:
         rows = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError) as err:
@@ -83,6 +100,14 @@ def read_reference_actions(path: Path, n_images: int) -> tuple[np.ndarray, np.nd
         raise DatasetError(
             f"{path} must hold a numeric (N, 5) array of rows (x, y, theta, l, valid), "
             f"got shape {rows.shape} of {rows.dtype}"
+        )
+    flags = rows[:, 4]
+    odd = np.flatnonzero(~np.isin(flags, (0, 1)))  # NaN, 0.5, 2.0: neither valid nor invalid
+    if odd.size:
+        i = int(odd[0])
+        raise DatasetError(
+            f"{path}: row {i} has the valid flag {float(flags[i])!r}; a flag must be 0 or 1 "
+            f"({odd.size} rows are neither)"
         )
     n_rows = rows.shape[0]
     if n_rows not in (n_images, n_images - 1):
@@ -110,10 +135,40 @@ def read_reference_actions(path: Path, n_images: int) -> tuple[np.ndarray, np.nd
     return u.astype(np.float32), valid, counts
 
 
+def recover_episodes(
+    masks: np.ndarray, valid: np.ndarray, max_jump_px: float = DEFAULT_MAX_JUMP_PX
+) -> tuple[np.ndarray, np.ndarray]:
+    """Episode starts (E,) int64 and the rows (J,) int64 cut at a jump, of F frames.
+
+    masks: (F, 50, 50) 0/1; valid: (F,) bool, the rows' flags. A new episode starts at frame
+    i + 1 after every invalid row i, and after every valid row whose masks i and i + 1 are
+    more than `max_jump_px` apart (symmetric Chamfer distance; an empty mask beside a rope
+    counts as 70.7 px): one drag cannot have done that, so the frames are not one episode.
+    `max_jump_px` inf turns the second rule off.
+    """
+    if not max_jump_px > 0:  # NaN fails too
+        raise ValueError(f"max_jump_px must be > 0 (inf: no jump rule), got {max_jump_px}")
+    rows = np.flatnonzero(valid[:-1])  # candidate rows; invalid ones end an episode anyway
+    jumps = np.zeros(0, dtype=np.int64)
+    if rows.size and np.isfinite(max_jump_px):
+        import torch
+
+        from ropedyn.evaluation.metrics import chamfer_px  # the one home of the distance
+
+        distance = chamfer_px(torch.from_numpy(masks[rows]), torch.from_numpy(masks[rows + 1]))
+        jumps = rows[distance.numpy() > max_jump_px].astype(np.int64)
+    ends = np.union1d(np.flatnonzero(~valid[:-1]), jumps)  # rows i after which i + 1 starts
+    return np.concatenate([[0], ends + 1]).astype(np.int64), jumps
+
+
 def import_reference(
-    directory: str | Path, threshold: float = DEFAULT_THRESHOLD, resize: bool = False
+    directory: str | Path,
+    threshold: float = DEFAULT_THRESHOLD,
+    resize: bool = False,
+    max_jump_px: float = DEFAULT_MAX_JUMP_PX,
 ) -> RopeData:
-    """Read a reference folder into a one-episode `RopeData` (source "reference")."""
+    """Read a reference folder into a `RopeData` (source "reference") whose episodes are
+    recovered by `recover_episodes`; rows cut at a jump are stored as invalid."""
     directory = Path(directory)
     if not directory.exists():
         raise FileNotFoundError(f"reference folder not found: {directory}")
@@ -121,6 +176,8 @@ def import_reference(
         raise DatasetError(f"{directory} is not a folder")
     if not 0.0 <= threshold < 1.0:
         raise ValueError(f"threshold must lie in [0, 1), got {threshold}")
+    if not max_jump_px > 0:
+        raise ValueError(f"max_jump_px must be > 0 (inf: no jump rule), got {max_jump_px}")
     actions_path = directory / ACTIONS_FILE
     if not actions_path.is_file():
         raise FileNotFoundError(f"{directory} has no {ACTIONS_FILE} (the reference actions)")
@@ -128,19 +185,24 @@ def import_reference(
     # Actions first: a bad array fails before thousands of images are decoded.
     actions, valid, counts = read_reference_actions(actions_path, len(images))
     masks = np.stack([read_mask(p, threshold, resize) for p in images])
+    starts, jumps = recover_episodes(masks, valid, max_jump_px)
+    valid[jumps] = False  # an episode's last frame is never valid
     settings = {
         "dir": directory.name,
         "threshold": float(threshold),
         "resize": bool(resize),
+        "max_jump_px": float(max_jump_px) if np.isfinite(max_jump_px) else None,  # None: off
         "n_images": len(images),
         "n_valid": int(valid.sum()),
+        "n_episodes": len(starts),
+        "n_jumps": len(jumps),
         **counts,
     }
     return RopeData(
         masks=masks,
         actions=actions,
         valid=valid,
-        episode_starts=np.zeros(1, dtype=np.int64),
+        episode_starts=starts,
         source="reference",
         settings=settings,
     )
@@ -173,6 +235,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--resize", action="store_true", help="resize images that are not 50x50 (bilinear)"
     )
+    parser.add_argument(
+        "--max-jump-px",
+        type=float,
+        default=DEFAULT_MAX_JUMP_PX,
+        help="a new episode starts where consecutive masks are farther apart than this "
+        f"(symmetric Chamfer distance, pixels; default {DEFAULT_MAX_JUMP_PX:g}; inf: never)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
 
 
@@ -182,9 +251,20 @@ def run(args: argparse.Namespace) -> int:
         raise DatasetError(f"--out {out} is a folder; give the dataset file to write")
     if out.exists() and not args.overwrite:
         raise DatasetError(f"{out} already exists; pass --overwrite to replace it")
+    if not args.max_jump_px > 0:
+        raise DatasetError(f"--max-jump-px must be > 0 (inf: never), got {args.max_jump_px}")
     remove_stale_temps(out.parent, out.name)  # of an import killed while writing
-    data = import_reference(args.dir, threshold=args.threshold, resize=args.resize)
+    data = import_reference(
+        args.dir, threshold=args.threshold, resize=args.resize, max_jump_px=args.max_jump_px
+    )
     save_dataset(out, data)
-    n_valid = int(data.valid.sum())
-    print(f"wrote {out}: {data.n_frames} frames, {n_valid} of {data.n_frames - 1} valid")
+    n_valid, n_jumps = int(data.valid.sum()), data.settings["n_jumps"]
+    if np.isfinite(args.max_jump_px):
+        cuts = f"{n_jumps} started at a jump of more than {args.max_jump_px:g} px"
+    else:
+        cuts = "jump rule off"
+    print(
+        f"wrote {out}: {data.n_frames} frames, {n_valid} of {data.n_frames - 1} valid, "
+        f"{data.n_episodes} episodes ({cuts})"
+    )
     return 0

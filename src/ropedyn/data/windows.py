@@ -1,13 +1,23 @@
-"""Training windows: k consecutive valid transitions of one episode, split by episode.
+"""Training windows: k consecutive valid transitions of one episode, and the train/val/test split.
 
-A window starting at frame t holds masks t..t+k and actions t..t+k-1. Splits are by episode in
-time order (SPEC section 4: the paper split its data 80/20 in time order), so no episode is
-shared between train, val and test.
+A window starting at frame t holds masks t..t+k and actions t..t+k-1. Splits are in time order
+(SPEC section 4: the paper split its data 80/20 in time order) and share no frame:
+
+- by episode, when the file has enough episodes that every split with a non-zero fraction
+  gets one (8 or more for 80/10/10): no episode is shared between train, val and test;
+- by blocks of frames otherwise (one long episode, as an imported reference folder may be, or
+  too few episodes): the file's valid transitions are divided in time order by the same
+  rounding, and a split holds the frames from its first valid transition to the next split's
+  first. A window must lie inside its split's block, so the k windows that would cross a
+  boundary are dropped (a gap of k window starts between blocks); the blocks themselves do
+  not depend on k, so the test frames of 10-step evaluation are never training frames of
+  1-step training.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -17,10 +27,11 @@ from ropedyn.data.augment import augment_batch, augment_window
 from ropedyn.data.format import RopeData
 
 SPLITS = ("train", "val", "test", "all")
+FRACTIONS = (0.8, 0.1, 0.1)
 
 
 def split_episodes(
-    n_episodes: int, fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    n_episodes: int, fractions: tuple[float, float, float] = FRACTIONS
 ) -> dict[str, np.ndarray]:
     """Deterministic split of episode indices 0..E-1 in time order.
 
@@ -61,6 +72,73 @@ def window_starts(data: RopeData, k: int, episodes: np.ndarray | None = None) ->
     return starts
 
 
+@dataclass(frozen=True)
+class Split:
+    """Which frames each split of one file may use (module docstring).
+
+    by: "episodes" or "frames" (blocks of frames, for files with too few episodes).
+    episodes: split -> (n,) int64 episode indices; by frames, the episodes a block overlaps.
+    blocks: by frames, split -> (first frame, end frame) of its block; None by episodes.
+    """
+
+    n_frames: int
+    n_episodes: int
+    by: str
+    episodes: dict[str, np.ndarray]
+    blocks: dict[str, tuple[int, int]] | None = None
+
+    def starts(self, data: RopeData, k: int, split: str) -> np.ndarray:
+        """Window starts (N,) int64 of `split`: k valid transitions inside its episodes or
+        its block."""
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        if self.blocks is None:
+            return window_starts(data, k, None if split == "all" else self.episodes[split])
+        starts = window_starts(data, k)
+        first, end = self.blocks[split]
+        return starts[(starts >= first) & (starts + k < end)]  # frames t..t+k in the block
+
+    def describe(self, split: str) -> str:
+        """What `split` holds, for messages: "1 of 10 episodes", or its block of frames."""
+        if self.blocks is None or split == "all":
+            return f"{len(self.episodes[split])} of {self.n_episodes} episodes"
+        first, end = self.blocks[split]
+        what = f"frames {first}..{end - 1}" if end > first else "no frames"
+        return (
+            f"{what} of {self.n_frames}: too few episodes ({self.n_episodes}) to split by "
+            "episode, so the split is by blocks of frames"
+        )
+
+
+def split_frames(data: RopeData, fractions: tuple[float, float, float] = FRACTIONS) -> Split:
+    """The split of `data`: by episode (`split_episodes`) when every split with a non-zero
+    fraction gets an episode, else by contiguous blocks of frames (module docstring)."""
+    by_episode = split_episodes(data.n_episodes, fractions)
+    wanted = [name for name, f in zip(("val", "test"), fractions[1:], strict=True) if f > 0]
+    if all(by_episode[name].size for name in wanted):
+        return Split(data.n_frames, data.n_episodes, "episodes", by_episode)
+    transitions = window_starts(data, 1)  # frames of the valid transitions, in time order
+    parts = split_episodes(max(len(transitions), 1), fractions)
+    firsts = [
+        int(transitions[parts[name][0]]) if parts[name].size and transitions.size else None
+        for name in ("val", "test")
+    ]
+    test_start = data.n_frames if firsts[1] is None else firsts[1]
+    val_start = test_start if firsts[0] is None else firsts[0]
+    blocks = {
+        "train": (0, val_start),
+        "val": (val_start, test_start),
+        "test": (test_start, data.n_frames),
+        "all": (0, data.n_frames),
+    }
+    of_frame = data.episode_of_frame()
+    episodes = {
+        name: np.unique(of_frame[first:end]).astype(np.int64)
+        for name, (first, end) in blocks.items()
+    }
+    return Split(data.n_frames, data.n_episodes, "frames", episodes, blocks)
+
+
 class RopeWindows(Dataset):
     """Windows of k transitions as tensors for training and evaluation.
 
@@ -76,7 +154,7 @@ class RopeWindows(Dataset):
         split: str = "train",
         augment: bool = False,
         seed: int = 0,
-        fractions: tuple[float, float, float] = (0.8, 0.1, 0.1),
+        fractions: tuple[float, float, float] = FRACTIONS,
         max_shift: int = 10,
         hflip: bool = True,
         vflip: bool = True,
@@ -91,12 +169,13 @@ class RopeWindows(Dataset):
         self.max_shift = max_shift
         self.hflip, self.vflip = hflip, vflip
         self.epoch = 0
-        self.episodes = split_episodes(data.n_episodes, fractions)[split]
-        self.starts = window_starts(data, self.k, self.episodes)
+        self.splits = split_frames(data, fractions)
+        self.episodes = self.splits.episodes[split]
+        self.starts = self.splits.starts(data, self.k, split)
         if len(self.starts) == 0:
             raise ValueError(
                 f"split {split!r} has no windows of {self.k} consecutive valid transitions "
-                f"({len(self.episodes)} of {data.n_episodes} episodes, "
+                f"({self.splits.describe(split)}; "
                 f"{int(data.valid.sum())} valid transitions in the dataset)"
             )
         self._offsets = np.arange(self.k + 1, dtype=np.int64)

@@ -43,6 +43,7 @@ from ropedyn.cli import CommandError
 from ropedyn.config import DEVICES
 from ropedyn.data.windows import SPLITS
 from ropedyn.evaluation.baselines import BASELINES
+from ropedyn.evaluation.predict import add_threads_argument
 from ropedyn.evaluation.rollouts import MODES
 
 N_CASES = 3  # windows in the comparison figure
@@ -61,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--checkpoint", choices=("best", "last"), default="best", help="default: best")
     add("--device", choices=DEVICES, default="auto", help="auto: CUDA when available, else CPU")
     add("--batch-size", type=int, default=256, help="windows per batch (default: 256)")
+    add_threads_argument(parser)
 
 
 def select_windows(n: int, max_windows: int | None) -> np.ndarray:
@@ -124,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
         empty_centreline_penalty_m,
         rope_height,
     )
-    from ropedyn.evaluation.predict import check_run, load_model, open_windows
+    from ropedyn.evaluation.predict import check_run, load_model, open_windows, set_threads
     from ropedyn.evaluation.reconstruction import reconstruction_summary
     from ropedyn.evaluation.rollouts import evaluate_windows
     from ropedyn.evaluation.tables import reconstruction_table, step_tables
@@ -137,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
         check_run(r, args.checkpoint)
     if args.batch_size < 1:
         raise CommandError(f"--batch-size must be at least 1, got {args.batch_size}")
+    set_threads(args.threads)
     data = load_dataset(args.data)
     windows = open_windows(data, args.steps, args.split, args.data)
     indices = select_windows(len(windows), args.max_windows)

@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path
 
 from ropedyn.cli import CommandError
-from ropedyn.config import DEVICES, RunConfig
+from ropedyn.config import DEFAULT_THREADS, DEVICES, RunConfig
 from ropedyn.data.format import RopeData
 from ropedyn.data.windows import SPLITS, RopeWindows
 from ropedyn.evaluation.rollouts import MODES
@@ -32,6 +32,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--split", choices=SPLITS, default="test", help="split of the data file (default: test)")
     add("--checkpoint", choices=("best", "last"), default="best", help="default: best")
     add("--device", choices=DEVICES, default="auto", help="auto: CUDA when available, else CPU")
+    add_threads_argument(parser)
+
+
+def add_threads_argument(parser: argparse.ArgumentParser) -> None:
+    """--threads of `predict` and `evaluate` (docs/reliability.md, "Threads")."""
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=DEFAULT_THREADS,
+        help=f"torch CPU threads (default {DEFAULT_THREADS}, safe on a busy machine; 0: torch's "
+        "default, one per core)",
+    )
+
+
+def set_threads(threads: int) -> None:
+    """Apply --threads (0 leaves torch's default); a negative count is a CommandError."""
+    import torch
+
+    if threads < 0:
+        raise CommandError(f"--threads must be >= 0 (0: torch's default), got {threads}")
+    if threads > 0:
+        torch.set_num_threads(threads)
 
 
 def open_windows(data: RopeData, steps: int, split: str, path: str | Path) -> RopeWindows:
@@ -73,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
     from ropedyn.evaluation.metrics import iou
     from ropedyn.evaluation.rollouts import predict_windows
 
+    set_threads(args.threads)
     model = load_model(args.run, args.checkpoint, args.device)[0]
     windows = open_windows(load_dataset(args.data), args.steps, args.split, args.data)
     n = len(windows)

@@ -33,7 +33,43 @@ def _cli(argv: list[str]) -> None:
         raise CommandError(f"'ropedyn {argv[0]}' failed with exit status {status}")
 
 
+STEPS = 10  # the prediction steps that `predict` and `evaluate` run
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Every flag checked before anything is simulated: each stage's own checks come only
+    after the simulation before it (30-40 s at the defaults)."""
+    from ropedyn.cli import CommandError
+    from ropedyn.models import MODEL_NAMES
+
+    for flag in ("transitions", "test_transitions", "epochs", "trials", "workers"):
+        value = getattr(args, flag)
+        if value < 1:
+            raise CommandError(f"--{flag.replace('_', '-')} must be at least 1, got {value}")
+    if args.test_transitions < STEPS:
+        raise CommandError(
+            f"--test-transitions must be at least {STEPS} (the demo predicts {STEPS} steps), "
+            f"got {args.test_transitions}"
+        )
+    if args.trials > args.test_transitions:
+        raise CommandError(
+            f"--trials {args.trials} is more than the {args.test_transitions} held-out "
+            "transitions they are drawn from (--test-transitions)"
+        )
+    unknown = [m for m in args.models if m not in MODEL_NAMES]
+    if unknown:
+        raise CommandError(
+            f"--models: unknown model {unknown[0]!r}; choose from {', '.join(MODEL_NAMES)}"
+        )
+    twice = sorted({m for m in args.models if args.models.count(m) > 1})
+    if twice:
+        raise CommandError(f"--models names {', '.join(twice)} more than once")
+    if args.out.exists() and not args.out.is_dir():
+        raise CommandError(f"--out {args.out} is a file, not a folder")
+
+
 def run(args: argparse.Namespace) -> int:
+    check_args(args)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     start = time.time()
@@ -93,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
             "--index",
             "0",
             "--steps",
-            "10",
+            str(STEPS),
             "--out",
             str(out / "predict.png"),
         ]
@@ -108,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
             "--split",
             "all",
             "--steps",
-            "10",
+            str(STEPS),
             "--out",
             str(out / "evaluate"),
         ]

@@ -17,10 +17,8 @@ import torch
 from ropedyn.errors import CommandError
 from ropedyn.planning import goals
 from ropedyn.planning.cem import CEMConfig
-from ropedyn.planning.rope_cost import COSTS
+from ropedyn.planning.rope_cost import COSTS, DEFAULT_COST
 from ropedyn.planning.trials import RANDOM_DRAWS
-
-DEFAULT_COST = "bce"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -19,6 +19,7 @@ from ropedyn.planning import trials as table1
 from ropedyn.planning.cem import CEMConfig
 from ropedyn.planning.closed_loop import ClosedLoop
 from ropedyn.planning.planner import RopePlanner
+from ropedyn.planning.rope_cost import DEFAULT_COST
 
 
 @dataclass
@@ -31,7 +32,7 @@ class PlanStudy:
     seed: int = 0
     horizon: int = 1
     mode: str = "latent"
-    cost: str = "bce"
+    cost: str = DEFAULT_COST
     cem: CEMConfig = field(default_factory=CEMConfig)
     closed_loop: bool = True
     random_draws: int = table1.RANDOM_DRAWS

@@ -35,6 +35,9 @@ from ropedyn.evaluation.metrics import EMPTY_CHAMFER_PENALTY, squared_distance_t
 COSTS = ("bce", "blur", "chamfer", "latent", "mixed")
 COST_INPUT = {"bce": "mask", "blur": "mask", "chamfer": "mask", "latent": "latent"}
 COST_INPUT["mixed"] = "both"
+# Chosen by closed-loop results on held-out data (docs/planning-study.md): `latent` planned as
+# well as any other cost, one-step and multi-step, at a tenth of their time per plan.
+DEFAULT_COST = "latent"
 # Floors of the `mixed` cost's no-op scales: a current state already at the goal must not
 # divide by zero (a quarter pixel of Chamfer distance; latent states are O(1) per unit).
 _MIN_CHAMFER_SCALE, _MIN_LATENT_SCALE = 0.25, 1e-6

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from ropedyn.data.format import RopeData
-from ropedyn.data.windows import split_episodes, window_starts
+from ropedyn.data.windows import split_frames
 from ropedyn.evaluation.metrics import pixel_mse, pixel_sse
 from ropedyn.planning.closed_loop import ClosedLoop, Outcome, compare
 from ropedyn.planning.planner import RopePlanner
@@ -41,8 +41,9 @@ def trial_seed(seed: int, kind: int, index: int, *more: int) -> int:
 
 
 def candidate_frames(data: RopeData, split: str, k: int = 1) -> np.ndarray:
-    """Frames t of `split` whose k transitions t..t+k-1 are valid and in one episode."""
-    return window_starts(data, k, split_episodes(data.n_episodes)[split])
+    """Frames t of `split` whose k transitions t..t+k-1 are valid and in one episode: the
+    starts of the split's k-step windows (`ropedyn.data.windows.split_frames`)."""
+    return split_frames(data).starts(data, k, split)
 
 
 def select_transitions(data: RopeData, split: str, n: int, seed: int, k: int = 1) -> np.ndarray:
@@ -53,11 +54,10 @@ def select_transitions(data: RopeData, split: str, n: int, seed: int, k: int = 1
     """
     candidates = candidate_frames(data, split, k)
     if n > len(candidates):
-        episodes = split_episodes(data.n_episodes)[split]
         what = "valid transitions" if k == 1 else f"runs of {k} consecutive valid transitions"
         raise ValueError(
             f"asked for {n} trials but split {split!r} has only {len(candidates)} {what} "
-            f"({len(episodes)} of {data.n_episodes} episodes); ask for fewer or use --split all"
+            f"({split_frames(data).describe(split)}); ask for fewer or use --split all"
         )
     rng = np.random.default_rng([seed, k])
     return np.sort(candidates[rng.choice(len(candidates), size=n, replace=False)])

@@ -107,12 +107,31 @@ def load_model_state(model: LatentDynamicsModel, state: dict, path: str | Path) 
         raise CheckpointError(f"{path}: weights do not fit the model: {err}") from err
 
 
+def check_finite_weights(state: dict[str, Any], path: str | Path) -> None:
+    """Raise CheckpointError naming the tensors of a state dict that hold NaN or inf.
+
+    A model with such weights predicts NaN (or nothing) everywhere, so scoring it would only
+    report garbage; a run that diverged is refused where it is loaded."""
+    tensors = {k: v for k, v in state.items() if torch.is_tensor(v) and v.is_floating_point()}
+    bad = [name for name, v in tensors.items() if not bool(torch.isfinite(v).all())]
+    if bad:
+        shown = ", ".join(bad[:3]) + (", ..." if len(bad) > 3 else "")
+        raise CheckpointError(
+            f"{path}: {len(bad)} of {len(tensors)} weight tensors hold NaN or infinite values "
+            f"({shown}); the run diverged or the file was damaged, so its model would predict "
+            "nothing useful: retrain it, or load the run's other checkpoint"
+        )
+
+
 def model_from_checkpoint(
     path: str | Path, map_location: str | torch.device = "cpu"
 ) -> tuple[LatentDynamicsModel, RunConfig]:
-    """Build the model a checkpoint describes and load its weights (eval mode)."""
+    """Build the model a checkpoint describes and load its weights (eval mode).
+
+    Raises CheckpointError for weights with NaN or inf (`check_finite_weights`)."""
     ckpt = load_checkpoint(path, map_location)
     config = checkpoint_config(ckpt, path)
+    check_finite_weights(ckpt["model"], path)
     model = build_model(config.model, config.model_config)
     load_model_state(model, ckpt["model"], path)
     return model.to(map_location).eval(), config

@@ -12,6 +12,7 @@ from typing import Any
 
 from ropedyn.config import (
     ACTION_LOSS_UNITS,
+    DEFAULT_THREADS,
     DEVICES,
     IMAGE_LOSSES,
     LATENT_ACTIVATIONS,
@@ -89,7 +90,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--augment-vflip", action=argparse.BooleanOptionalAction, help="vertical flips too")
     add("--seed", type=int)
     add("--device", choices=DEVICES, help="auto: CUDA when available, else CPU")
-    add("--threads", type=int, help="torch CPU threads (0: torch's default)")
+    add(
+        "--threads",
+        type=int,
+        help=f"torch CPU threads (default {DEFAULT_THREADS}, safe on a busy machine; 0: torch's "
+        "default, one per core)",
+    )
     add("--no-progress", action="store_true", help="no progress bar")
     add("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     add("--force-new", action="store_true", help="discard a run already in --out")

@@ -22,6 +22,7 @@ import contextlib
 import hashlib
 import json
 import shutil
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -29,9 +30,10 @@ from typing import Any
 import torch
 
 from ropedyn.atomic import remove_stale_temps, write_text_atomic
-from ropedyn.config import RunConfig, TrainConfig
+from ropedyn.config import RunConfig, TrainConfig, config_differences
 from ropedyn.data.format import DatasetError, RopeData, load_dataset
 from ropedyn.data.windows import RopeWindows
+from ropedyn.errors import Note
 from ropedyn.lock import LOCK_NAME, exclusive_lock
 from ropedyn.models import LatentDynamicsModel, build_model
 from ropedyn.training.checkpoint import (
@@ -52,13 +54,36 @@ class RunFolderError(ValueError):
     checkpoint to resume from, or another data file than the run's."""
 
 
-def resolve_device(name: str) -> torch.device:
-    """'auto' -> CUDA when available, else CPU; 'cuda' without CUDA is an error."""
-    if name == "auto":
+def resolve_device(name: str | torch.device) -> torch.device:
+    """'auto' -> CUDA when available, else CPU; any other name must be a device this machine
+    has. An unknown name ('tpu') or an unavailable device ('cuda' without CUDA, 'cuda:3' with
+    one GPU, 'mps' off a Mac) is a ValueError naming the device, before any file is read."""
+    text = str(name)
+    if text == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device='cuda' was asked for, but this torch build sees no CUDA device")
-    return torch.device(name)
+    try:
+        device = torch.device(text)
+    except (RuntimeError, ValueError):  # torch lists every device type it knows: too long
+        raise ValueError(
+            f"device={text!r} is not a torch device (use cpu, cuda, cuda:N or auto)"
+        ) from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(
+                f"device={text!r} was asked for, but this torch build sees no CUDA device"
+            )
+        count = torch.cuda.device_count()
+        if device.index is not None and device.index >= count:
+            raise ValueError(f"device={text!r}: this machine has {count} CUDA device(s)")
+    elif device.type == "meta":
+        raise ValueError("device='meta' holds no weights; use cpu, cuda, cuda:N or auto")
+    elif device.type != "cpu":
+        try:
+            torch.empty(1, device=device)
+        except Exception as err:  # torch raises RuntimeError, AssertionError, ... by backend
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise ValueError(f"device={text!r} is not available here: {first}") from None
+    return device
 
 
 def train(
@@ -284,10 +309,46 @@ def init_autoencoder(model: LatentDynamicsModel, config: RunConfig, source: str 
 def load_run(
     run_dir: str | Path, which: str = "best", device: str | torch.device = "cpu"
 ) -> tuple[LatentDynamicsModel, RunConfig]:
-    """The model of a run folder ('best' or 'last' checkpoint), in eval mode, and its config."""
+    """The model of a run folder ('best' or 'last' checkpoint), in eval mode, and its config.
+
+    The config is the checkpoint's own (the one its weights were trained with); a
+    RUN_DIR/config.json that disagrees with it, or cannot be read, gives a `Note` warning.
+    Raises ValueError for a device this machine lacks (`resolve_device`), CheckpointError
+    for an unreadable checkpoint or one with NaN or infinite weights."""
     if which not in ("best", "last"):
         raise ValueError(f"which={which!r}: must be 'best' or 'last'")
-    return model_from_checkpoint(Path(run_dir) / "checkpoints" / f"{which}.pt", device)
+    device = resolve_device(device)  # a bad device is named, not blamed on the checkpoint
+    path = Path(run_dir) / "checkpoints" / f"{which}.pt"
+    model, config = model_from_checkpoint(path, device)
+    note = config_json_note(run_dir, config, path)
+    if note is not None:
+        warnings.warn(note, Note, stacklevel=2)
+    return model, config
+
+
+def config_json_note(run_dir: str | Path, config: RunConfig, checkpoint: str | Path) -> str | None:
+    """Why RUN_DIR/config.json disagrees with `config` (the checkpoint's), or None.
+
+    Runtime fields (device, threads, display) and the data file's keys are not compared; a
+    missing config.json is not a disagreement."""
+    path = Path(run_dir) / "config.json"
+    if not path.is_file():
+        return None
+    try:
+        recorded = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        return f"{path} cannot be read ({err}); using the config inside {checkpoint}"
+    if not isinstance(recorded, dict):
+        return f"{path} holds no config object; using the config inside {checkpoint}"
+    recorded = {k: v for k, v in recorded.items() if k not in DATA_KEYS}
+    differ = config_differences(recorded, config.to_dict())
+    if not differ:
+        return None
+    shown = "; ".join(differ[:5]) + ("; ..." if len(differ) > 5 else "")
+    return (
+        f"{path} disagrees with the config inside {checkpoint} ({shown}; config.json first); "
+        "using the checkpoint's, which its weights were trained with"
+    )
 
 
 def read_run_config(run_dir: str | Path) -> RunConfig:
@@ -299,6 +360,11 @@ def read_run_config(run_dir: str | Path) -> RunConfig:
         d = json.loads(path.read_text())
     except ValueError as err:
         raise ValueError(f"{path} is not valid JSON: {err}") from None
+    if not isinstance(d, dict):
+        raise ValueError(f"{path} holds {type(d).__name__}, not a config object")
     for key in DATA_KEYS:
         d.pop(key, None)
-    return RunConfig.from_dict(d)
+    try:
+        return RunConfig.from_dict(d)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{path}: {err}") from None
