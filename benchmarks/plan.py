@@ -34,8 +34,9 @@ from ropedyn.planning.rope_cost import DEFAULT_COST
 RESULTS = Path(__file__).parent / "results" / "plan.json"
 
 
-def load_model(run: str | None):
-    """(model, description): a trained run's best checkpoint, or an untrained default lld."""
+def benchmark_model(run: str | None):
+    """(model, description): a trained run's best checkpoint (`load_run`, the one loader), or an
+    untrained default lld."""
     if run is not None:
         from ropedyn.training.run import load_run
 
@@ -130,7 +131,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    model, described = load_model(args.run)
+    model, described = benchmark_model(args.run)
     current, goal = (torch.as_tensor(m).float() for m in transition(args.seed))
     config = CEMConfig()  # N = 100, K = 50, the KL stop
     modes = {}

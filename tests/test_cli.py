@@ -30,7 +30,7 @@ def test_ctrl_c_is_one_line_and_exit_130(data_file, monkeypatch, capsys) -> None
     def interrupted(args) -> int:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("ropedyn.data.info.run", interrupted)
+    monkeypatch.setattr("ropedyn.commands.info.run", interrupted)
     assert main(["info", str(data_file)]) == 130
     err = capsys.readouterr().err
     assert err == "ropedyn info: interrupted; rerun the same command to resume\n"
@@ -69,6 +69,6 @@ def test_os_errors_about_files_are_one_line(data_file, monkeypatch, capsys, erro
     def failing(args) -> int:
         raise error
 
-    monkeypatch.setattr("ropedyn.data.info.run", failing)
+    monkeypatch.setattr("ropedyn.commands.info.run", failing)
     assert main(["info", str(data_file)]) == 2
     assert capsys.readouterr().err == f"ropedyn info: error: {message}\n"

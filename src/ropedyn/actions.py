@@ -11,13 +11,23 @@ An action is u = (x, y, l, theta), the canonical order of this project:
   towards world -y (the far side of the table is the top of the image).
 
 The reference code stores actions as (x, y, theta, l, valid); `from_reference` converts.
+
+The bounds are checked here only: `validate_actions` (numpy, raises naming the bad field),
+`actions_in_bounds` (numpy, per row), `check_action_tensor` (torch, shape and finiteness; the
+models' input check).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+if TYPE_CHECKING:  # torch is imported when a tensor is checked, so numpy users never load it
+    import torch
+
 IMAGE_SIZE = 50
+"""Side of the square rope masks, pixels (SPEC section 4): the project's one image size."""
 ACTION_DIM = 4
 ACTION_NAMES = ("x", "y", "l", "theta")
 ACTION_LOW = np.array([0.0, 0.0, 0.01, 0.0], dtype=np.float64)
@@ -48,17 +58,46 @@ def validate_actions(u: np.ndarray, name: str = "action", atol: float = 1e-6) ->
         raise ActionError(
             f"{name} has a non-finite {ACTION_NAMES[idx[-1]]} at index {idx}: {u[idx]}"
         )
+    outside = ~_within_bounds(u, atol)
     for j, field in enumerate(ACTION_NAMES):
-        col = u[..., j]
-        low_bad = col < ACTION_LOW[j] - atol
-        high_bad = col > ACTION_HIGH[j] + atol
-        if low_bad.any() or high_bad.any():
-            idx = tuple(int(i) for i in np.argwhere(low_bad | high_bad)[0])
+        if outside[..., j].any():
+            idx = tuple(int(i) for i in np.argwhere(outside[..., j])[0])
             raise ActionError(
-                f"{name} {field}={col[idx]:.6g} at index {idx} is outside "
+                f"{name} {field}={u[..., j][idx]:.6g} at index {idx} is outside "
                 f"[{ACTION_LOW[j]:.6g}, {ACTION_HIGH[j]:.6g}]"
             )
     return u
+
+
+def _within_bounds(u: np.ndarray, atol: float) -> np.ndarray:
+    """Element-wise: within [ACTION_LOW - atol, ACTION_HIGH + atol]; NaN is not. Shape (..., 4)."""
+    with np.errstate(invalid="ignore"):
+        return (u >= ACTION_LOW - atol) & (u <= ACTION_HIGH + atol)
+
+
+def actions_in_bounds(u: np.ndarray, atol: float = 1e-6) -> np.ndarray:
+    """Per-row check of actions (..., 4): finite and within the action bounds -> (...,) bool.
+
+    The same test as `validate_actions`, which gives the message for a bad row."""
+    return _within_bounds(np.asarray(u, dtype=np.float64), atol).all(axis=-1)
+
+
+def check_action_tensor(u: torch.Tensor, name: str, lead: int) -> torch.Tensor:
+    """u must be a finite tensor of shape (lead dims..., 4) in canonical units; returns it as a
+    float tensor. The models' input check; it leaves the bounds to `validate_actions` (data and
+    simulator inputs are checked there)."""
+    import torch
+
+    if not isinstance(u, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(u).__name__}")
+    if u.ndim != lead + 1 or u.shape[-1] != ACTION_DIM:
+        want = " x ".join(["B", "H"][:lead] + ["4"])
+        raise ValueError(f"{name} must have shape {want} as (x, y, l, theta), got {tuple(u.shape)}")
+    bad = ~torch.isfinite(u)
+    if bad.any():
+        idx = tuple(int(i) for i in bad.nonzero()[0])
+        raise ValueError(f"{name} has a non-finite value {u[idx].item()} at index {idx}")
+    return u if u.is_floating_point() else u.float()
 
 
 def wrap_angle(theta: np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""The `ropedyn` command line: a table of subcommands, each living beside the code it drives.
+"""The `ropedyn` command line: a table of subcommands, one module each in `ropedyn.commands`.
 
 Every subcommand module defines `add_arguments(parser)` and `run(args) -> int`. Modules are
 imported only when their command runs, so `ropedyn --help` stays fast and nothing heavy
@@ -23,15 +23,21 @@ from ropedyn.errors import CommandError, Note
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("ropedyn.sim.collect", "simulate pick-and-drag episodes into an HDF5 dataset"),
-    "info": ("ropedyn.data.info", "summarise an HDF5 rope dataset"),
-    "import-reference": ("ropedyn.data.reference", "import the reference dataset layout"),
-    "model-summary": ("ropedyn.models.summary", "parameter counts and FLOPs of a model"),
-    "train": ("ropedyn.training.command", "train a model on a dataset"),
-    "predict": ("ropedyn.evaluation.predict", "draw one multi-step rollout beside the truth"),
-    "evaluate": ("ropedyn.evaluation.command", "multi-step prediction metrics of trained runs"),
-    "plan": ("ropedyn.planning.command", "CEM planning trials (paper Table I, closed loop)"),
-    "demo": ("ropedyn.experiments.demo", "a small end-to-end run on built-in defaults"),
+    "simulate": (
+        "ropedyn.commands.simulate",
+        "simulate pick-and-drag episodes into an HDF5 dataset",
+    ),
+    "info": ("ropedyn.commands.info", "summarise an HDF5 rope dataset"),
+    "import-reference": (
+        "ropedyn.commands.import_reference",
+        "import the reference dataset layout",
+    ),
+    "model-summary": ("ropedyn.commands.model_summary", "parameter counts and FLOPs of a model"),
+    "train": ("ropedyn.commands.train", "train a model on a dataset"),
+    "predict": ("ropedyn.commands.predict", "draw one multi-step rollout beside the truth"),
+    "evaluate": ("ropedyn.commands.evaluate", "multi-step prediction metrics of trained runs"),
+    "plan": ("ropedyn.commands.plan", "CEM planning trials (paper Table I, closed loop)"),
+    "demo": ("ropedyn.commands.demo", "a small end-to-end run on built-in defaults"),
 }
 
 

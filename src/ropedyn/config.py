@@ -26,6 +26,24 @@ DEFAULT_THREADS = 1
 own default of 1): OpenMP threads that spin while another process holds a core fall off a
 cliff (benchmarks/threads.py; docs/reliability.md, "Threads")."""
 PRESET_NAMES = ("paper", "default", "tiny")
+BUILTIN_MODELS = ("lld", "global", "lld-noact", "lld-skip", "e2c", "e2c++")
+"""The models of `ropedyn.models`, in registration order. Listed here so that building and
+checking a config needs no torch; `ropedyn.models.registry.register_model` adds any further
+name through `declare_model`."""
+_KNOWN_MODELS: list[str] = list(BUILTIN_MODELS)
+
+
+def declare_model(name: str) -> None:
+    """Make `name` a valid RunConfig.model (the model registry calls this when registering)."""
+    if name not in _KNOWN_MODELS:
+        _KNOWN_MODELS.append(name)
+
+
+def known_models() -> tuple[str, ...]:
+    """The names a RunConfig accepts: the built-in models and any registered since."""
+    return tuple(_KNOWN_MODELS)
+
+
 # Fields that describe where and how visibly a run executes, not what it computes: a resumed
 # run may change them without counting as a different run.
 RUNTIME_FIELDS = ("train.device", "train.progress", "train.num_threads", "train.tensorboard")
@@ -59,6 +77,29 @@ def _non_negative(owner: str, obj: Any, names: tuple[str, ...]) -> None:
 def _choice(owner: str, obj: Any, name: str, options: tuple[str, ...]) -> None:
     if getattr(obj, name) not in options:
         _fail(owner, name, getattr(obj, name), f"must be one of {', '.join(options)}")
+
+
+@dataclass(frozen=True)
+class E2CConfig:
+    """The E2C and E2C++ baselines' own settings (models/e2c.py), saved with every run."""
+
+    transition_hidden: int = 100
+    """Width of the transition MLP's two hidden ReLU layers (ours: small beside p = 80; not
+    the 6400-wide heads of head_hidden, which would give E2C a 40M-parameter transition)."""
+    w_kl_prior: float = 1.0
+    """Weight of KL(q(z | x) || N(0, I)): 1, the variational bound itself."""
+    w_kl_trans: float = 0.25
+    """lambda, weight of KL(Q_pred || q(z | x')); SPEC fixes none: 0.25, the value a common
+    public E2C re-implementation uses."""
+    cov_jitter: float = 1e-6
+    """Added to the diagonal of A Sigma A^T before its Cholesky factorisation."""
+
+    def __post_init__(self) -> None:
+        owner = "model_config.e2c"
+        if isinstance(self.transition_hidden, bool) or not isinstance(self.transition_hidden, int):
+            _fail(owner, "transition_hidden", self.transition_hidden, "must be an integer")
+        _positive(owner, self, ("transition_hidden", "cov_jitter"))
+        _non_negative(owner, self, ("w_kl_prior", "w_kl_trans"))
 
 
 @dataclass(frozen=True)
@@ -120,6 +161,8 @@ class ModelConfig:
     """lambda_2, weight of L_dyn, the L2 norm of the batch's latent residual (SPEC 1: 900)."""
     w_pred: float = 10.0
     """lambda_3, weight of L_pred, the image loss of the predicted next mask (SPEC 1: 10)."""
+    e2c: E2CConfig = field(default_factory=E2CConfig)
+    """Settings of the E2C / E2C++ baselines only; the other models ignore them."""
 
     def __post_init__(self) -> None:
         owner = "model_config"
@@ -219,17 +262,15 @@ class RunConfig:
     """Everything a training run needs besides the data file and the run folder."""
 
     model: str = "lld"
-    """Registry name (ropedyn.models.registry.MODEL_NAMES)."""
+    """Registry name (`known_models()`; ropedyn.models.registry.MODEL_NAMES once imported)."""
     preset: str = "paper"
     """The preset this config started from; recorded for the reader."""
     model_config: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self) -> None:
-        from ropedyn.models.registry import MODEL_NAMES  # lazy: keeps this module torch-free
-
-        if self.model not in MODEL_NAMES:
-            _fail("run", "model", self.model, f"must be one of {', '.join(MODEL_NAMES)}")
+        if self.model not in _KNOWN_MODELS:
+            _fail("run", "model", self.model, f"must be one of {', '.join(_KNOWN_MODELS)}")
         _choice("run", self, "preset", PRESET_NAMES)
 
     def to_dict(self) -> dict[str, Any]:
@@ -272,16 +313,27 @@ def _from_dict(cls: type, d: dict[str, Any], owner: str) -> Any:
     unknown = sorted(set(d) - set(known))
     if unknown:
         raise ValueError(f"{owner}: unknown key(s) {', '.join(unknown)}")
-    missing = sorted(set(known) - set(d))
+    missing = sorted(set(known) - set(d) - set(_ADDED_SINCE.get(cls, ())))
     if missing:
         raise ValueError(f"{owner}: missing key(s) {', '.join(missing)}")
-    nested = {"model_config": ModelConfig, "train": TrainConfig}
     kwargs = {}
     for name, value in d.items():
-        if cls is RunConfig and name in nested:
-            value = _from_dict(nested[name], value, name)
+        if (cls, name) in _NESTED:
+            value = _from_dict(
+                _NESTED[cls, name], value, name if cls is RunConfig else f"{owner}.{name}"
+            )
         kwargs[name] = value
     return cls(**kwargs)
+
+
+_NESTED = {
+    (RunConfig, "model_config"): ModelConfig,
+    (RunConfig, "train"): TrainConfig,
+    (ModelConfig, "e2c"): E2CConfig,
+}
+# Keys a saved config may lack because they were added later; they take their defaults, the
+# values every earlier run used (E2C's settings were fixed class attributes until then).
+_ADDED_SINCE = {ModelConfig: ("e2c",)}
 
 
 def config_differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:

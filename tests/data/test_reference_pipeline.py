@@ -17,9 +17,9 @@ import json
 
 import numpy as np
 
-from evaluation.conftest import make_camera_data
 from ropedyn.cli import main
 from ropedyn.data import load_dataset, split_frames, write_reference_layout
+from synthetic import make_camera_data
 
 STEPS = 550  # transitions per episode: the test block then holds over 100 valid ones
 INVALID = (100, 300)

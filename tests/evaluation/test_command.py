@@ -15,7 +15,7 @@ from ropedyn.cli import main
 from ropedyn.data.format import load_dataset
 from ropedyn.data.windows import RopeWindows
 from ropedyn.evaluation import step_metrics
-from ropedyn.evaluation.command import select_windows
+from ropedyn.evaluation.protocol import select_windows
 from ropedyn.sim.camera import Camera
 
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -19,8 +19,8 @@ from ropedyn.evaluation import (
     step_metrics,
 )
 from ropedyn.evaluation.centreline import empty_centreline_penalty_m
-from ropedyn.evaluation.command import summarise_steps
 from ropedyn.evaluation.metrics import empty_masks
+from ropedyn.evaluation.protocol import summarise_steps
 from ropedyn.models import build_model
 from ropedyn.sim.camera import Camera
 

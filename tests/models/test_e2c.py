@@ -21,7 +21,7 @@ from ropedyn.models.e2c import (
 )
 from ropedyn.models.summary import summary_table
 from ropedyn.training import load_run, read_run_config
-from training.synthetic import make_rope_data
+from synthetic import make_rope_data
 
 from .conftest import TINY, random_actions, random_masks
 from .test_learning import fit, moving_blocks

@@ -8,8 +8,7 @@ import pytest
 
 from ropedyn.config import RunConfig, get_preset
 from ropedyn.data.format import save_dataset
-
-from .synthetic import make_rope_data
+from synthetic import make_rope_data
 
 
 @pytest.fixture(scope="session")

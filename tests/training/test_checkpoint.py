@@ -92,3 +92,17 @@ def test_other_format_version_and_mismatched_weights(tmp_path, tiny_config) -> N
     )
     with pytest.raises(CheckpointError, match="its config is not valid"):
         model_from_checkpoint(broken)
+
+
+def test_a_checkpoint_from_before_a_config_key_existed_resumes(tmp_path) -> None:
+    """A run saved before ModelConfig had `e2c` resumes: the key takes the values it ran with."""
+    from ropedyn.config import get_preset
+    from ropedyn.training.checkpoint import check_same_config
+
+    config = get_preset("tiny")
+    old = config.to_dict()
+    del old["model_config"]["e2c"]
+    check_same_config({"config": old}, config, tmp_path / "last.pt")  # no error
+    changed = config.with_overrides({"model_config.e2c.w_kl_trans": 0.5})
+    with pytest.raises(Exception, match="model_config.e2c.w_kl_trans"):
+        check_same_config({"config": old}, changed, tmp_path / "last.pt")

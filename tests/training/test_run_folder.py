@@ -17,8 +17,7 @@ from ropedyn import lock
 from ropedyn.cli import main
 from ropedyn.lock import LOCK_NAME, LockedError, exclusive_lock
 from ropedyn.training import RunFolderError, train
-
-from .synthetic import make_rope_data
+from synthetic import make_rope_data
 
 
 def snapshot(run: Path) -> dict[str, bytes]:

@@ -19,7 +19,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ropedyn.actions import ACTION_DIM, ACTION_HIGH, ACTION_LOW, IMAGE_SIZE, validate_actions
+from ropedyn.actions import ACTION_DIM, IMAGE_SIZE, actions_in_bounds, validate_actions
 from ropedyn.atomic import atomic_path
 
 FORMAT_NAME = "ropedyn-dataset"
@@ -30,17 +30,6 @@ REQUIRED_DATASETS = ("masks", "actions", "valid", "episode_starts")
 
 class DatasetError(ValueError):
     """A dataset (in memory or on disk) that breaks the format."""
-
-
-def actions_in_bounds(u: np.ndarray, atol: float = 1e-6) -> np.ndarray:
-    """Per-row check of actions (N, 4): finite and within the action bounds -> (N,) bool.
-
-    Uses the same tolerance as `ropedyn.actions.validate_actions`, which gives the message.
-    """
-    u = np.asarray(u, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        ok = (u >= ACTION_LOW - atol) & (u <= ACTION_HIGH + atol)
-    return ok.all(axis=-1)
 
 
 def describe_bad_action(u: np.ndarray, name: str) -> str:

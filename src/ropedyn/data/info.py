@@ -1,16 +1,14 @@
-"""`ropedyn info FILE`: a readable summary of a dataset file, or the same as JSON."""
+"""A readable summary of a dataset file, or the same as JSON (`ropedyn info FILE`)."""
 
 from __future__ import annotations
 
-import argparse
 import json
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ropedyn.actions import ACTION_NAMES
-from ropedyn.data.format import FORMAT_VERSION, RopeData, load_dataset, read_attrs
+from ropedyn.data.format import FORMAT_VERSION, RopeData
 
 
 def summarise(data: RopeData) -> dict[str, Any]:
@@ -104,17 +102,3 @@ def format_summary(summary: dict[str, Any]) -> str:
         lines.append("settings")
         lines += [f"  {key:<14} {_short(value)}" for key, value in s["settings"].items()]
     return "\n".join(lines)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", type=Path, help="an HDF5 dataset written by ropedyn")
-    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-
-
-def run(args: argparse.Namespace) -> int:
-    attrs = read_attrs(args.file)  # fails fast, before loading masks, on a foreign file
-    summary = summarise(load_dataset(args.file))  # a full load also validates every array
-    file_keys = {"file": str(args.file), "file_bytes": args.file.stat().st_size}
-    summary = {**file_keys, "compression": attrs["compression"], **summary}
-    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
-    return 0

@@ -1,4 +1,4 @@
-"""`ropedyn import-reference DIR --out FILE.h5`: read the reference dataset layout (SPEC 4).
+"""Read the reference dataset layout (SPEC 4; `ropedyn import-reference DIR --out FILE.h5`).
 
 The layout is a folder of 50x50 grey images `img_00000.jpg`, `img_00001.jpg`, ... and
 `simplified_clean_actions_all_size50.npy` with rows (x, y, theta, l, valid); row i is the
@@ -12,7 +12,6 @@ as everywhere in this project.
 
 from __future__ import annotations
 
-import argparse
 import re
 from pathlib import Path
 
@@ -20,13 +19,11 @@ import numpy as np
 from PIL import Image
 
 from ropedyn.actions import IMAGE_SIZE, from_reference, to_reference
-from ropedyn.atomic import remove_stale_temps
 from ropedyn.data.format import (
     DatasetError,
     RopeData,
     actions_in_bounds,
     describe_bad_action,
-    save_dataset,
 )
 
 ACTIONS_FILE = "simplified_clean_actions_all_size50.npy"
@@ -224,47 +221,3 @@ def write_reference_layout(
         Image.fromarray(grey).save(directory / image_name(i), quality=95)
     np.save(directory / ACTIONS_FILE, to_reference(actions_canonical, valid), allow_pickle=False)
     return directory
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("dir", type=Path, help="folder with img_00000.jpg ... and the .npy")
-    parser.add_argument("--out", type=Path, required=True, help="HDF5 file to write")
-    parser.add_argument(
-        "--threshold", type=float, default=DEFAULT_THRESHOLD, help="binarise at > this"
-    )
-    parser.add_argument(
-        "--resize", action="store_true", help="resize images that are not 50x50 (bilinear)"
-    )
-    parser.add_argument(
-        "--max-jump-px",
-        type=float,
-        default=DEFAULT_MAX_JUMP_PX,
-        help="a new episode starts where consecutive masks are farther apart than this "
-        f"(symmetric Chamfer distance, pixels; default {DEFAULT_MAX_JUMP_PX:g}; inf: never)",
-    )
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
-
-
-def run(args: argparse.Namespace) -> int:
-    out: Path = args.out
-    if out.is_dir():  # both checked before thousands of images are read
-        raise DatasetError(f"--out {out} is a folder; give the dataset file to write")
-    if out.exists() and not args.overwrite:
-        raise DatasetError(f"{out} already exists; pass --overwrite to replace it")
-    if not args.max_jump_px > 0:
-        raise DatasetError(f"--max-jump-px must be > 0 (inf: never), got {args.max_jump_px}")
-    remove_stale_temps(out.parent, out.name)  # of an import killed while writing
-    data = import_reference(
-        args.dir, threshold=args.threshold, resize=args.resize, max_jump_px=args.max_jump_px
-    )
-    save_dataset(out, data)
-    n_valid, n_jumps = int(data.valid.sum()), data.settings["n_jumps"]
-    if np.isfinite(args.max_jump_px):
-        cuts = f"{n_jumps} started at a jump of more than {args.max_jump_px:g} px"
-    else:
-        cuts = "jump rule off"
-    print(
-        f"wrote {out}: {data.n_frames} frames, {n_valid} of {data.n_frames - 1} valid, "
-        f"{data.n_episodes} episodes ({cuts})"
-    )
-    return 0

@@ -4,10 +4,11 @@ from ropedyn.evaluation import predict_windows, iou
 pred = predict_windows(model, masks, actions, mode="image")  # B x k x 1 x 50 x 50
 scores = iou(pred[:, -1], masks[:, -1])                       # B
 
-The `predict` and `evaluate` commands live in `predict.py` and `command.py`; baselines in
-`baselines.py`, autoencoder reconstruction and live latent units in `reconstruction.py`, text
-tables in `tables.py`, figures in `figures.py` (the only module that imports matplotlib, not
-imported here).
+The evaluation protocol's pieces (windows, per-step summaries, metrics.json / metrics.csv, the
+figures drawn from them) are in `protocol.py`, which the `predict` and `evaluate` commands
+(`ropedyn.commands`) call; baselines in `baselines.py`, autoencoder reconstruction and live
+latent units in `reconstruction.py`, text tables in `tables.py`, figures in `figures.py` (the
+only module that imports matplotlib, not imported here).
 """
 
 from ropedyn.evaluation.baselines import BASELINES, CopyBaseline

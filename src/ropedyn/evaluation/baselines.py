@@ -13,7 +13,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ropedyn.models.base import check_actions, check_masks
+from ropedyn.actions import check_action_tensor
+from ropedyn.masks import check_masks
 
 
 class CopyBaseline(nn.Module):
@@ -29,7 +30,7 @@ class CopyBaseline(nn.Module):
         if mode not in ("image", "latent"):
             raise ValueError(f"mode={mode!r}: must be 'image' or 'latent'")
         x0 = check_masks(x0, "x0", 1)
-        u = check_actions(u, "u", 2)
+        u = check_action_tensor(u, "u", 2)
         if u.shape[0] != x0.shape[0]:
             raise ValueError(
                 f"x0 B x 1 x 50 x 50 and u B x H x 4 disagree: {tuple(x0.shape)} and "

@@ -22,14 +22,10 @@ diagonal that an empty Chamfer distance scores). See docs/evaluation.md.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import torch
 
-if TYPE_CHECKING:  # ropedyn.sim's package imports MuJoCo; only the type is needed here
-    from ropedyn.sim.camera import Camera
-
+from ropedyn.camera import Camera
 
 DEFAULT_SPACING = 0.005
 """Resampling step along the true centreline, metres."""

@@ -18,7 +18,9 @@ import math
 import torch
 from torch import Tensor
 
-IMAGE_SIZE = 50
+from ropedyn import masks
+from ropedyn.actions import IMAGE_SIZE
+
 # Chamfer distance when exactly one of the two masks is empty: nothing to match against, so
 # charge the largest distance two pixels of the image can be apart (its diagonal).
 EMPTY_CHAMFER_PENALTY = IMAGE_SIZE * math.sqrt(2.0)
@@ -27,23 +29,9 @@ EMPTY_CHAMFER_PENALTY = IMAGE_SIZE * math.sqrt(2.0)
 _CHUNK = 16
 
 
-def _as_batch(x: Tensor, name: str) -> Tensor:
-    """Mask(s) of shape 50 x 50, B x 50 x 50 or B x 1 x 50 x 50 -> float tensor B x 50 x 50."""
-    if not isinstance(x, Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
-    if x.ndim == 2:
-        x = x.unsqueeze(0)
-    elif x.ndim == 4 and x.shape[1] == 1:
-        x = x[:, 0]
-    if x.ndim != 3 or x.shape[-2:] != (IMAGE_SIZE, IMAGE_SIZE):
-        raise ValueError(
-            f"{name} must have shape 50 x 50, B x 50 x 50 or B x 1 x 50 x 50, got {tuple(x.shape)}"
-        )
-    return x if x.is_floating_point() else x.float()
-
-
 def _pair(pred: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
-    p, t = _as_batch(pred, "pred"), _as_batch(target, "target")
+    """pred and target as float B x 50 x 50 of one shape, target in pred's dtype."""
+    p, t = masks.as_mask_batch(pred, "pred"), masks.as_mask_batch(target, "target")
     if p.shape != t.shape:
         raise ValueError(f"pred and target shapes differ: {tuple(p.shape)} vs {tuple(t.shape)}")
     return p, t.to(p.dtype)
@@ -68,9 +56,7 @@ def pixel_bce(pred: Tensor, target: Tensor, eps: float = 1e-6) -> Tensor:
     score (at most -log(eps) per pixel).
     """
     p, t = _pair(pred, target)
-    p = p.clamp(eps, 1.0 - eps)
-    bce = -(t * torch.log(p) + (1.0 - t) * torch.log1p(-p))
-    return bce.mean(dim=(-2, -1))
+    return masks.pixel_bce(p, t, eps)
 
 
 def iou(pred: Tensor, target: Tensor, threshold: float = 0.5) -> Tensor:
@@ -144,7 +130,7 @@ def empty_masks(pred: Tensor, threshold: float = 0.5) -> Tensor:
 
     Such a prediction scores IoU 0 and Chamfer EMPTY_CHAMFER_PENALTY against a non-empty target,
     and has no centreline error (NaN in `centreline_error_m`)."""
-    p = _as_batch(pred, "pred")
+    p = masks.as_mask_batch(pred, "pred")
     return ~(p > threshold).reshape(p.shape[0], -1).any(dim=1)
 
 

@@ -18,7 +18,8 @@ import torch
 from ropedyn.data.windows import RopeWindows
 from ropedyn.evaluation.metrics import chamfer_px, iou, pixel_bce
 from ropedyn.evaluation.rollouts import eval_mode, module_device
-from ropedyn.models.base import MASK_SHAPE, LatentDynamicsModel
+from ropedyn.masks import MASK_SHAPE
+from ropedyn.models.base import LatentDynamicsModel
 
 LIVE_STD = 1e-6
 """A latent unit is live when its std over the evaluated frames exceeds this."""

@@ -14,22 +14,20 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from torch import nn
 
+from ropedyn.actions import check_action_tensor
+from ropedyn.camera import Camera
 from ropedyn.data.windows import RopeWindows
 from ropedyn.evaluation.baselines import CopyBaseline
 from ropedyn.evaluation.centreline import centreline_error_m, empty_centreline_penalty_m
 from ropedyn.evaluation.metrics import chamfer_px, empty_masks, iou, pixel_bce, pixel_mse
-from ropedyn.models.base import MASK_SHAPE, LatentDynamicsModel, check_actions, check_masks
+from ropedyn.masks import MASK_SHAPE, check_masks
+from ropedyn.models.base import MODES, LatentDynamicsModel
 
-if TYPE_CHECKING:  # ropedyn.sim's package imports MuJoCo; only the type is needed here
-    from ropedyn.sim.camera import Camera
-
-MODES = ("image", "latent")
 METRICS = ("iou", "chamfer_px", "mse", "bce")
 """Metrics of every evaluation; `centreline_m` and `centreline_m_all` are added where the data
 has centrelines, and `evaluate_windows` adds the 0/1 score `empty`."""
@@ -77,7 +75,7 @@ def predict_windows(
     if batch_size < 1:
         raise ValueError(f"batch_size must be at least 1, got {batch_size}")
     masks = check_masks(masks, "masks", 2)
-    actions = check_actions(actions, "actions", 2)
+    actions = check_action_tensor(actions, "actions", 2)
     if masks.shape[0] != actions.shape[0] or masks.shape[1] < 1:
         raise ValueError(
             f"masks B x T x 1 x 50 x 50 (T >= 1) and actions B x k x 4 disagree: "

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ropedyn.atomic import write_text_atomic
 from ropedyn.config import get_preset
 
 CANDIDATES: dict[str, dict[str, Any]] = {
@@ -138,9 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     result = run_candidate(args.train, args.test, args.candidate, args.budget_s, args.seed)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, out)
+    write_text_atomic(out, json.dumps(result, indent=2) + "\n")
     return 0
 
 

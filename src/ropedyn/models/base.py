@@ -14,36 +14,15 @@ import math
 import torch
 from torch import nn
 
-from ropedyn.actions import ACTION_DIM, ACTION_LOW, ACTION_SCALE, IMAGE_SIZE
+from ropedyn.actions import ACTION_DIM, ACTION_LOW, ACTION_SCALE
+from ropedyn.actions import check_action_tensor as check_actions
 from ropedyn.config import ModelConfig
+from ropedyn.masks import MASK_SHAPE, check_masks
 from ropedyn.models.losses import action_loss, dynamics_loss, image_loss
 
 STAGES = ("autoencoder", "dynamics", "joint")
-MASK_SHAPE = (1, IMAGE_SIZE, IMAGE_SIZE)
-
-
-def check_masks(x: torch.Tensor, name: str, lead: int) -> torch.Tensor:
-    """x must be a tensor of shape (lead dims..., 1, 50, 50); returns it as a float tensor."""
-    if not isinstance(x, torch.Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
-    if x.ndim != lead + 3 or tuple(x.shape[-3:]) != MASK_SHAPE:
-        want = " x ".join(["B", "k+1"][:lead] + ["1", "50", "50"])
-        raise ValueError(f"{name} must have shape {want}, got {tuple(x.shape)}")
-    return x if x.is_floating_point() else x.float()
-
-
-def check_actions(u: torch.Tensor, name: str, lead: int) -> torch.Tensor:
-    """u must be a finite tensor of shape (lead dims..., 4) in canonical units."""
-    if not isinstance(u, torch.Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(u).__name__}")
-    if u.ndim != lead + 1 or u.shape[-1] != ACTION_DIM:
-        want = " x ".join(["B", "H"][:lead] + ["4"])
-        raise ValueError(f"{name} must have shape {want} as (x, y, l, theta), got {tuple(u.shape)}")
-    bad = ~torch.isfinite(u)
-    if bad.any():
-        idx = tuple(int(i) for i in bad.nonzero()[0])
-        raise ValueError(f"{name} has a non-finite value {u[idx].item()} at index {idx}")
-    return u if u.is_floating_point() else u.float()
+MODES = ("image", "latent")
+"""Rollout modes of `LatentDynamicsModel.rollout`, the paper's ('image') first."""
 
 
 def check_windows(masks: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -219,7 +198,7 @@ class LatentDynamicsModel(nn.Module):
             b, horizon, p = gs.shape
             return self.decode(gs.reshape(b * horizon, p)).view(b, horizon, *MASK_SHAPE)
         if mode != "image":
-            raise ValueError(f"mode={mode!r}: must be 'image' or 'latent'")
+            raise ValueError(f"mode={mode!r}: must be one of {', '.join(MODES)}")
         u_in = self.action_input(u)
         x, out = x0, []
         for t in range(u.shape[1]):

@@ -159,16 +159,8 @@ class E2CModel(LatentDynamicsModel):
     AUTOENCODER_PARTS = ("state_encoder", "state_decoder")
     DYNAMICS_PARTS = ("dynamics",)
 
-    transition_hidden = 100
-    """Width of the transition MLP's two hidden ReLU layers (ours: small beside p = 80; not
-    the 6400-wide heads of head_hidden, which would give E2C a 40M-parameter transition)."""
-    w_kl_prior = 1.0
-    """Weight of KL(q(z | x) || N(0, I)): 1, the variational bound itself."""
-    w_kl_trans = 0.25
-    """lambda, weight of KL(Q_pred || q(z | x')); SPEC fixes none: 0.25, the value a common
-    public E2C re-implementation uses."""
-    cov_jitter = 1e-6
-    """Added to the diagonal of A Sigma A^T before its Cholesky factorisation."""
+    # Its own settings (transition width, KL weights, jitter) are `config.e2c`
+    # (ropedyn.config.E2CConfig), so they are saved with the run.
 
     def __init__(self, config: ModelConfig, plus_plus: bool = False) -> None:
         super().__init__(config)
@@ -178,6 +170,13 @@ class E2CModel(LatentDynamicsModel):
         self.latent_action = action_input_dim(config.theta_as_trig)
         self.state_encoder = GaussianStateEncoder(config.encoder_channels, p)
         self.state_decoder = StateDecoder(config.decoder_channels, p)
+        e2c = config.e2c
+        self.transition_hidden = e2c.transition_hidden
+        self.w_kl_prior, self.w_kl_trans, self.cov_jitter = (
+            e2c.w_kl_prior,
+            e2c.w_kl_trans,
+            e2c.cov_jitter,
+        )
         self.dynamics = E2CTransition(p, self.transition_hidden, self.latent_action)
         # Noise of the reparameterisation trick, on the model's device; None: torch's global
         # RNG (which the trainer seeds and checkpoints, so runs and resumes stay reproducible).

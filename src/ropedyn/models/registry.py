@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from ropedyn.config import declare_model
+
 if TYPE_CHECKING:
     from ropedyn.config import ModelConfig
     from ropedyn.models.base import LatentDynamicsModel
@@ -29,6 +31,7 @@ def register_model(name: str) -> Callable[[Builder], Builder]:
             raise ValueError(f"model name {name!r} is already registered")
         _BUILDERS[name] = builder
         MODEL_NAMES.append(name)
+        declare_model(name)  # RunConfig checks names without importing torch
         return builder
 
     return wrap

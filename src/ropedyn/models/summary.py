@@ -1,4 +1,4 @@
-"""`ropedyn model-summary`: parameters of each part of a model and FLOPs of one prediction.
+"""Parameters of each part of a model and FLOPs of one prediction.
 
 FLOPs are counted by torch.utils.flop_counter (2 per multiply-add of convolutions, transposed
 convolutions and matrix products; activations and pooling are not counted), for one sample:
@@ -10,15 +10,14 @@ convolutions and matrix products; activations and pooling are not counted), for 
 
 from __future__ import annotations
 
-import argparse
 from typing import Any
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from ropedyn.config import PRESET_NAMES, get_preset
+from ropedyn.config import get_preset
 from ropedyn.models.base import LatentDynamicsModel
-from ropedyn.models.registry import MODEL_NAMES, build_model
+from ropedyn.models.registry import build_model
 
 
 def parameter_counts(model: LatentDynamicsModel) -> dict[str, int]:
@@ -66,20 +65,3 @@ def summary_table(name: str, preset: str, overrides: dict[str, Any] | None = Non
     rollout = "stays in latent space" if stays else "decodes every step"
     lines.append(f"latent rollout: {rollout}")
     return "\n".join(lines)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", default="default", choices=PRESET_NAMES)
-    parser.add_argument("--model", default="lld", choices=MODEL_NAMES)
-    parser.add_argument("--latent-state", type=int, help="p (paper: 80)")
-    parser.add_argument("--latent-action", type=int, help="q (paper: 80)")
-
-
-def run(args: argparse.Namespace) -> int:
-    overrides = {}
-    if args.latent_state is not None:
-        overrides["model_config.latent_state"] = args.latent_state
-    if args.latent_action is not None:
-        overrides["model_config.latent_action"] = args.latent_action
-    print(summary_table(args.model, args.preset, overrides))
-    return 0

@@ -1,6 +1,8 @@
-"""Planning: a generic batched CEM (`cem`), the rope-specific cost and sampling (`rope_cost`),
-and the planner that closes over a model (`planner`). `ropedyn plan` (`command`) runs the
-paper's Table I trials (`trials`), in the simulator too (`closed_loop`), with a figure (`figures`).
+"""Planning: a generic batched CEM (`cem`), the rope-specific costs and sampling (`rope_cost`),
+and the planner that closes over a model (`planner`). The study (`protocol`: the paper's Table I
+trials, `trials`, and multi-step goals, `goals`, executed in the simulator, `closed_loop`) is a
+set of functions; `report` writes its results and `figures` draws them. `ropedyn plan`
+(`ropedyn.commands.plan`) is a thin layer over them.
 """
 
 from ropedyn.planning.cem import (

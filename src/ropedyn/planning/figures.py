@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ropedyn.sim.camera import Camera
+from ropedyn.camera import Camera
 from ropedyn.sim.config import SimConfig
 
 TRUE_COLOUR, PLAN_COLOUR = "tab:blue", "tab:red"

@@ -22,8 +22,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ropedyn.actions import ACTION_DIM, ACTION_HIGH, ACTION_LOW, IMAGE_SIZE
-from ropedyn.models.base import LatentDynamicsModel
+from ropedyn.actions import ACTION_DIM, ACTION_HIGH, ACTION_LOW
+from ropedyn.masks import as_mask
+from ropedyn.models.base import MODES, LatentDynamicsModel
 from ropedyn.planning.cem import (
     Callback,
     CEMConfig,
@@ -38,8 +39,6 @@ from ropedyn.planning.rope_cost import (
     MixedGoal,
     make_goal_cost,
 )
-
-MODES = ("latent", "image")
 
 
 @dataclass
@@ -73,14 +72,6 @@ def _native_cpu_kernels() -> Iterator[None]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
             flags.__exit__(None, None, None)
-
-
-def _mask(mask: Tensor, name: str, device: torch.device) -> Tensor:
-    """A mask (50 x 50, 1 x 50 x 50 or 1 x 1 x 50 x 50; numpy is fine) -> float 1 x 1 x 50 x 50."""
-    m = torch.as_tensor(mask, device=device)
-    if m.numel() != IMAGE_SIZE**2:
-        raise ValueError(f"{name} must be one 50 x 50 mask, got shape {tuple(m.shape)}")
-    return m.reshape(1, 1, IMAGE_SIZE, IMAGE_SIZE).float()
 
 
 class RopePlanner:
@@ -203,10 +194,14 @@ class RopePlanner:
 
         return predict
 
+    def _model_input(self, mask: Tensor, name: str) -> Tensor:
+        """One mask (see `ropedyn.masks.as_mask`; numpy is fine) -> float 1 x 1 x 50 x 50."""
+        return as_mask(mask, name).to(self.device, torch.float32)[None, None]
+
     def encode_goal(self, goal: Tensor) -> Tensor:
         """The latent state of a goal mask (50 x 50), shape p: the 'latent' cost's target."""
         with torch.no_grad(), self._cpu_kernels():
-            return self.model.encode(_mask(goal, "goal_mask", self.device))[0]
+            return self.model.encode(self._model_input(goal, "goal_mask"))[0]
 
     def predict_final(self, current: Tensor, actions: Tensor) -> Tensor:
         """Final predicted masks of N sequences from one current mask, in one batched call.
@@ -232,8 +227,8 @@ class RopePlanner:
         batched=False scores them one at a time, each by a whole model call from the mask
         (encoding included), as the reference does.
         """
-        current = _mask(current_mask, "current_mask", self.device)
-        goal = _mask(goal_mask, "goal_mask", self.device)[0, 0]
+        current = self._model_input(current_mask, "current_mask")
+        goal = as_mask(goal_mask, "goal_mask").to(self.device, torch.float32)
         output = COST_INPUT[self.cost]
         target = goal
         if output == "latent":
@@ -282,7 +277,7 @@ class RopePlanner:
         callback: Callback | None,
         batched: bool,
     ) -> PlanResult:
-        current = _mask(current_mask, "current_mask", self.device)
+        current = self._model_input(current_mask, "current_mask")
         cost_fn = self.make_cost_fn(current, goal_mask, batched)
         on_rope = GraspOnRope(current[0, 0])
         if warm_start is not None:

@@ -3,7 +3,8 @@
 `run_study(study, data, runs)` chooses the trials from `study.seed`, runs the model-free
 references once (ground truth, random, no-op), then each model's planner; it returns every
 per-trial result, for `report` to summarise and write. No flags, files or printing here:
-`ropedyn plan` (`command`) is a thin layer over it, and so can any other experiment be.
+`ropedyn plan` (`ropedyn.commands.plan`) is a thin layer over it, and so can any other
+experiment be.
 """
 
 from __future__ import annotations

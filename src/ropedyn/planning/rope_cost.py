@@ -31,6 +31,7 @@ from torch import Tensor
 
 from ropedyn.actions import IMAGE_SIZE
 from ropedyn.evaluation.metrics import EMPTY_CHAMFER_PENALTY, squared_distance_to_mask
+from ropedyn.masks import as_mask, as_mask_batch, pixel_bce
 
 COSTS = ("bce", "blur", "chamfer", "latent", "mixed")
 COST_INPUT = {"bce": "mask", "blur": "mask", "chamfer": "mask", "latent": "latent"}
@@ -48,17 +49,9 @@ BLUR_SIGMA_PX = 1.5
 _EDGE_MARGIN = 1e-3
 
 
-def _as_mask(mask: Tensor, name: str = "mask") -> Tensor:
-    """A single mask of shape 50 x 50 or 1 x 50 x 50 (or 1 x 1 x 50 x 50) -> 50 x 50."""
-    m = mask.reshape(mask.shape[-2:]) if mask.numel() == IMAGE_SIZE**2 else mask
-    if m.shape != (IMAGE_SIZE, IMAGE_SIZE):
-        raise ValueError(f"{name} must be one 50 x 50 mask, got shape {tuple(mask.shape)}")
-    return m
-
-
 def rope_pixels(mask: Tensor) -> Tensor:
     """Centres (x, y) = (col + 0.5, row + 0.5) of the pixels > 0.5; shape P x 2, float32."""
-    rows, cols = torch.nonzero(_as_mask(mask) > 0.5, as_tuple=True)
+    rows, cols = torch.nonzero(as_mask(mask) > 0.5, as_tuple=True)
     return torch.stack([cols, rows], dim=1).to(torch.float32) + 0.5
 
 
@@ -79,7 +72,7 @@ def snap_to_rope(actions: Tensor, mask: Tensor, generator: torch.Generator | Non
     snapping gives the same support in one bounded, vectorised step. Steps 2..H keep their
     grasp points: the masks they act on are predictions, not the current mask.
     """
-    on = _as_mask(mask) > 0.5
+    on = as_mask(mask) > 0.5
     pixels = rope_pixels(mask).to(actions.device)  # shape P x 2
     if pixels.shape[0] == 0:
         raise ValueError("snap_to_rope: the current mask is empty, no rope pixel to grasp")
@@ -100,7 +93,7 @@ def snap_to_rope(actions: Tensor, mask: Tensor, generator: torch.Generator | Non
 def uniform_on_rope(n: int, mask: Tensor, generator: torch.Generator | None = None) -> Tensor:
     """n grasp points (x, y), shape n x 2: a rope pixel uniformly at random, then a uniform
     point inside it (kept 1e-3 inside its edges). Every rope pixel has probability 1 / P."""
-    on = _as_mask(mask) > 0.5
+    on = as_mask(mask) > 0.5
     rows, cols = torch.nonzero(on, as_tuple=True)
     if rows.numel() == 0:
         raise ValueError("uniform_on_rope: the mask is empty, no rope pixel to grasp")
@@ -121,7 +114,7 @@ class GraspOnRope:
     """
 
     def __init__(self, mask: Tensor) -> None:
-        self.mask = _as_mask(mask) > 0.5
+        self.mask = as_mask(mask) > 0.5
         if not self.mask.any():
             raise ValueError("the current mask is empty: there is no rope pixel to grasp")
 
@@ -145,16 +138,8 @@ def bce_to_goal(pred: Tensor, goal: Tensor, eps: float = 1e-6) -> Tensor:
     Returns shape N. The reference planner sums instead; the sum is 2500 times the mean, so
     both rank candidates identically. pred is clamped to [eps, 1 - eps] to stay finite.
     """
-    if pred.ndim == 4 and pred.shape[1] == 1:
-        pred = pred[:, 0]
-    if pred.ndim != 3 or pred.shape[-2:] != (IMAGE_SIZE, IMAGE_SIZE):
-        raise ValueError(
-            f"pred must have shape N x 50 x 50 or N x 1 x 50 x 50, got {tuple(pred.shape)}"
-        )
-    g = _as_mask(goal, "goal").to(pred)
-    p = pred.clamp(eps, 1.0 - eps)
-    bce = -(g * torch.log(p) + (1.0 - g) * torch.log1p(-p))  # goal broadcasts over N
-    return bce.mean(dim=(-2, -1))
+    pred = as_mask_batch(pred, "pred", single=False)
+    return pixel_bce(pred, as_mask(goal, "goal"), eps)  # goal broadcasts over N
 
 
 def blurred(goal: Tensor, sigma: float = BLUR_SIGMA_PX) -> Tensor:
@@ -164,7 +149,7 @@ def blurred(goal: Tensor, sigma: float = BLUR_SIGMA_PX) -> Tensor:
     x = torch.arange(-radius, radius + 1, dtype=torch.float32, device=goal.device)
     k = torch.exp(-0.5 * (x / sigma) ** 2)
     k = k / k.sum()
-    g = _as_mask(goal, "goal").float()[None, None]
+    g = as_mask(goal, "goal").float()[None, None]
     g = F.conv2d(F.pad(g, (radius, radius, 0, 0)), k.reshape(1, 1, 1, -1))
     g = F.conv2d(F.pad(g, (0, 0, radius, radius)), k.reshape(1, 1, -1, 1))[0, 0]
     return g / g.max().clamp_min(1e-12)
@@ -178,9 +163,8 @@ def chamfer_cost(pred: Tensor, goal: Tensor) -> Tensor:
     no pixel above 0.5 gets EMPTY_CHAMFER_PENALTY for the second term; one with no mass at all
     gets it for both. Returns shape N.
     """
-    if pred.ndim == 4 and pred.shape[1] == 1:
-        pred = pred[:, 0]
-    g = _as_mask(goal, "goal") > 0.5
+    pred = as_mask_batch(pred, "pred", single=False)
+    g = as_mask(goal, "goal") > 0.5
     if not g.any():
         raise ValueError("chamfer cost: the goal mask is empty")
     d_goal = squared_distance_to_mask(g[None].to(pred.device))[0].sqrt()  # shape 50 x 50
@@ -248,7 +232,7 @@ def make_goal_cost(
             return latent + chamfer_cost(mask, goal.mask) / goal.chamfer_scale
 
     else:
-        goal = _as_mask(goal, "goal")
+        goal = as_mask(goal, "goal")
         if name == "bce":
             score = lambda pred: bce_to_goal(pred, goal)  # noqa: E731
         elif name == "blur":

@@ -57,7 +57,7 @@ def select_transitions(data: RopeData, split: str, n: int, seed: int, k: int = 1
         what = "valid transitions" if k == 1 else f"runs of {k} consecutive valid transitions"
         raise ValueError(
             f"asked for {n} trials but split {split!r} has only {len(candidates)} {what} "
-            f"({split_frames(data).describe(split)}); ask for fewer or use --split all"
+            f"({split_frames(data).describe(split)}); ask for fewer or use the split 'all'"
         )
     rng = np.random.default_rng([seed, k])
     return np.sort(candidates[rng.choice(len(candidates), size=n, replace=False)])

@@ -1,4 +1,4 @@
-"""`ropedyn simulate`: collect episodes in parallel into one HDF5 dataset, resumably.
+"""Collect simulated episodes in parallel into one HDF5 dataset, resumably.
 
 Episode e is simulated from the generator seeded by (seed, e), so the file depends on the seed
 alone, not on the number of worker processes. Each finished episode is written at once to its
@@ -10,7 +10,6 @@ so a reader never sees a half-written dataset; the shards are removed afterwards
 
 from __future__ import annotations
 
-import argparse
 import ctypes
 import json
 import os
@@ -123,7 +122,7 @@ def _check_meta(parts: Path, meta: dict) -> None:
         if found != meta:
             raise ValueError(
                 f"{parts} holds episodes of another simulation (different seed or settings); "
-                f"delete it or choose another --out"
+                "delete it or choose another output file"
             )
     else:
         parts.mkdir(parents=True, exist_ok=True)
@@ -151,9 +150,9 @@ def collect(
     if out.is_dir():  # checked now, not after the simulation
         raise ValueError(f"{out} is a folder; the dataset is written to a file")
     if transitions < 1:
-        raise ValueError(f"--transitions must be >= 1, got {transitions}")
+        raise ValueError(f"transitions must be >= 1, got {transitions}")
     if workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
+        raise ValueError(f"workers must be >= 1, got {workers}")
     config = config or SimConfig()
     parts = shard_dir(out)
     meta = {
@@ -241,38 +240,3 @@ def _mujoco_version() -> str:
     import mujoco
 
     return mujoco.__version__
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, type=Path, help="dataset file to write (.h5)")
-    p.add_argument("--transitions", type=int, default=1000, help="transitions to collect")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=max(1, min(os.cpu_count() or 1, 8)),
-        help="simulation processes (default: the CPU count, at most 8)",
-    )
-    p.add_argument(
-        "--max-episode-actions",
-        type=int,
-        default=None,
-        help=f"actions per episode before a reset (default {SimConfig.max_episode_actions})",
-    )
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-
-def run(args: argparse.Namespace) -> int:
-    out: Path = args.out
-    if out.is_dir():
-        raise ValueError(f"--out {out} is a folder; give the dataset file to write")
-    if out.exists() and not args.overwrite:
-        raise ValueError(f"{out} already exists; pass --overwrite to replace it")
-    overrides = {}
-    if args.max_episode_actions is not None:
-        overrides["max_episode_actions"] = args.max_episode_actions
-    config = SimConfig(**overrides)
-    collect(out, args.transitions, args.seed, args.workers, config, progress=not args.no_progress)
-    print(f"wrote {out}")
-    return 0

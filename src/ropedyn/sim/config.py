@@ -14,6 +14,8 @@ import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
+from ropedyn.actions import IMAGE_SIZE
+
 
 @dataclass(frozen=True)
 class SimConfig:
@@ -62,7 +64,7 @@ class SimConfig:
     """Settling stops once every rope body is slower than this (m/s), checked every 10 steps."""
 
     # --- camera (oblique pinhole, SPEC section 5) ---
-    image_size: int = 50
+    image_size: int = IMAGE_SIZE
     camera_tilt_deg: float = 30.0
     """Angle between the optical axis and the table normal; 0 would look straight down."""
     camera_distance: float = 1.1
@@ -144,9 +146,9 @@ class SimConfig:
             raise ValueError(
                 f"SimConfig.coverage_threshold must be in (0, 1), got {self.coverage_threshold}"
             )
-        if self.image_size != 50:
+        if self.image_size != IMAGE_SIZE:
             raise ValueError(
-                f"SimConfig.image_size must be 50 (SPEC section 4), got {self.image_size}"
+                f"SimConfig.image_size must be {IMAGE_SIZE} (SPEC section 4), got {self.image_size}"
             )
         for name in ("supersample", "max_episode_actions"):
             if getattr(self, name) < 1:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ropedyn.sim.camera import Camera
+from ropedyn.camera import Camera
 from ropedyn.sim.geometry import point_segment_distance
 
 

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from ropedyn.actions import ActionError, validate_actions
-from ropedyn.sim.camera import Camera
+from ropedyn.camera import Camera
 from ropedyn.sim.config import SimConfig
 from ropedyn.sim.geometry import (
     point_segment_distance,

@@ -94,7 +94,8 @@ def checkpoint_config(ckpt: dict[str, Any], path: str | Path = "checkpoint") -> 
 
 def check_same_config(ckpt: dict[str, Any], config: RunConfig, path: str | Path) -> None:
     """Raise CheckpointError listing the fields where config differs from the checkpoint's."""
-    diff = config_differences(ckpt["config"], config.to_dict())
+    # parsed first, so that keys added since it was written take their defaults on both sides
+    diff = config_differences(checkpoint_config(ckpt, path).to_dict(), config.to_dict())
     if diff:
         raise CheckpointError(f"{path} was written with another config: " + "; ".join(diff))
 

@@ -341,6 +341,10 @@ def config_json_note(run_dir: str | Path, config: RunConfig, checkpoint: str | P
     if not isinstance(recorded, dict):
         return f"{path} holds no config object; using the config inside {checkpoint}"
     recorded = {k: v for k, v in recorded.items() if k not in DATA_KEYS}
+    try:  # parsed, so that keys added since it was written take their defaults on both sides
+        recorded = RunConfig.from_dict(recorded).to_dict()
+    except (TypeError, ValueError):
+        pass  # compared raw: the differences show what is wrong with it
     differ = config_differences(recorded, config.to_dict())
     if not differ:
         return None

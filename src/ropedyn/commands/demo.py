@@ -12,20 +12,26 @@ import json
 import time
 from pathlib import Path
 
+from ropedyn.commands import options
+from ropedyn.errors import CommandError
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=Path, default=Path("demo-run"), help="output folder")
+    options.add_out(p, "output folder (default: demo-run)", default=Path("demo-run"))
     p.add_argument("--transitions", type=int, default=800, help="training transitions")
     p.add_argument("--test-transitions", type=int, default=200, help="held-out transitions")
     p.add_argument("--epochs", type=int, default=8, help="maximum epochs per training stage")
     p.add_argument("--trials", type=int, default=10, help="planning trials")
     p.add_argument("--workers", type=int, default=2, help="simulation processes")
-    p.add_argument("--seed", type=int, default=0)
+    options.add_seed(p)
     p.add_argument("--models", nargs="+", default=["lld", "global"], help="models to train")
 
 
 def _cli(argv: list[str]) -> None:
-    from ropedyn.cli import CommandError, main
+    """Run `ropedyn ARGV` as a user would type it, its output and errors as the command's own.
+
+    The one command that imports `ropedyn.cli`: the demo is a script of other commands."""
+    from ropedyn.cli import main
 
     print(f"\n$ ropedyn {' '.join(argv)}", flush=True)
     status = main(argv)
@@ -39,7 +45,6 @@ STEPS = 10  # the prediction steps that `predict` and `evaluate` run
 def check_args(args: argparse.Namespace) -> None:
     """Every flag checked before anything is simulated: each stage's own checks come only
     after the simulation before it (30-40 s at the defaults)."""
-    from ropedyn.cli import CommandError
     from ropedyn.models import MODEL_NAMES
 
     for flag in ("transitions", "test_transitions", "epochs", "trials", "workers"):
@@ -64,8 +69,7 @@ def check_args(args: argparse.Namespace) -> None:
     twice = sorted({m for m in args.models if args.models.count(m) > 1})
     if twice:
         raise CommandError(f"--models names {', '.join(twice)} more than once")
-    if args.out.exists() and not args.out.is_dir():
-        raise CommandError(f"--out {args.out} is a file, not a folder")
+    options.check_out_folder(args.out)
 
 
 def run(args: argparse.Namespace) -> int:

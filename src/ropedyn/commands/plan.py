@@ -14,7 +14,9 @@ from pathlib import Path
 
 import torch
 
+from ropedyn.commands import options
 from ropedyn.errors import CommandError
+from ropedyn.models.base import MODES
 from ropedyn.planning import goals
 from ropedyn.planning.cem import CEMConfig
 from ropedyn.planning.rope_cost import COSTS, DEFAULT_COST
@@ -23,15 +25,14 @@ from ropedyn.planning.trials import RANDOM_DRAWS
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add = parser.add_argument
-    add("--runs", nargs="+", required=True, metavar="RUN_DIR", help="trained run folders")
-    add("--names", nargs="+", help="a name per run (default: the folder names)")
+    options.add_runs(parser)
     add("--data", required=True, help="HDF5 dataset the trials come from")
-    add("--out", required=True, help="output folder")
+    options.add_out(parser, "output folder")
     add("--trials", type=int, default=100, help="one-step trials (paper: 100)")
     add("--split", choices=("test", "all"), default="test", help="episodes to draw trials from")
-    add("--seed", type=int, default=0, help="the one seed: trial choice, CEM, random actions")
+    options.add_seed(parser, help="the one seed: trial choice, CEM, random actions")
     add("--horizon", type=int, default=1, help="CEM horizon H, actions per plan (paper: 1)")
-    add("--mode", choices=("latent", "image"), default="latent", help="multi-step prediction")
+    add("--mode", choices=MODES, default="latent", help="multi-step prediction")
     add("--cost", choices=COSTS, default=DEFAULT_COST, help="planning cost (docs/planning.md)")
     add(
         "--closed-loop",
@@ -67,11 +68,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=goals.SUCCESS_M,
         help="success: mean centreline distance to the goal at most this, in m (0.02)",
     )
-    add("--which", choices=("best", "last"), default="best", help="checkpoint to load")
-    add("--device", default="cpu", help="torch device (default: cpu)")
+    options.add_checkpoint(parser, "--which")  # --which: its older spelling
+    options.add_device(parser)
     # One thread: a population of 100 small masks gains little from more, and on a shared
     # 2-core machine two threads made every prediction about ten times slower.
-    add("--threads", type=int, default=1, help="torch CPU threads (0: torch's default; 1)")
+    options.add_threads(parser)
     defaults = CEMConfig()
     add("--population", type=int, default=defaults.population, help="CEM samples N")
     add("--elites", type=int, default=defaults.elites, help="CEM elites K")
@@ -83,25 +84,24 @@ def run(args: argparse.Namespace) -> int:
     from ropedyn.data.format import load_dataset
     from ropedyn.planning import report
     from ropedyn.planning.protocol import run_study
-    from ropedyn.training.run import load_run
+    from ropedyn.training.run import load_run, resolve_device
 
     names = _check_args(args)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CommandError(f"--out {out} is a file, not a folder")
-    if args.threads > 0:
-        torch.set_num_threads(args.threads)
+    options.check_out_folder(out)
+    options.set_threads(args.threads)
+    device = resolve_device(args.device)
     data = load_dataset(args.data)
-    study = _study(args, data)
+    study = _study(args, data, device)
     models, configs = {}, {}
     for name, run_dir in zip(names, args.runs, strict=True):
-        models[name], configs[name] = load_run(run_dir, args.which, args.device)
+        models[name], configs[name] = load_run(run_dir, args.checkpoint, device)
     try:
         result = run_study(study, data, models, progress=lambda m: print(m, flush=True))
     except ValueError as exc:  # too few trials in the split
         raise CommandError(str(exc)) from exc
     run_dirs = dict(zip(names, args.runs, strict=True))
-    plan = report.build_report(result, data, args.data, run_dirs, configs, args.which)
+    plan = report.build_report(result, data, args.data, run_dirs, configs, args.checkpoint)
     out.mkdir(parents=True, exist_ok=True)
     report.write_json(out / "plan.json", plan)
     report.write_csv(out / "trials.csv", report.csv_rows(result))
@@ -118,8 +118,7 @@ def _check_args(args: argparse.Namespace) -> list[str]:
             raise CommandError(
                 f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}"
             )
-    if args.threads < 0:
-        raise CommandError(f"--threads must be >= 0 (0: torch's default), got {args.threads}")
+    options.check_threads(args.threads)
     if args.goal_trials is not None and args.goal_trials < 0:
         raise CommandError(f"--goal-trials must be >= 0, got {args.goal_trials}")
     if any(k < 1 for k in args.goal_steps) or len(set(args.goal_steps)) != len(args.goal_steps):
@@ -137,7 +136,7 @@ def _check_args(args: argparse.Namespace) -> list[str]:
     return names
 
 
-def _study(args: argparse.Namespace, data):
+def _study(args: argparse.Namespace, data, device: torch.device):
     from ropedyn.planning.protocol import PlanStudy
     from ropedyn.planning.trials import candidate_frames
 
@@ -170,7 +169,7 @@ def _study(args: argparse.Namespace, data):
         goal_trials=goal_trials,
         max_actions=args.max_actions,
         success_m=args.success_m,
-        device=args.device,
+        device=str(device),
     )
 
 

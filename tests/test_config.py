@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -66,3 +67,54 @@ def test_config_differences_ignore_runtime_fields() -> None:
     assert config_differences(a.to_dict(), b.to_dict()) == []
     c = a.with_overrides({"train.seed": 5})
     assert config_differences(a.to_dict(), c.to_dict()) == ["train.seed: 0 != 5"]
+
+
+def test_config_needs_no_torch() -> None:
+    """Building and checking every preset imports neither torch nor MuJoCo."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, ropedyn.config as c\n"
+        "for name in c.PRESET_NAMES: c.get_preset(name)\n"
+        "c.RunConfig(model='e2c++')\n"
+        "assert 'torch' not in sys.modules and 'mujoco' not in sys.modules, 'heavy import'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_builtin_model_names_match_the_registry() -> None:
+    from ropedyn.config import BUILTIN_MODELS, known_models
+    from ropedyn.models import MODEL_NAMES
+
+    assert tuple(MODEL_NAMES) == BUILTIN_MODELS
+    assert set(known_models()) >= set(MODEL_NAMES)
+
+
+def test_e2c_settings_are_config_and_old_configs_get_the_old_values() -> None:
+    from ropedyn.config import E2CConfig
+
+    config = get_preset("default").with_overrides({"model_config.e2c.w_kl_trans": 0.5})
+    d = config.to_dict()
+    assert d["model_config"]["e2c"]["w_kl_trans"] == 0.5
+    assert RunConfig.from_dict(json.loads(json.dumps(d))) == config
+    # a config saved before E2C's settings were fields has no "e2c": the values it ran with
+    del d["model_config"]["e2c"]
+    assert RunConfig.from_dict(d).model_config.e2c == E2CConfig()
+    with pytest.raises(ValueError, match="w_kl_trans"):
+        E2CConfig(w_kl_trans=-1.0)
+    with pytest.raises(ValueError, match="model_config.e2c: unknown key"):
+        bad = config.to_dict()
+        bad["model_config"]["e2c"]["nope"] = 1
+        RunConfig.from_dict(bad)
+
+
+def test_e2c_model_uses_its_config() -> None:
+    from ropedyn.config import E2CConfig
+    from ropedyn.models import build_model
+
+    base = get_preset("tiny").model_config
+    cfg = dataclasses.replace(base, e2c=E2CConfig(transition_hidden=7, w_kl_trans=0.5))
+    model = build_model("e2c++", cfg)
+    assert model.w_kl_trans == 0.5 and model.transition_hidden == 7
+    assert any(p.shape[0] == 7 for p in model.dynamics.parameters())

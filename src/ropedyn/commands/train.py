@@ -1,4 +1,5 @@
-"""`ropedyn train`: train a model on an HDF5 dataset into a run folder, or resume it.
+"""`ropedyn train`: train a model on an HDF5 dataset into a run folder, or resume it
+(`ropedyn.training.train`).
 
     ropedyn train --data rope.h5 --out runs/lld --model lld --preset default --order two-stage
 
@@ -10,10 +11,9 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from ropedyn.commands import options
 from ropedyn.config import (
     ACTION_LOSS_UNITS,
-    DEFAULT_THREADS,
-    DEVICES,
     IMAGE_LOSSES,
     LATENT_ACTIVATIONS,
     ORDERS,
@@ -22,8 +22,9 @@ from ropedyn.config import (
     RunConfig,
     get_preset,
 )
+from ropedyn.errors import CommandError
 
-# flag -> config key; each flag defaults to None, meaning "as the preset says"
+# flag -> config key; a flag left at None keeps the preset's value
 OVERRIDES = {
     "order": "train.order",
     "epochs_autoencoder": "train.epochs_autoencoder",
@@ -60,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     add = parser.add_argument
     add("--data", required=True, help="HDF5 dataset file")
-    add("--out", required=True, help="run folder (created; resumed when it holds a run)")
+    options.add_out(parser, "run folder (created; resumed when it holds a run)")
     add("--model", default="lld", choices=MODEL_NAMES, help="model name (default: lld)")
     add("--preset", default="default", choices=PRESET_NAMES, help="preset (default: default)")
     add("--order", choices=ORDERS, help="two-stage (paper) or joint")
@@ -88,14 +89,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--augment", action=argparse.BooleanOptionalAction, help="shift/flip training windows")
     add("--augment-shift", type=int, help="largest translation in pixels (0: none)")
     add("--augment-vflip", action=argparse.BooleanOptionalAction, help="vertical flips too")
-    add("--seed", type=int)
-    add("--device", choices=DEVICES, help="auto: CUDA when available, else CPU")
-    add(
-        "--threads",
-        type=int,
-        help=f"torch CPU threads (default {DEFAULT_THREADS}, safe on a busy machine; 0: torch's "
-        "default, one per core)",
-    )
+    options.add_seed(parser, default=None)
+    options.add_device(parser)
+    options.add_threads(parser)
     add("--no-progress", action="store_true", help="no progress bar")
     add("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     add("--force-new", action="store_true", help="discard a run already in --out")
@@ -119,7 +115,6 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ropedyn.cli import CommandError
     from ropedyn.training.run import train
     from ropedyn.training.trainer import TrainingError
 

@@ -1,0 +1,141 @@
+"""`ropedyn evaluate`: per-step multi-step prediction metrics of trained runs (SPEC section 7).
+
+    ropedyn evaluate --runs runs/lld runs/e2c++ runs/e2c --data rope.h5 --split test \\
+        --steps 10 --out eval/
+
+Every run predicts the same windows (k = --steps consecutive valid transitions of the split;
+`--split all` takes every window of the file, for a file held out as a whole) from x(0) and the
+true actions, and so does every baseline (`ropedyn.evaluation.baselines`: `copy` repeats x(0)).
+Writes, results first and figures drawn from them:
+
+    DIR/metrics.json    {"runs": {NAME: ENTRY}, "baselines": {"copy": ENTRY}, "data": {...},
+                         "evaluation": {...}}; ENTRY: {"steps": [1..k], METRIC: {"mean": [k],
+                         "std": [k]}, "empty": [k], "empty_fraction": [k], "reconstruction":
+                         {...}, "latent_units": {...}}; null where a value is undefined
+    DIR/metrics.csv     long format: run, step, metric, mean, std (baselines as runs)
+    DIR/comparison.npz  truth and each run's and baseline's predictions of three windows
+    DIR/metrics.png     each metric against the step, all runs and baselines
+    DIR/comparison.png  rows t = 0..k; per window a column group: truth, each run, each baseline
+
+Metrics (docs/evaluation.md): iou, chamfer_px (pixels), mse and bce (per-pixel means) and, where
+the data has centrelines and a camera, centreline_m (metres, `ropedyn.evaluation.centreline`):
+its mean and std leave out empty predictions, which are counted per step in
+"empty_predictions"; centreline_m_all charges them `empty_centreline_penalty_m` instead. Every
+entry counts empty predictions (no pixel above 0.5) per step. A run's entry also has its
+autoencoder's reconstruction of the evaluated windows' true frames and its live latent units
+(`ropedyn.evaluation.reconstruction`); a baseline has none (null). --max-windows N keeps N
+windows evenly spaced over the split (in order).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from ropedyn.commands import options
+from ropedyn.data.windows import SPLITS
+from ropedyn.errors import CommandError
+from ropedyn.evaluation.baselines import BASELINES
+from ropedyn.evaluation.rollouts import MODES
+
+N_CASES = 3  # windows in the comparison figure
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add = parser.add_argument
+    options.add_runs(parser)
+    add("--data", required=True, help="HDF5 dataset file")
+    add("--split", choices=SPLITS, default="test", help="default: test")
+    add("--steps", type=int, default=10, help="prediction steps k (default: 10)")
+    options.add_out(parser, "output folder (created)")
+    add("--mode", choices=MODES, default="image", help="rollout mode (default: image, the paper's)")
+    add("--max-windows", type=int, help="evaluate at most N windows, evenly spaced")
+    options.add_checkpoint(parser)
+    options.add_device(parser)
+    add("--batch-size", type=int, default=256, help="windows per batch (default: 256)")
+    options.add_threads(parser)
+
+
+def run_names(runs: list[str], names: list[str] | None) -> list[str]:
+    if names is not None and len(names) != len(runs):
+        raise CommandError(f"--names gives {len(names)} names for {len(runs)} runs")
+    names = names or [Path(r).resolve().name for r in runs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise CommandError(f"run names must be unique, {', '.join(twice)} repeats: use --names")
+    taken = [n for n in names if n in BASELINES]
+    if taken:
+        raise CommandError(
+            f"run name {taken[0]!r} is the name of a baseline that is always reported: use --names"
+        )
+    return names
+
+
+def run(args: argparse.Namespace) -> int:
+    from ropedyn.data.format import load_dataset
+    from ropedyn.evaluation import protocol
+    from ropedyn.evaluation.tables import reconstruction_table, step_tables
+    from ropedyn.training.run import resolve_device
+
+    out = Path(args.out)
+    options.check_out_folder(out)
+    names = run_names(args.runs, args.names)
+    for r in args.runs:  # every folder checked before any work
+        options.check_run(r, args.checkpoint)
+    if args.batch_size < 1:
+        raise CommandError(f"--batch-size must be at least 1, got {args.batch_size}")
+    options.set_threads(args.threads)
+    device = resolve_device(args.device)  # a device this machine lacks fails before any work
+    data = load_dataset(args.data)
+    windows = options.open_windows(data, args.steps, args.split, args.data)
+    if args.max_windows is not None and args.max_windows < 1:
+        raise CommandError(f"--max-windows must be at least 1, got {args.max_windows}")
+    indices = protocol.select_windows(len(windows), args.max_windows)
+    cases = protocol.select_windows(len(indices), N_CASES)  # positions into indices
+    camera, height, centreline = protocol.centreline_setup(data)
+    how = (args.mode, args.batch_size, camera, height, cases)
+
+    results: dict[str, Any] = {}
+    kept = []
+    for run_dir, name in zip(args.runs, names, strict=True):
+        model, config = options.load_checked_run(run_dir, args.checkpoint, device)
+        entry, pred = protocol.model_entry(model, windows, indices, *how)
+        results[name] = {"run_dir": str(run_dir), "model": config.model, **entry}
+        kept.append(pred)
+        iou = entry["iou"]["mean"]
+        print(f"{name}: IoU step 1 {iou[0]:.3f}, step {args.steps} {iou[-1]:.3f}")
+    baselines, kept_baselines = protocol.baseline_entries(windows, indices, *how)
+
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = {
+        "runs": results,
+        "baselines": baselines,
+        "data": {
+            "path": str(args.data),
+            "split": args.split,
+            "n_windows": int(len(indices)),
+            "n_windows_in_split": int(len(windows)),
+            "window_starts": windows.starts[indices].tolist(),
+            "centreline_m": centreline,
+        },
+        "evaluation": {
+            "steps": args.steps,
+            "mode": args.mode,
+            "checkpoint": args.checkpoint,
+            "max_windows": args.max_windows,
+            "comparison_windows": indices[cases].tolist(),
+        },
+    }
+    protocol.write_results(out, metrics)
+    print()
+    print(step_tables(protocol.clean(metrics)))
+    print()
+    print(reconstruction_table(protocol.clean(metrics)))
+    print()
+    protocol.write_comparison(
+        out, windows, indices[cases], names, kept, list(baselines), kept_baselines
+    )
+    protocol.draw_figures(out)
+    print(f"wrote {out / 'metrics.json'}, metrics.csv, metrics.png, comparison.png")
+    return 0

@@ -1,0 +1,130 @@
+"""Flags that several commands share, each defined once, and the checks that go with them.
+
+--runs RUN_DIR ... [--names NAME ...]   trained run folders (evaluate, plan)
+--checkpoint {best,last}                which checkpoint of a run (predict, evaluate, plan)
+--device DEVICE                         auto (CUDA when available, else CPU), cpu, cuda, ...
+--threads N                             torch CPU threads (docs/reliability.md, "Threads")
+--seed N                                the one seed of a command
+--out PATH                              what a command writes
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from ropedyn.config import DEFAULT_THREADS
+from ropedyn.errors import CommandError
+
+CHECKPOINTS = ("best", "last")
+
+
+def add_runs(parser: argparse.ArgumentParser) -> None:
+    """--runs (one or more run folders) and --names (one name per run)."""
+    add = parser.add_argument
+    add(
+        "--runs",
+        nargs="+",
+        required=True,
+        metavar="RUN_DIR",
+        help="trained run folders, in the order to report them",
+    )
+    add("--names", nargs="+", help="one name per run (default: the run folders' names)")
+
+
+def add_checkpoint(parser: argparse.ArgumentParser, *aliases: str) -> None:
+    """--checkpoint {best,last} (args.checkpoint), also spelled as each of `aliases`."""
+    parser.add_argument(
+        "--checkpoint",
+        *aliases,
+        dest="checkpoint",
+        choices=CHECKPOINTS,
+        default="best",
+        help="checkpoint to load (default: best)",
+    )
+
+
+def add_device(parser: argparse.ArgumentParser) -> None:
+    """--device; checked by `ropedyn.training.resolve_device` where it is used."""
+    parser.add_argument(
+        "--device",
+        default="auto",
+        help="torch device: auto (CUDA when available, else CPU), cpu, cuda or cuda:N "
+        "(default: auto)",
+    )
+
+
+def add_threads(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=DEFAULT_THREADS,
+        help=f"torch CPU threads (default {DEFAULT_THREADS}, safe on a busy machine; 0: torch's "
+        "default, one per core)",
+    )
+
+
+def add_seed(parser: argparse.ArgumentParser, default: int | None = 0, help: str = "") -> None:
+    """--seed; `default` None leaves the seed to the config preset."""
+    shown = "the preset's" if default is None else str(default)
+    text = f"{help} (default: {shown})" if help else f"random seed (default: {shown})"
+    parser.add_argument("--seed", type=int, default=default, help=text)
+
+
+def add_out(parser: argparse.ArgumentParser, help: str, default: Path | None = None) -> None:
+    """--out PATH, required unless it has a default."""
+    parser.add_argument("--out", type=Path, required=default is None, default=default, help=help)
+
+
+def set_threads(threads: int) -> None:
+    """Apply --threads (0 leaves torch's default); a negative count is a CommandError."""
+    import torch
+
+    check_threads(threads)
+    if threads > 0:
+        torch.set_num_threads(threads)
+
+
+def check_threads(threads: int) -> None:
+    if threads < 0:
+        raise CommandError(f"--threads must be >= 0 (0: torch's default), got {threads}")
+
+
+def check_out_folder(out: Path) -> None:
+    """--out must be a folder or not exist yet."""
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {out} is a file, not a folder")
+
+
+def check_run(run: str | Path, checkpoint: str) -> Path:
+    """The run folder as a Path; a CommandError when it or its checkpoint is missing."""
+    run = Path(run)
+    if not run.is_dir():
+        raise CommandError(f"run folder not found: {run}")
+    if not (run / "checkpoints" / f"{checkpoint}.pt").is_file():
+        raise CommandError(
+            f"run folder {run} has no checkpoints/{checkpoint}.pt (not trained yet?)"
+        )
+    return run
+
+
+def load_checked_run(run: str | Path, checkpoint: str, device: str) -> tuple[Any, Any]:
+    """`ropedyn.training.load_run` (model in eval mode, config) after `check_run`."""
+    from ropedyn.training.run import load_run
+
+    return load_run(check_run(run, checkpoint), checkpoint, device)
+
+
+def open_windows(data: Any, steps: int, split: str, path: str | Path) -> Any:
+    """The split's `RopeWindows` of --steps transitions; a CommandError when there are none."""
+    from ropedyn.data.windows import RopeWindows
+
+    if steps < 1:
+        raise CommandError(f"--steps must be at least 1, got {steps}")
+    try:
+        return RopeWindows(data, k=steps, split=split, augment=False)
+    except ValueError as err:
+        raise CommandError(
+            f"{path}: {err}; try fewer --steps or another --split (e.g. 'all')"
+        ) from None

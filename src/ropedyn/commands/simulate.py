@@ -1,0 +1,52 @@
+"""`ropedyn simulate`: collect pick-and-drag episodes into one HDF5 dataset, resumably
+(`ropedyn.sim.collect`)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from ropedyn.commands import options
+from ropedyn.errors import CommandError
+from ropedyn.sim.config import SimConfig
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    options.add_out(p, "dataset file to write (.h5)")
+    p.add_argument("--transitions", type=int, default=1000, help="transitions to collect")
+    options.add_seed(p)
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=max(1, min(os.cpu_count() or 1, 8)),
+        help="simulation processes (default: the CPU count, at most 8)",
+    )
+    p.add_argument(
+        "--max-episode-actions",
+        type=int,
+        default=None,
+        help=f"actions per episode before a reset (default {SimConfig.max_episode_actions})",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ropedyn.sim.collect import collect
+
+    out: Path = args.out
+    if out.is_dir():
+        raise CommandError(f"--out {out} is a folder; give the dataset file to write")
+    if out.exists() and not args.overwrite:
+        raise CommandError(f"{out} already exists; pass --overwrite to replace it")
+    for flag in ("transitions", "workers"):
+        if getattr(args, flag) < 1:
+            raise CommandError(f"--{flag} must be >= 1, got {getattr(args, flag)}")
+    overrides = {}
+    if args.max_episode_actions is not None:
+        overrides["max_episode_actions"] = args.max_episode_actions
+    config = SimConfig(**overrides)
+    collect(out, args.transitions, args.seed, args.workers, config, progress=not args.no_progress)
+    print(f"wrote {out}")
+    return 0

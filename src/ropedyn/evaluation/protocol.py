@@ -1,0 +1,222 @@
+"""The ten-step evaluation protocol's pieces (SPEC section 7), as functions on data: which
+windows, per-step summaries, the baseline entries, metrics.json / metrics.csv and the figures
+drawn from them. `ropedyn evaluate` (`ropedyn.commands.evaluate`) strings them together; the
+files are described there and in docs/evaluation.md.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+
+def select_windows(n: int, max_windows: int | None) -> np.ndarray:
+    """Indices 0..n-1, or max_windows of them evenly spaced (first and last included)."""
+    if max_windows is None or max_windows >= n:
+        return np.arange(n, dtype=np.int64)
+    if max_windows < 1:
+        raise ValueError(f"max_windows must be at least 1, got {max_windows}")
+    # Spacing (n - 1) / (m - 1) >= 1, so the rounded positions are distinct.
+    return np.round(np.linspace(0, n - 1, max_windows)).astype(np.int64)
+
+
+def summarise_steps(scores: dict[str, torch.Tensor]) -> dict[str, Any]:
+    """name -> N x k scores -> name -> {"mean": [k], "std": [k]} over the windows.
+
+    NaN scores (empty predictions of centreline_m) are left out and counted per step in
+    "empty_predictions"; a step with no value left has mean and std null. The 0/1 score
+    "empty" (`evaluate_windows`) becomes "empty": [k] counts and "empty_fraction": [k]."""
+    from ropedyn.evaluation.metrics import summarise
+
+    out: dict[str, Any] = {}
+    for name, values in scores.items():
+        if name == "empty":
+            counts = [int(c) for c in (values > 0.5).sum(dim=0)]
+            n = values.shape[0]
+            out["empty"] = counts
+            out["empty_fraction"] = [c / n if n else None for c in counts]
+            continue
+        entry: dict[str, list] = {"mean": [], "std": [], "empty_predictions": []}
+        for column in values.T:
+            finite = column[~torch.isnan(column)]
+            stats = summarise(finite) if finite.numel() else {"mean": None, "std": None}
+            entry["mean"].append(stats["mean"])
+            entry["std"].append(stats["std"])
+            entry["empty_predictions"].append(int(column.numel() - finite.numel()))
+        if name != "centreline_m":
+            del entry["empty_predictions"]
+        out[name] = entry
+    return out
+
+
+def baseline_entry(name: str, steps: list[int], scores: dict[str, torch.Tensor]) -> dict:
+    """A baseline's metrics.json entry: a run's keys, null where a run has a trained model."""
+    return {
+        "run_dir": None,
+        "model": name,
+        "steps": steps,
+        **summarise_steps(scores),
+        "reconstruction": None,
+        "latent_units": None,
+    }
+
+
+def centreline_camera(data: Any) -> tuple[Any, dict[str, Any]]:
+    """The dataset's Camera for centreline errors, or None, and what metrics.json records."""
+    from ropedyn.camera import Camera
+
+    if data.centrelines is None:
+        return None, {"available": False, "reason": "the data has no centrelines"}
+    try:
+        return Camera.from_dict(data.camera), {"available": True}
+    except (KeyError, TypeError, ValueError) as err:
+        return None, {"available": False, "reason": f"no usable camera in the data ({err!r})"}
+
+
+def clean(value: Any) -> Any:
+    """NaN and inf -> None, so metrics.json is strict JSON."""
+    if isinstance(value, dict):
+        return {k: clean(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [clean(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_results(out: Path, metrics: dict[str, Any]) -> None:
+    """DIR/metrics.json and DIR/metrics.csv (run, step, metric, mean, std; empty for null).
+
+    The CSV has the runs and then the baselines (under their names, e.g. `copy`), every
+    per-step metric, and `empty_fraction` (its fraction as the mean, no std)."""
+    from ropedyn.evaluation.tables import entries
+
+    metrics = clean(metrics)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    with open(out / "metrics.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["run", "step", "metric", "mean", "std"])
+        for name, result in entries(metrics):
+            for metric, entry in result.items():
+                if metric == "empty_fraction":
+                    entry = {"mean": entry, "std": [None] * len(entry)}
+                if not isinstance(entry, dict) or "mean" not in entry:
+                    continue
+                for i, step in enumerate(result["steps"]):
+                    mean, std = (entry[key][i] for key in ("mean", "std"))
+                    blank = ["" if v is None else v for v in (mean, std)]
+                    writer.writerow([name, step, metric, *blank])
+
+
+def draw_figures(out: Path) -> None:
+    """metrics.png from metrics.json and comparison.png from comparison.npz, both in `out`."""
+    from ropedyn.evaluation.figures import draw_comparison, draw_metric_curves
+
+    metrics = json.loads((out / "metrics.json").read_text())
+    draw_metric_curves(metrics, out / "metrics.png")
+    with np.load(out / "comparison.npz") as z:
+        cases = zip(z["windows"], z["starts"], strict=True)
+        labels = [f"window {w} (frame {s})" for w, s in cases]
+        names = [str(n) for n in z["names"]]
+        preds = z["predictions"]
+        if "baseline_predictions" in z.files:  # files written before baselines have none
+            names += [str(n) for n in z["baseline_names"]]
+            preds = np.concatenate([preds, z["baseline_predictions"]])
+        draw_comparison(z["truth"], preds, names, out / "comparison.png", labels)
+
+
+def centreline_setup(data: Any) -> tuple[Any, float, dict[str, Any]]:
+    """(camera or None, rope height in m, what metrics.json records under data.centreline_m)."""
+    from ropedyn.evaluation.centreline import (
+        DEFAULT_SPACING,
+        empty_centreline_penalty_m,
+        rope_height,
+    )
+
+    camera, centreline = centreline_camera(data)
+    height = rope_height(data.settings)
+    if camera is not None:
+        centreline.update(height_m=height, spacing_m=DEFAULT_SPACING, threshold=0.5)
+        centreline["empty_penalty_m"] = empty_centreline_penalty_m(camera, height)
+    return camera, height, centreline
+
+
+def model_entry(
+    model: Any,
+    windows: Any,
+    indices: np.ndarray,
+    mode: str,
+    batch_size: int,
+    camera: Any,
+    height: float,
+    keep: np.ndarray,
+) -> tuple[dict[str, Any], np.ndarray]:
+    """One model's metrics.json entry (steps, per-step metrics, reconstruction, latent units;
+    no run_dir or model name) over windows[indices], and its predictions of the windows at
+    positions `keep` of `indices`: C x k x 50 x 50."""
+    from ropedyn.evaluation.reconstruction import reconstruction_summary
+    from ropedyn.evaluation.rollouts import evaluate_windows
+
+    scores, pred = evaluate_windows(
+        model, windows, indices, mode, batch_size, camera, height, keep=keep
+    )
+    entry = {
+        "steps": list(range(1, windows.k + 1)),
+        **summarise_steps(scores),
+        **reconstruction_summary(model, windows, indices, batch_size),
+    }
+    return entry, pred[:, :, 0].numpy()
+
+
+def baseline_entries(
+    windows: Any,
+    indices: np.ndarray,
+    mode: str,
+    batch_size: int,
+    camera: Any,
+    height: float,
+    keep: np.ndarray,
+) -> tuple[dict[str, Any], list[np.ndarray]]:
+    """Every baseline's entry (`baseline_entry`) and predictions, as `model_entry` gives them."""
+    from ropedyn.evaluation.baselines import BASELINES
+    from ropedyn.evaluation.rollouts import evaluate_windows
+
+    steps = list(range(1, windows.k + 1))
+    entries, kept = {}, []
+    for name, baseline in BASELINES.items():
+        scores, pred = evaluate_windows(
+            baseline(), windows, indices, mode, batch_size, camera, height, keep=keep
+        )
+        entries[name] = baseline_entry(name, steps, scores)
+        kept.append(pred[:, :, 0].numpy())
+    return entries, kept
+
+
+def write_comparison(
+    out: Path,
+    windows: Any,
+    windows_kept: np.ndarray,
+    names: list[str],
+    predictions: list[np.ndarray],
+    baseline_names: list[str],
+    baseline_predictions: list[np.ndarray],
+) -> None:
+    """DIR/comparison.npz: the truth of windows[windows_kept] and each run's and baseline's
+    predictions of them (each C x k x 50 x 50)."""
+    truth = windows.batch(windows_kept)[0][:, :, 0].numpy()  # C x (k+1) x 50 x 50
+    np.savez_compressed(
+        out / "comparison.npz",
+        truth=truth.astype(np.uint8),
+        predictions=np.stack(predictions).astype(np.float32),  # R x C x k x 50 x 50
+        names=np.asarray(names),
+        baseline_predictions=np.stack(baseline_predictions).astype(np.float32),  # Bl x C x k ...
+        baseline_names=np.asarray(baseline_names),
+        windows=windows_kept,
+        starts=windows.starts[windows_kept],
+    )
