@@ -258,3 +258,14 @@ def test_out_naming_a_file_is_refused(run_dir, data_file, tmp_path, capsys) -> N
     assert main(plan_args(run_dir, data_file, tmp_path / "taken")) == 2
     assert "is a file, not a folder" in capsys.readouterr().err
     assert (tmp_path / "taken").read_text() == "x"
+
+
+def test_set_reaches_the_cem_and_is_recorded(run_dir, data_file, tmp_path, capsys) -> None:
+    extra = ["--no-closed-loop", "--set", "cem.max_resamples=3", "--set", "cem.alpha=0.1"]
+    assert main(plan_args(run_dir, data_file, tmp_path / "o", *extra)) == 0
+    cem = json.loads((tmp_path / "o" / "plan.json").read_text())["settings"]["cem"]
+    assert cem["max_resamples"] == 3 and cem["alpha"] == 0.1 and cem["population"] == 100
+    assert main(plan_args(run_dir, data_file, tmp_path / "p", "--set", "cem.nope=1")) == 2
+    assert "CEMConfig has no such field" in capsys.readouterr().err
+    assert main(plan_args(run_dir, data_file, tmp_path / "q", "--set", "trials=3")) == 2
+    assert "as cem.FIELD" in capsys.readouterr().err

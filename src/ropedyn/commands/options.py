@@ -6,6 +6,7 @@
 --threads N                             torch CPU threads (docs/reliability.md, "Threads")
 --seed N                                the one seed of a command
 --out PATH                              what a command writes
+--set KEY=VALUE ...                     any config field (train, simulate, plan), `set_values`
 """
 
 from __future__ import annotations
@@ -128,3 +129,36 @@ def open_windows(data: Any, steps: int, split: str, path: str | Path) -> Any:
         raise CommandError(
             f"{path}: {err}; try fewer --steps or another --split (e.g. 'all')"
         ) from None
+
+
+def add_set(parser: argparse.ArgumentParser, what: str) -> None:
+    """--set KEY=VALUE, repeatable: any field of `what`, beside the named flags."""
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"set any field of {what} (repeatable); VALUE is JSON when it parses as JSON "
+        "(numbers, true/false, [lists]), else a string",
+    )
+
+
+def set_values(items: list[str], prefix: str = "") -> dict[str, Any]:
+    """'--set' items -> {key: value}. A key may carry `prefix` (e.g. "sim."), which is removed;
+    a value is read as JSON when it parses (1e-3, true, [8, 16]), else kept as a string."""
+    import json
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise CommandError(f"--set {item!r}: expected KEY=VALUE, e.g. train.lr=1e-3")
+        if prefix and key.startswith(prefix):
+            key = key[len(prefix) :]
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            value = raw
+        out[key] = value
+    return out

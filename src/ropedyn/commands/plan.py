@@ -10,6 +10,7 @@ OUT/episode.png and OUT/success.png.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import torch
@@ -78,6 +79,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--elites", type=int, default=defaults.elites, help="CEM elites K")
     add("--max-iterations", type=int, default=defaults.max_iterations)
     add("--kl-threshold", type=float, default=defaults.kl_threshold, help="CEM KL stop (nats)")
+    options.add_set(
+        parser, "the CEM's CEMConfig, as cem.field (cem.alpha=0.1, cem.max_resamples=5)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -141,12 +145,24 @@ def _study(args: argparse.Namespace, data, device: torch.device):
     from ropedyn.planning.trials import candidate_frames
 
     try:
-        cem = CEMConfig(
-            population=args.population,
-            elites=args.elites,
-            max_iterations=args.max_iterations,
-            kl_threshold=args.kl_threshold,
-        )
+        named = {
+            "population": args.population,
+            "elites": args.elites,
+            "max_iterations": args.max_iterations,
+            "kl_threshold": args.kl_threshold,
+        }
+        sets = options.set_values(args.set)
+        bad = sorted(k for k in sets if not k.startswith("cem."))
+        if bad:
+            raise CommandError(f"--set {', '.join(bad)}: plan sets CEMConfig fields, as cem.FIELD")
+        sets = {k[len("cem.") :]: v for k, v in sets.items()}
+        known = {f.name for f in dataclasses.fields(CEMConfig)}
+        unknown = sorted(set(sets) - known)
+        if unknown:
+            raise CommandError(
+                f"--set cem.{unknown[0]}: CEMConfig has no such field ({', '.join(sorted(known))})"
+            )
+        cem = CEMConfig(**{**named, **sets})
     except ValueError as exc:
         raise CommandError(str(exc)) from exc
     closed = _closed_loop_wanted(args, data)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 from pathlib import Path
 
@@ -30,6 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    options.add_set(p, "the simulator's SimConfig (n_segments=30, p_off_rope=0.2; 'sim.' optional)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,7 +48,9 @@ def run(args: argparse.Namespace) -> int:
     overrides = {}
     if args.max_episode_actions is not None:
         overrides["max_episode_actions"] = args.max_episode_actions
-    config = SimConfig(**overrides)
+    overrides.update(options.set_values(args.set, prefix="sim."))
+    defaults = dataclasses.asdict(SimConfig())
+    config = SimConfig.from_dict({**defaults, **overrides})  # ValueError names a bad field
     collect(out, args.transitions, args.seed, args.workers, config, progress=not args.no_progress)
     print(f"wrote {out}")
     return 0

@@ -96,6 +96,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     add("--force-new", action="store_true", help="discard a run already in --out")
     add("--max-epochs-this-call", type=int, help="stop after this many epochs (resumable)")
+    options.add_set(parser, "the run config, as section.field (model_config.rank=4, train.lr=1e-3)")
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -111,6 +112,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         overrides["train.progress"] = False
     if args.no_tensorboard:
         overrides["train.tensorboard"] = False
+    overrides.update(options.set_values(args.set))  # --set wins over the named flags
     return get_preset(args.preset).with_overrides(overrides)
 
 

@@ -1,0 +1,51 @@
+"""`--set KEY=VALUE`: any config field of train, simulate and plan, beside the named flags."""
+
+import pytest
+
+from ropedyn.cli import build_parser, main
+from ropedyn.commands import options
+from ropedyn.commands.train import config_from_args
+
+
+def test_set_values_reads_json_or_strings() -> None:
+    got = options.set_values(["train.lr=1e-3", "a=[8, 16]", "b=true", "c=cpu", "sim.d=2"], "sim.")
+    assert got == {"train.lr": 1e-3, "a": [8, 16], "b": True, "c": "cpu", "d": 2}
+    with pytest.raises(Exception, match="expected KEY=VALUE"):
+        options.set_values(["nonsense"])
+
+
+def test_train_set_overrides_any_field_and_wins_over_flags() -> None:
+    argv = ["train", "--data", "x.h5", "--out", "r", "--lr", "0.01"]
+    argv += ["--set", "train.lr=0.001", "--set", "model_config.rank=4"]
+    argv += ["--set", "model_config.e2c.w_kl_trans=0.5"]
+    config = config_from_args(build_parser("train").parse_args(argv))
+    assert config.train.lr == 0.001 and config.model_config.rank == 4
+    assert config.model_config.e2c.w_kl_trans == 0.5
+
+
+def test_bad_set_keys_are_one_line_errors(tmp_path, capsys) -> None:
+    data = tmp_path / "x.h5"
+    assert main(["train", "--data", str(data), "--out", str(tmp_path / "r"),
+                 "--set", "train.nope=1"]) == 2  # fmt: skip
+    assert "unknown config key 'train.nope'" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+    assert main(["simulate", "--out", str(tmp_path / "s.h5"), "--set", "nope=1"]) == 2
+    assert "unknown SimConfig fields: nope" in capsys.readouterr().err
+    assert main(["simulate", "--out", str(tmp_path / "s.h5"), "--set", "n_segments=-3"]) == 2
+    assert "n_segments" in capsys.readouterr().err
+    assert not (tmp_path / "s.h5").exists()
+
+
+def test_simulate_set_reaches_the_simulator_config(tmp_path, monkeypatch) -> None:
+    seen = {}
+
+    def fake_collect(out, transitions, seed, workers, config, progress):
+        seen["config"] = config
+
+    import importlib
+
+    module = importlib.import_module("ropedyn.sim.collect")  # the package re-exports the name
+    monkeypatch.setattr(module, "collect", fake_collect)
+    argv = ["simulate", "--out", str(tmp_path / "s.h5"), "--transitions", "5"]
+    assert main(argv + ["--set", "sim.p_off_rope=0.25", "--max-episode-actions", "7"]) == 0
+    assert seen["config"].p_off_rope == 0.25 and seen["config"].max_episode_actions == 7
