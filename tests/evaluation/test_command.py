@@ -220,3 +220,30 @@ def test_evaluate_and_predict_default_to_one_thread(
     capsys.readouterr()
     assert main(evaluate(tiny_runs[:1], camera_rope_file, tmp_path / "e2", "--threads", "-1")) == 2
     assert "--threads must be >= 0" in capsys.readouterr().err and not (tmp_path / "e2").exists()
+
+
+def test_evaluation_is_a_function_and_matches_the_command(
+    tmp_path, camera_rope_file, tiny_runs
+) -> None:
+    """`evaluate_runs` needs no command line and gives what `ropedyn evaluate` writes."""
+    from ropedyn.data.format import load_dataset
+    from ropedyn.data.windows import RopeWindows
+    from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_runs
+    from ropedyn.training import load_run
+
+    data = load_dataset(camera_rope_file)
+    settings = EvaluationSettings(steps=3, split="all", max_windows=5)
+    windows = RopeWindows(data, 3, "all")
+    model, config = load_run(tiny_runs[0], "best", "cpu")
+    result = evaluate_runs({"lld": (model, config, tiny_runs[0])}, data, windows, settings)
+    got = result.metrics
+    assert got["evaluation"]["steps"] == 3 and got["evaluation"]["split"] == "all"
+    assert got["data"]["n_windows"] == 5 and set(got["baselines"]) == {"copy"}
+    argv = ["evaluate", "--runs", str(tiny_runs[0]), "--names", "lld", "--data"]
+    argv += [str(camera_rope_file), "--split", "all", "--steps", "3", "--max-windows", "5"]
+    assert main(argv + ["--out", str(tmp_path / "e")]) == 0
+    written = json.loads((tmp_path / "e" / "metrics.json").read_text())
+    assert written["runs"]["lld"]["iou"]["mean"] == pytest.approx(got["runs"]["lld"]["iou"]["mean"])
+    assert written["evaluation"]["comparison_windows"] == got["evaluation"]["comparison_windows"]
+    with pytest.raises(ValueError, match="name of a baseline"):
+        evaluate_runs({"copy": (model, config, tiny_runs[0])}, data, windows, settings)

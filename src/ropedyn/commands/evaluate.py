@@ -39,8 +39,6 @@ from ropedyn.errors import CommandError
 from ropedyn.evaluation.baselines import BASELINES
 from ropedyn.evaluation.rollouts import MODES
 
-N_CASES = 3  # windows in the comparison figure
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add = parser.add_argument
@@ -91,51 +89,30 @@ def run(args: argparse.Namespace) -> int:
     windows = options.open_windows(data, args.steps, args.split, args.data)
     if args.max_windows is not None and args.max_windows < 1:
         raise CommandError(f"--max-windows must be at least 1, got {args.max_windows}")
-    indices = protocol.select_windows(len(windows), args.max_windows)
-    cases = protocol.select_windows(len(indices), N_CASES)  # positions into indices
-    camera, height, centreline = protocol.centreline_setup(data)
-    how = (args.mode, args.batch_size, camera, height, cases)
-
-    results: dict[str, Any] = {}
-    kept = []
+    settings = protocol.EvaluationSettings(
+        steps=args.steps,
+        split=args.split,
+        mode=args.mode,
+        checkpoint=args.checkpoint,
+        max_windows=args.max_windows,
+        batch_size=args.batch_size,
+    )
+    runs = {}
     for run_dir, name in zip(args.runs, names, strict=True):
         model, config = options.load_checked_run(run_dir, args.checkpoint, device)
-        entry, pred = protocol.model_entry(model, windows, indices, *how)
-        results[name] = {"run_dir": str(run_dir), "model": config.model, **entry}
-        kept.append(pred)
+        runs[name] = (model, config, run_dir)
+
+    def report(name: str, entry: dict[str, Any]) -> None:
         iou = entry["iou"]["mean"]
         print(f"{name}: IoU step 1 {iou[0]:.3f}, step {args.steps} {iou[-1]:.3f}")
-    baselines, kept_baselines = protocol.baseline_entries(windows, indices, *how)
 
-    out.mkdir(parents=True, exist_ok=True)
-    metrics = {
-        "runs": results,
-        "baselines": baselines,
-        "data": {
-            "path": str(args.data),
-            "split": args.split,
-            "n_windows": int(len(indices)),
-            "n_windows_in_split": int(len(windows)),
-            "window_starts": windows.starts[indices].tolist(),
-            "centreline_m": centreline,
-        },
-        "evaluation": {
-            "steps": args.steps,
-            "mode": args.mode,
-            "checkpoint": args.checkpoint,
-            "max_windows": args.max_windows,
-            "comparison_windows": indices[cases].tolist(),
-        },
-    }
-    protocol.write_results(out, metrics)
+    result = protocol.evaluate_runs(runs, data, windows, settings, args.data, report)
+    metrics = result.metrics
     print()
     print(step_tables(protocol.clean(metrics)))
     print()
     print(reconstruction_table(protocol.clean(metrics)))
     print()
-    protocol.write_comparison(
-        out, windows, indices[cases], names, kept, list(baselines), kept_baselines
-    )
-    protocol.draw_figures(out)
+    result.write(out)
     print(f"wrote {out / 'metrics.json'}, metrics.csv, metrics.png, comparison.png")
     return 0

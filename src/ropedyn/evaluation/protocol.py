@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -220,3 +221,93 @@ def write_comparison(
         windows=windows_kept,
         starts=windows.starts[windows_kept],
     )
+
+
+N_CASES = 3
+"""Windows drawn in the comparison figure, evenly spaced over the evaluated ones."""
+
+
+@dataclass(frozen=True)
+class EvaluationSettings:
+    """How a ten-step evaluation runs; saved as metrics.json's "evaluation" entry."""
+
+    steps: int = 10
+    split: str = "test"
+    mode: str = "image"
+    checkpoint: str = "best"
+    max_windows: int | None = None
+    batch_size: int = 256
+
+
+@dataclass
+class Evaluation:
+    """`evaluate_runs`'s result: metrics.json's tree and what the comparison figure draws."""
+
+    metrics: dict[str, Any]
+    windows: Any
+    case_windows: np.ndarray
+    predictions: list[np.ndarray]
+    baseline_predictions: list[np.ndarray]
+
+    def write(self, out: Path) -> None:
+        """metrics.json, metrics.csv, comparison.npz and both figures into `out` (created)."""
+        out.mkdir(parents=True, exist_ok=True)
+        write_results(out, self.metrics)
+        names = list(self.metrics["runs"])
+        write_comparison(
+            out,
+            self.windows,
+            self.case_windows,
+            names,
+            self.predictions,
+            list(self.metrics["baselines"]),
+            self.baseline_predictions,
+        )
+        draw_figures(out)
+
+
+def evaluate_runs(
+    runs: dict[str, tuple[Any, Any, Any]],
+    data: Any,
+    windows: Any,
+    settings: EvaluationSettings,
+    data_path: Any = None,
+    progress: Any = None,
+) -> Evaluation:
+    """The ten-step evaluation (SPEC section 7) of every run and baseline on the same windows.
+
+    runs: name -> (model in eval mode, its RunConfig, its run folder); windows: the split's
+    `RopeWindows` of settings.steps transitions. progress(name, entry) is called after each run.
+    """
+    from ropedyn.evaluation.baselines import BASELINES
+
+    taken = sorted(set(runs) & set(BASELINES))
+    if taken:
+        raise ValueError(f"run name {taken[0]!r} is the name of a baseline that is always reported")
+    indices = select_windows(len(windows), settings.max_windows)
+    cases = select_windows(len(indices), N_CASES)  # positions into indices
+    camera, height, centreline = centreline_setup(data)
+    how = (settings.mode, settings.batch_size, camera, height, cases)
+    results: dict[str, Any] = {}
+    kept = []
+    for name, (model, config, run_dir) in runs.items():
+        entry, pred = model_entry(model, windows, indices, *how)
+        results[name] = {"run_dir": str(run_dir), "model": config.model, **entry}
+        kept.append(pred)
+        if progress is not None:
+            progress(name, entry)
+    baselines, kept_baselines = baseline_entries(windows, indices, *how)
+    metrics = {
+        "runs": results,
+        "baselines": baselines,
+        "data": {
+            "path": str(data_path),
+            "split": settings.split,
+            "n_windows": int(len(indices)),
+            "n_windows_in_split": int(len(windows)),
+            "window_starts": windows.starts[indices].tolist(),
+            "centreline_m": centreline,
+        },
+        "evaluation": {**asdict(settings), "comparison_windows": indices[cases].tolist()},
+    }
+    return Evaluation(metrics, windows, indices[cases], kept, kept_baselines)
