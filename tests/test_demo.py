@@ -5,7 +5,7 @@ import json
 import pytest
 
 from ropedyn.cli import main
-from ropedyn.commands import demo
+from ropedyn.experiments import demo
 
 
 @pytest.mark.slow
@@ -55,10 +55,10 @@ def test_demo_runs_end_to_end(tmp_path) -> None:
 def test_bad_arguments_are_refused_before_simulating(
     tmp_path, monkeypatch, capsys, extra, message
 ) -> None:
-    def never(argv):
-        raise AssertionError(f"the demo ran 'ropedyn {argv[0]}' before checking its flags")
+    def never(*args, **kwargs):
+        raise AssertionError("the demo simulated before checking its flags")
 
-    monkeypatch.setattr(demo, "_cli", never)
+    monkeypatch.setattr(demo, "_simulate", never)
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), *extra]) == 2
     err = capsys.readouterr().err

@@ -98,8 +98,19 @@ def check_out_folder(out: Path) -> None:
         raise CommandError(f"--out {out} is a file, not a folder")
 
 
-def check_run(run: str | Path, checkpoint: str) -> Path:
-    """The run folder as a Path; a CommandError when it or its checkpoint is missing."""
+def check_run(run: str | Path, checkpoint: str) -> Path | str:
+    """The run folder as a Path (or a 'pretrained:NAME' spec as it is); a CommandError when
+    it or its checkpoint is missing, or no shipped weights have that name."""
+    from ropedyn import pretrained
+
+    if pretrained.is_pretrained(run):
+        name = str(run)[len(pretrained.PREFIX) :]
+        if name not in pretrained.names():
+            raise CommandError(
+                f"{run}: no pretrained weights named {name!r}; shipped: "
+                + ", ".join(f"pretrained:{n}" for n in pretrained.names())
+            )
+        return str(run)
     run = Path(run)
     if not run.is_dir():
         raise CommandError(f"run folder not found: {run}")

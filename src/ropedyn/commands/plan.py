@@ -130,8 +130,7 @@ def _check_args(args: argparse.Namespace) -> list[str]:
     if not args.success_m > 0:
         raise CommandError(f"--success-m must be > 0, got {args.success_m}")
     for run_dir in args.runs:
-        if not Path(run_dir).is_dir():
-            raise CommandError(f"run folder not found: {run_dir}")
+        options.check_run(run_dir, args.checkpoint)
     names = args.names or [Path(r).name for r in args.runs]
     if len(names) != len(args.runs):
         raise CommandError(f"--names gives {len(names)} names for {len(args.runs)} runs")

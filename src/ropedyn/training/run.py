@@ -309,7 +309,8 @@ def init_autoencoder(model: LatentDynamicsModel, config: RunConfig, source: str 
 def load_run(
     run_dir: str | Path, which: str = "best", device: str | torch.device = "cpu"
 ) -> tuple[LatentDynamicsModel, RunConfig]:
-    """The model of a run folder ('best' or 'last' checkpoint), in eval mode, and its config.
+    """The model of a run folder ('best' or 'last' checkpoint), in eval mode, and its config;
+    run_dir 'pretrained:NAME' loads the weights shipped in the package (`ropedyn.pretrained`).
 
     The config is the checkpoint's own (the one its weights were trained with); a
     RUN_DIR/config.json that disagrees with it, or cannot be read, gives a `Note` warning.
@@ -317,6 +318,10 @@ def load_run(
     for an unreadable checkpoint or one with NaN or infinite weights."""
     if which not in ("best", "last"):
         raise ValueError(f"which={which!r}: must be 'best' or 'last'")
+    from ropedyn import pretrained
+
+    if pretrained.is_pretrained(run_dir):  # 'pretrained:NAME': weights shipped in the package
+        return pretrained.load(str(run_dir), device)
     device = resolve_device(device)  # a bad device is named, not blamed on the checkpoint
     path = Path(run_dir) / "checkpoints" / f"{which}.pt"
     model, config = model_from_checkpoint(path, device)

@@ -1,0 +1,79 @@
+"""The weights shipped in the package: manifest, integrity, loading, and that they beat `copy`."""
+
+import json
+import shutil
+
+import pytest
+import torch
+
+from ropedyn import pretrained
+from ropedyn.cli import main
+
+
+def test_manifest_matches_the_files() -> None:
+    from ropedyn.config import RunConfig
+    from ropedyn.sim.collect import SIM_DATA_VERSION
+
+    assert set(pretrained.names()) >= {"default", "global"}
+    for name in pretrained.names():
+        e = pretrained.entry(name)
+        file = pretrained.path(name)  # checks size and sha256
+        assert file.stat().st_size == e["bytes"] and pretrained.sha256(file) == e["sha256"]
+        config = RunConfig.from_dict(e["config"])
+        assert config.model == e["model"] and e["made_by"] and e["data"]["sha256"]
+        assert e["data"]["sim_data_version"] == SIM_DATA_VERSION
+        assert e["code_version"]["ropedyn"]
+    assert pretrained.entry("default")["model"] == "lld"
+    with pytest.raises(ValueError, match="no pretrained weights named 'nope'"):
+        pretrained.entry("nope")
+
+
+def test_load_gives_a_finite_model_in_eval_mode() -> None:
+    model, config = pretrained.load("default")
+    assert config.preset == "default" and not model.training
+    assert all(torch.isfinite(p).all() for p in model.parameters())
+    again, _ = pretrained.load("pretrained:default")  # the run spec works too
+    for a, b in zip(model.parameters(), again.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_a_changed_file_is_refused(tmp_path, monkeypatch) -> None:
+    folder = tmp_path / "pretrained"
+    shutil.copytree(pretrained._folder(), folder)
+    data = bytearray((folder / "default.safetensors").read_bytes())
+    data[-1] ^= 0xFF
+    (folder / "default.safetensors").write_bytes(bytes(data))
+    monkeypatch.setattr(pretrained, "_folder", lambda: folder)
+    with pytest.raises(ValueError, match="does not match its manifest entry"):
+        pretrained.load("default")
+
+
+@pytest.fixture(scope="module")
+def held_out(tmp_path_factory):
+    """A small held-out file simulated now, with a seed no shipped run was trained on."""
+    from ropedyn.sim.collect import collect
+
+    path = tmp_path_factory.mktemp("held-out") / "test.h5"
+    collect(path, transitions=120, seed=12345, workers=1, progress=False)
+    return path
+
+
+def test_shipped_default_beats_copy_on_fresh_held_out_data(held_out, tmp_path) -> None:
+    """Step 1 and step 3: Chamfer distance and centreline error below `copy`'s (README)."""
+    argv = ["evaluate", "--runs", "pretrained:default", "--data", str(held_out), "--split"]
+    argv += ["all", "--steps", "3", "--out", str(tmp_path / "e")]
+    assert main(argv) == 0
+    metrics = json.loads((tmp_path / "e" / "metrics.json").read_text())
+    ours, copy = metrics["runs"]["pretrained:default"], metrics["baselines"]["copy"]
+    assert metrics["data"]["n_windows"] >= 40
+    for step in (0, 2):
+        assert ours["chamfer_px"]["mean"][step] < copy["chamfer_px"]["mean"][step]
+        assert ours["centreline_m_all"]["mean"][step] < copy["centreline_m_all"]["mean"][step]
+
+
+def test_unknown_pretrained_names_are_one_line_errors(held_out, tmp_path, capsys) -> None:
+    argv = ["evaluate", "--runs", "pretrained:nope", "--data", str(held_out), "--out"]
+    assert main(argv + [str(tmp_path / "e")]) == 2
+    assert "no pretrained weights named 'nope'; shipped: pretrained:default" in (
+        capsys.readouterr().err
+    )
