@@ -75,3 +75,28 @@ def test_the_scan_sees_absolute_and_relative_imports(tmp_path) -> None:
     probe.write_text("from ..cli import main\nimport ropedyn.commands.plan\nfrom . import format\n")
     names = imported_modules(probe, root=tmp_path)
     assert {"ropedyn.cli", "ropedyn.commands.plan", "ropedyn.data.format"} <= names
+
+
+# Study scripts with their own argparse `main`: their messages may name their own flags.
+SCRIPTS = {"experiments/planning.py", "experiments/autoencoder.py", "experiments/rope_shape.py"}
+SCRIPTS |= {"pretrained/export.py"}
+
+
+def test_library_errors_name_arguments_not_flags() -> None:
+    """Messages raised by library code speak of its arguments (force_new=True); the commands
+    turn them into flags (`options.in_flags`)."""
+    import re
+
+    flag = re.compile(r"(^|[\s(])--[a-z][a-z-]+")
+    offenders = []
+    for path in library_files():
+        if str(path.relative_to(SRC)) in SCRIPTS:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Raise) or node.exc is None:
+                continue
+            for const in ast.walk(node.exc):
+                if isinstance(const, ast.Constant) and isinstance(const.value, str):
+                    if flag.search(const.value):
+                        offenders.append(f"{path.relative_to(SRC)}:{node.lineno}: {const.value}")
+    assert not offenders, "\n".join(offenders)

@@ -127,7 +127,7 @@ def test_errors_in_images(ref):
         import_reference(folder)
     (folder / "img_00003.jpg").write_bytes(good)
     Image.new("L", (240, 240), 0).save(folder / "img_00005.jpg")
-    with pytest.raises(DatasetError, match="img_00005.jpg is 240x240 pixels.*--resize"):
+    with pytest.raises(DatasetError, match="img_00005.jpg is 240x240 pixels.*resize=True"):
         import_reference(folder)
 
 

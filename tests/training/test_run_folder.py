@@ -44,7 +44,8 @@ def finished(tmp_path, rope_file, tiny_config) -> Path:
 def test_results_without_last_pt_are_refused(finished, rope_file, tiny_config) -> None:
     (finished / "checkpoints" / "last.pt").unlink()
     before = snapshot(finished)
-    with pytest.raises(RunFolderError, match=r"best.pt, metrics.csv\) but no.*last.pt.*force-new"):
+    refused = r"best.pt, metrics.csv\) but no.*last.pt.*force_new=True"
+    with pytest.raises(RunFolderError, match=refused):
         train(tiny_config, rope_file, finished)
     assert snapshot(finished) == before
     # a run cut off in its first epoch has only a header in metrics.csv: it just starts again
@@ -271,3 +272,15 @@ def test_stale_temporary_files_of_dead_processes_are_removed(
     train(tiny_config, rope_file, run, max_epochs_this_call=1)
     assert not any(p.exists() for p in stale)
     assert live.exists()
+
+
+def test_the_command_names_the_flag_where_the_library_names_the_argument(
+    finished, rope_file, capsys
+) -> None:
+    from ropedyn.cli import main
+
+    (finished / "checkpoints" / "last.pt").unlink()
+    argv = ["train", "--data", str(rope_file), "--out", str(finished), "--preset", "tiny"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "pass --force-new to discard them" in err and "force_new=True" not in err

@@ -52,7 +52,7 @@ def test_resume_refuses_another_config(tmp_path, rope_file, tiny_config) -> None
     run = tmp_path / "run"
     train(tiny_config, rope_file, run, max_epochs_this_call=1)
     other = tiny_config.with_overrides({"train.lr": 0.01})
-    with pytest.raises(CheckpointError, match=r"train.lr: 0.001 != 0.01.*--force-new"):
+    with pytest.raises(CheckpointError, match=r"train.lr: 0.001 != 0.01.*force_new=True"):
         train(other, rope_file, run)
     # runtime fields may change between calls
     train(tiny_config.with_overrides({"train.progress": True}), rope_file, run)

@@ -20,7 +20,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=10, help="planning trials")
     p.add_argument("--workers", type=int, default=2, help="simulation processes")
     options.add_seed(p)
-    p.add_argument("--models", nargs="+", default=["lld", "global"], help="models to train")
+    p.add_argument(
+        "--models",
+        nargs="+",
+        default=["lld", "global"],
+        help="models: the shipped weights of these, or with --train trained from scratch",
+    )
+    p.add_argument(
+        "--train",
+        action="store_true",
+        help="simulate a training set and train from scratch at this small size (2-3 "
+        "minutes on 2 cores), beside the shipped lld",
+    )
 
 
 def check_args(args: argparse.Namespace) -> DemoSettings:
@@ -33,6 +44,7 @@ def check_args(args: argparse.Namespace) -> DemoSettings:
         workers=args.workers,
         seed=args.seed,
         models=tuple(args.models),
+        train=args.train,
     )
     try:
         settings.check()
@@ -46,10 +58,6 @@ def run(args: argparse.Namespace) -> int:
     settings = check_args(args)
     start = time.time()
     summary = run_demo(settings, args.out, log=lambda line: print(f"\n== {line}", flush=True))
-    print(f"\ndemo finished in {time.time() - start:.0f} s; results in {args.out}/")
-    print(
-        "(a smoke run of the whole pipeline: at this size the models are far too little trained "
-        "to predict sharp masks; the README's Results section has the full-size commands)"
-    )
+    print(f"\ndemo finished in {time.time() - start:.0f} s; report: {summary['report']}")
     print("\n".join(summary_lines(summary)))
     return 0

@@ -42,9 +42,12 @@ def run(args: argparse.Namespace) -> int:
     if not args.max_jump_px > 0:
         raise DatasetError(f"--max-jump-px must be > 0 (inf: never), got {args.max_jump_px}")
     remove_stale_temps(out.parent, out.name)  # of an import killed while writing
-    data = import_reference(
-        args.dir, threshold=args.threshold, resize=args.resize, max_jump_px=args.max_jump_px
-    )
+    try:
+        data = import_reference(
+            args.dir, threshold=args.threshold, resize=args.resize, max_jump_px=args.max_jump_px
+        )
+    except DatasetError as err:  # its hints name import_reference()'s arguments
+        raise options.in_flags(err, {"import with resize=True": "use --resize"}) from None
     save_dataset(out, data)
     n_valid, n_jumps = int(data.valid.sum()), data.settings["n_jumps"]
     if np.isfinite(args.max_jump_px):

@@ -173,3 +173,12 @@ def set_values(items: list[str], prefix: str = "") -> dict[str, Any]:
             value = raw
         out[key] = value
     return out
+
+
+def in_flags(err: Exception, flags: dict[str, str]) -> CommandError:
+    """The library error `err` as a CommandError whose hints name the command's flags: each
+    keyword argument of `flags` (e.g. "force_new=True") becomes its flag ("--force-new")."""
+    message = str(err)
+    for keyword, flag in flags.items():
+        message = message.replace(keyword, flag)
+    return CommandError(message)

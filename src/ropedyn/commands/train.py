@@ -117,7 +117,8 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ropedyn.training.run import train
+    from ropedyn.training.checkpoint import CheckpointError
+    from ropedyn.training.run import RunFolderError, train
     from ropedyn.training.trainer import TrainingError
 
     for flag in ("epochs", "max_epochs_this_call"):  # 0 would train nothing, and say so
@@ -129,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         history = train(config, args.data, args.out, args.force_new, args.max_epochs_this_call)
     except TrainingError as err:
         raise CommandError(str(err)) from err
+    except (RunFolderError, CheckpointError) as err:  # their hints name train()'s arguments
+        raise options.in_flags(err, {"force_new=True": "--force-new"}) from None
     for stage in dict.fromkeys(row["stage"] for row in history):
         rows = [r for r in history if r["stage"] == stage]
         best = min(rows, key=lambda r: r["val_total"])

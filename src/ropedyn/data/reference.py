@@ -69,7 +69,8 @@ def read_mask(path: Path, threshold: float = DEFAULT_THRESHOLD, resize: bool = F
             w, h = grey.size
             raise DatasetError(
                 f"{path} is {w}x{h} pixels, expected {IMAGE_SIZE}x{IMAGE_SIZE} "
-                "(use --resize to resize it bilinearly, as the reference preprocessing did)"
+                "(import with resize=True to resize it bilinearly, as the reference "
+                "preprocessing did)"
             )
         grey = grey.resize((IMAGE_SIZE, IMAGE_SIZE), Image.Resampling.BILINEAR)
     return (np.asarray(grey, dtype=np.float32) / 255.0 > threshold).astype(np.uint8)

@@ -1,13 +1,18 @@
 """The demo as a function: the whole pipeline at small sizes, in one folder.
 
     from ropedyn.experiments.demo import DemoSettings, run_demo
-    summary = run_demo(DemoSettings(transitions=800), "demo-run")
+    summary = run_demo(DemoSettings(), "demo-run")            # the shipped weights
+    summary = run_demo(DemoSettings(train=True), "demo-run")  # everything from scratch
 
-simulate a training and a held-out test set -> train ours (lld) and the globally linear model
--> predict one rollout -> evaluate ten-step prediction beside `copy` -> plan (Table I trials
-and multi-step goals in closed loop in the simulator, beside no-op). Each stage reuses what an
-earlier, interrupted demo left in the folder: simulation and training resume, and a finished
-training run is kept. `ropedyn demo` (`ropedyn.commands.demo`) is a thin layer over it.
+By default: simulate a small held-out set (a seed the shipped weights never saw) -> predict
+one rollout with the pretrained `lld` (`ropedyn.pretrained`) -> evaluate ten-step prediction
+of it and the pretrained `global` beside `copy` -> plan one-step goals and goals 3 and 5
+actions away in closed loop in the simulator, beside no-op and random -> DIR/report.md with
+the numbers and figures. With `train`: also simulate a training set and train `lld` and
+`global` from scratch at that small size, evaluated and planned beside the pretrained `lld`.
+Each stage reuses what an earlier, interrupted demo left in the folder: simulation and
+training resume, and a finished training run is kept. `ropedyn demo` (`ropedyn.commands.demo`)
+is a thin layer over it.
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ from typing import Any
 
 STEPS = 10
 """Prediction steps of `predict` and `evaluate` in the demo."""
+PRETRAINED = {"lld": "default", "global": "global"}
+"""Model -> the name of its shipped weights (`ropedyn.pretrained`)."""
 
 
 @dataclass(frozen=True)
@@ -30,10 +37,13 @@ class DemoSettings:
     epochs: int = 8
     """Maximum epochs per training stage."""
     trials: int = 10
-    """One-step planning trials; goal trials are a fifth of them (at least one) per distance."""
+    """One-step planning trials; goal trials are half as many (at least one) per distance."""
     workers: int = 2
     seed: int = 0
     models: tuple[str, ...] = ("lld", "global")
+    """Models: with `train`, trained from scratch; else the shipped weights of these models."""
+    train: bool = False
+    """Train from scratch (at this small size) instead of using the shipped weights."""
 
     def check(self) -> None:
         """DemoSettingError naming the first bad setting (before anything is simulated)."""
@@ -65,6 +75,14 @@ class DemoSettings:
         twice = sorted({m for m in self.models if self.models.count(m) > 1})
         if twice:
             raise DemoSettingError("models", f" names {', '.join(twice)} more than once")
+        if not self.train:
+            missing = [m for m in self.models if m not in PRETRAINED]
+            if missing:
+                raise DemoSettingError(
+                    "models",
+                    f": no shipped weights for {missing[0]!r} (shipped: "
+                    f"{', '.join(PRETRAINED)}); train it with the demo's train option",
+                )
 
 
 class DemoSettingError(ValueError):
@@ -78,22 +96,58 @@ class DemoSettingError(ValueError):
 def run_demo(
     settings: DemoSettings, out: str | Path, log: Callable[[str], None] = print
 ) -> dict[str, Any]:
-    """Run the demo into `out`; returns {"metrics": metrics.json's tree, "plan": plan.json's}.
+    """Run the demo into `out`; returns {"metrics": metrics.json's tree, "plan": plan.json's,
+    "report": the path of report.md, "seconds": {stage: wall seconds}}.
 
     log(line) reports each stage as it starts."""
+    import time
+
     settings.check()
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} is a file, not a folder")
     (out / "data").mkdir(parents=True, exist_ok=True)
     train_h5, test_h5 = out / "data" / "train.h5", out / "data" / "test.h5"
-    _simulate(settings, train_h5, test_h5, log)
-    runs = _train(settings, out, train_h5, log)
+    seconds: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def lap(stage: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        seconds[stage] = seconds.get(stage, 0.0) + now - clock
+        clock = now
+
+    _simulate(settings, train_h5 if settings.train else None, test_h5, log)
+    lap("simulate")
+    runs = _pretrained_runs(settings, log)
+    if settings.train:
+        trained = _train(settings, out, train_h5, log)
+        runs = {**trained, "pretrained-lld": _pretrained_runs(DemoSettings(), log)["lld"]}
+    lap("train" if settings.train else "load")
     data_test = _load(test_h5)
-    _predict(out / "predict.png", runs[settings.models[0]], data_test, log)
+    first = next(iter(runs))
+    _predict(out / "predict.png", runs[first], data_test, log)
     metrics = _evaluate(out / "evaluate", runs, data_test, test_h5, log)
+    lap("predict and evaluate")
     plan = _plan(settings, out / "plan", runs, data_test, test_h5, log)
-    return {"metrics": metrics, "plan": plan}
+    lap("plan")
+    summary = {"metrics": metrics, "plan": plan, "seconds": seconds}
+    summary["report"] = write_report(out, settings, summary)
+    return summary
+
+
+def _pretrained_runs(settings: DemoSettings, log) -> dict[str, tuple]:
+    from ropedyn import pretrained
+
+    if settings.train:
+        return {}
+    runs = {}
+    for model in settings.models:
+        spec = pretrained.PREFIX + PRETRAINED[model]
+        log(f"load: {spec} (shipped weights of {model})")
+        m, config = pretrained.load(spec)
+        runs[model] = (m, config, spec)
+    return runs
 
 
 def _load(path: Path):
@@ -102,13 +156,15 @@ def _load(path: Path):
     return load_dataset(path)
 
 
-def _simulate(settings: DemoSettings, train_h5: Path, test_h5: Path, log) -> None:
+def _simulate(settings: DemoSettings, train_h5: Path | None, test_h5: Path, log) -> None:
     from ropedyn.sim.collect import collect
 
-    for path, n, seed in (
-        (train_h5, settings.transitions, settings.seed),
-        (test_h5, settings.test_transitions, settings.seed + 1),
-    ):
+    # The shipped weights were trained on data of seed 0: the held-out set never uses it.
+    test_seed = settings.seed + 1 if settings.seed + 1 != 0 else 1
+    jobs = [(test_h5, settings.test_transitions, test_seed)]
+    if train_h5 is not None:
+        jobs.insert(0, (train_h5, settings.transitions, settings.seed))
+    for path, n, seed in jobs:
         if path.exists():
             log(f"simulate: {path} exists, reused")
             continue
@@ -171,7 +227,7 @@ def _plan(settings: DemoSettings, out: Path, runs: dict, data, data_path: Path, 
         trials=settings.trials,
         split="all",
         seed=settings.seed,
-        goal_trials=max(1, settings.trials // 5),
+        goal_trials=max(1, settings.trials // 2),
     )
     log(f"plan: {settings.trials} one-step trials, goals 3 and 5 actions away -> {out}")
     models = {name: run[0] for name, run in runs.items()}
@@ -189,28 +245,130 @@ def _plan(settings: DemoSettings, out: Path, runs: dict, data, data_path: Path, 
 def summary_lines(summary: dict[str, Any]) -> list[str]:
     """The headline numbers: per run, prediction beside copy and planning beside no-op."""
     metrics, plan = summary["metrics"], summary["plan"]
-    copy = metrics["baselines"]["copy"]
-    no_op = plan["baselines"]["no_op"]["closed_loop"]
-    head = (
-        f"{'':<10} {'IoU@1':>7} {'IoU@10':>7} {'Chamfer@1':>10} {'plan IoU':>9} {'norm. no-op':>12}"
-    )
+    head = f"{'':<16} {'IoU@1':>7} {'Chamfer@1':>10} {'Chamfer@10':>11} {'plan IoU':>9}"
     lines = [head]
-
-    def row(name, m, closed, norm):
+    planned = {**plan["runs"], "no_op": plan["baselines"]["no_op"]}
+    for name, m in {**metrics["runs"], **metrics["baselines"], "no_op": None}.items():
+        closed = (planned.get(name) or {}).get("closed_loop")
         plan_iou = "-" if closed is None else f"{closed['iou']['mean']:.3f}"
-        norm = "-" if norm is None else f"{norm:.2f}"
-        return (
-            f"{name:<10} {m['iou']['mean'][0]:7.3f} {m['iou']['mean'][-1]:7.3f} "
-            f"{m['chamfer_px']['mean'][0]:10.2f} {plan_iou:>9} {norm:>12}"
-        )
-
-    for name, m in metrics["runs"].items():
-        closed = plan["runs"][name]["closed_loop"]
-        norm = None if closed is None else closed["normalised_vs_no_op"]["mean"]
-        lines.append(row(name, m, closed, norm))
-    lines.append(row("copy", copy, None, None))
-    if no_op is not None:
+        if m is None:
+            lines.append(f"{name:<16} {'':>7} {'':>10} {'':>11} {plan_iou:>9}")
+            continue
         lines.append(
-            f"{'no-op':<10} {'':>7} {'':>7} {'':>10} {no_op['iou']['mean']:9.3f} {'0':>12}"
+            f"{name:<16} {m['iou']['mean'][0]:7.3f} {m['chamfer_px']['mean'][0]:10.2f} "
+            f"{m['chamfer_px']['mean'][-1]:11.2f} {plan_iou:>9}"
         )
     return lines
+
+
+REPORT_STEPS = (1, 3, 5, 10)
+
+
+def _fmt(value, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def write_report(out: Path, settings: DemoSettings, summary: dict[str, Any]) -> Path:
+    """DIR/report.md: what ran, prediction beside copy, planning beside no-op, the figures."""
+    import platform
+
+    from ropedyn.atomic import write_text_atomic
+
+    metrics, plan = summary["metrics"], summary["plan"]
+    runs = {**metrics["runs"], **metrics["baselines"]}
+    steps = [s for s in REPORT_STEPS if s <= len(metrics["baselines"]["copy"]["iou"]["mean"])]
+    source = (
+        f"trained here from scratch on {settings.transitions} transitions (seed {settings.seed}, "
+        f"at most {settings.epochs} epochs a stage), beside the shipped `lld`"
+        if settings.train
+        else "the weights shipped in the package (`ropedyn.pretrained`: trained on 20,000 "
+        "simulated transitions of seed 0; the README's Results section)"
+    )
+    lines = [
+        "# ropedyn demo",
+        "",
+        f"Models: {', '.join(metrics['runs'])}, {source}. Held-out data: "
+        f"{settings.test_transitions} transitions simulated now with another seed "
+        f"({metrics['data']['n_windows']} ten-step windows).",
+        "",
+        "## Prediction, ten steps (image-feedback rollouts), beside `copy` (x(t+k) = x(t))",
+        "",
+    ]
+    for key, label, better in (
+        ("iou", "IoU", "higher"),
+        ("chamfer_px", "Chamfer distance, px", "lower"),
+        ("centreline_m_all", "centreline error, m", "lower"),
+    ):
+        if key not in runs[next(iter(runs))]:
+            continue
+        lines += [f"{label} ({better} is better):", ""]
+        lines.append("| step | " + " | ".join(str(s) for s in steps) + " |")
+        lines.append("|---" * (len(steps) + 1) + "|")
+        for name, entry in runs.items():
+            cells = [_fmt(entry[key]["mean"][s - 1]) for s in steps]
+            lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += [
+        "![one rollout](predict.png)",
+        "",
+        "![metrics per step](evaluate/metrics.png)",
+        "",
+        "## Planning in closed loop (MuJoCo), beside doing nothing",
+        "",
+        f"{plan['settings']['trials']} one-step goals x(t) -> x(t+1): closed-loop IoU of the "
+        "executed plan against the goal; normalised: 0 = doing nothing, 1 = the true action.",
+        "",
+        "| policy | IoU | centreline cm | normalised vs no-op |",
+        "|---|---|---|---|",
+    ]
+    for name, r in {**plan["runs"], **plan["baselines"]}.items():
+        c = r["closed_loop"]
+        if c is None:
+            continue
+        norm = (c.get("normalised_vs_no_op") or {}).get("mean")
+        lines.append(
+            f"| `{name}` | {_fmt(c['iou']['mean'])} | {_fmt(100 * c['centreline_m']['mean'], 2)}"
+            f" | {_fmt(norm, 2)} |"
+        )
+    goal_rows = {n: r["goals"] for n, r in {**plan["runs"], **plan["baselines"]}.items()}
+    goal_rows = {n: g for n, g in goal_rows.items() if g}
+    if goal_rows:
+        ks = list(next(iter(goal_rows.values())))
+        lines += [
+            "",
+            f"Goals k true actions away, model-predictive control for up to "
+            f"{plan['settings']['max_actions']} actions; success: the centreline within "
+            f"{100 * plan['settings']['success_m']:.0f} cm "
+            f"({max(plan['settings']['goal_trials'].values())} trials per k: a glimpse; "
+            "the README's Results section has 20-40 per k).",
+            "",
+            "| policy | " + " | ".join(f"k={k} success | k={k} final cm" for k in ks) + " |",
+            "|---" * (2 * len(ks) + 1) + "|",
+        ]
+        for name, g in goal_rows.items():
+            cells = []
+            for k in ks:
+                cells += [
+                    _fmt(g[k]["success_rate"], 2),
+                    _fmt(100 * g[k]["centreline_m"]["mean"], 2),
+                ]
+            lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "![planned actions](plan/overlay.png)",
+        "",
+        "![a multi-step episode](plan/episode.png)",
+        "",
+        "![success rate against actions taken](plan/success.png)",
+        "",
+        "## Run",
+        "",
+        "Wall time per stage: "
+        + ", ".join(f"{k} {v:.0f} s" for k, v in summary["seconds"].items())
+        + f". Machine: {platform.platform()}, {platform.processor() or platform.machine()}.",
+        "Every number here is also in evaluate/metrics.json and plan/plan.json.",
+        "",
+    ]
+    path = out / "report.md"
+    write_text_atomic(path, "\n".join(lines))
+    return path

@@ -162,7 +162,7 @@ def _resume_state(config: RunConfig, run_dir: Path, data_file: dict[str, Any]) -
         if found:
             raise RunFolderError(
                 f"{run_dir} holds the results of a run ({', '.join(found)}) but no "
-                "checkpoints/last.pt to resume it from; pass --force-new (force_new=True) to "
+                "checkpoints/last.pt to resume it from; pass force_new=True to "
                 "discard them and start a new run there"
             )
         return None
@@ -171,8 +171,8 @@ def _resume_state(config: RunConfig, run_dir: Path, data_file: dict[str, Any]) -
         check_same_config(resume, config, last)
     except CheckpointError as err:
         raise CheckpointError(
-            f"{err}. Rerun with the original settings to resume, or pass --force-new "
-            f"(force_new=True) to start a new run in {run_dir}"
+            f"{err}. Rerun with the original settings to resume, or pass force_new=True "
+            f"to start a new run in {run_dir}"
         ) from None
     check_same_data(run_dir, data_file)
     return resume
@@ -227,14 +227,14 @@ def check_same_data(run_dir: str | Path, data_file: dict[str, Any]) -> None:
             raise RunFolderError(
                 f"{run_dir} was trained on {old['data']}, which is gone, so {data_file['data']} "
                 "cannot be checked against it; resume with the original file, or pass "
-                "--force-new (force_new=True) to start a new run"
+                "force_new=True to start a new run"
             )
         old = data_fingerprint(old["data"])
     if any(old[key] != data_file[key] for key in ("data_bytes", "data_sha256")):
         raise RunFolderError(
             f"{run_dir} was trained on {old['data']} ({_describe(old)}), and {data_file['data']} "
             f"is another file ({_describe(data_file)}); resume with the original data file, or "
-            "pass --force-new (force_new=True) to start a new run on this one"
+            "pass force_new=True to start a new run on this one"
         )
 
 
