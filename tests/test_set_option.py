@@ -19,7 +19,7 @@ def test_train_set_overrides_any_field_and_wins_over_flags() -> None:
     argv += ["--set", "train.lr=0.001", "--set", "model_config.rank=4"]
     argv += ["--set", "model_config.e2c.w_kl_trans=0.5"]
     config = config_from_args(build_parser("train").parse_args(argv))
-    assert config.train.lr == 0.001 and config.model_config.rank == 4
+    assert config.train.lr == 0.001 and config.model_config.latent_dynamics.rank == 4
     assert config.model_config.e2c.w_kl_trans == 0.5
 
 

@@ -103,6 +103,46 @@ class E2CConfig:
 
 
 @dataclass(frozen=True)
+class ImageDynamicsConfig:
+    """The paper's dynamics network, K and L from the image (`ModelConfig.dynamics` 'image')."""
+
+    channels: tuple[int, ...] = (32, 64, 128, 256, 512, 512, 512)
+    """Widths of the dynamics image branch's seven 3x3 convs (SPEC 3)."""
+    action_hidden: int = 80
+    """Width of the dynamics model's own action branch (SPEC 3: FC 4->80->80)."""
+
+    def __post_init__(self) -> None:
+        owner = "model_config.image_dynamics"
+        _positive(owner, self, ("action_hidden",))
+        value = tuple(self.channels)
+        if len(value) != 7 or not all(isinstance(c, int) and c > 0 for c in value):
+            _fail(owner, "channels", value, "must be 7 positive integers")
+        object.__setattr__(self, "channels", value)  # lists from JSON become tuples
+
+
+@dataclass(frozen=True)
+class LatentDynamicsConfig:
+    """This project's low-rank dynamics from the latent state (`ModelConfig.dynamics` 'latent')."""
+
+    rank: int = 8
+    """Rank of the state-dependent corrections U V^T and P Q^T."""
+
+    def __post_init__(self) -> None:
+        _positive("model_config.latent_dynamics", self, ("rank",))
+
+
+@dataclass(frozen=True)
+class SkipConfig:
+    """`lld-skip`: its decoder also sees x(t) through a full-resolution refiner."""
+
+    refiner_channels: int = 16
+    """Width of the refiner."""
+
+    def __post_init__(self) -> None:
+        _positive("model_config.lld_skip", self, ("refiner_channels",))
+
+
+@dataclass(frozen=True)
 class ModelConfig:
     """Architecture and loss of a latent dynamics model (SPEC sections 1 and 3)."""
 
@@ -123,16 +163,10 @@ class ModelConfig:
     dynamics: str = "image"
     """'image': K, L from the image through a conv branch (SPEC 1 and 3, the paper's); 'latent':
     K(g) = K0 + U(g) V^T and L(g, a) = L0 + P(g, a) Q^T, low rank, from the latent (ours)."""
-    dynamics_channels: tuple[int, ...] = (32, 64, 128, 256, 512, 512, 512)
-    """Widths of the dynamics image branch's seven 3x3 convs (SPEC 3; 'image' dynamics only)."""
     head_hidden: int = 6400
     """Hidden width of the K and L heads (SPEC 3: 6400); of the trunks for 'latent' dynamics."""
-    dynamics_action_hidden: int = 80
-    """Width of the dynamics model's own action branch (SPEC 3: FC 4->80->80; 'image' only)."""
     head_output_relu: bool = True
     """The K and L heads end in ReLU, so K, L >= 0 (SPEC 3: 'FC 6400->6400 ReLU, reshape')."""
-    rank: int = 8
-    """Rank of the state-dependent corrections U V^T and P Q^T ('latent' dynamics only)."""
     normalize_action_input: bool = True
     """Feed (u - ACTION_LOW) / ACTION_SCALE, in [0, 1], to the action networks instead of raw
     units (ours: keeps l, metres, from vanishing beside x, y, pixels; see docs/models.md)."""
@@ -147,8 +181,6 @@ class ModelConfig:
     """How the dynamics stage predicts along a training window of k transitions: 'one-step'
     from every true x(t) (the paper's); 'latent': from x(0) only, each step from the model's
     own previous latent state, as latent rollouts run at test time (ours)."""
-    refiner_channels: int = 16
-    """Width of the full-resolution refiner of `lld-skip` (its decoder also sees x(t))."""
     image_loss: str = "bce"
     """'bce': summed binary cross-entropy (the reference code, SPEC 3); 'mse': summed squared
     error (as the paper writes L_state and L_pred, SPEC 1)."""
@@ -161,14 +193,19 @@ class ModelConfig:
     """lambda_2, weight of L_dyn, the L2 norm of the batch's latent residual (SPEC 1: 900)."""
     w_pred: float = 10.0
     """lambda_3, weight of L_pred, the image loss of the predicted next mask (SPEC 1: 10)."""
+    image_dynamics: ImageDynamicsConfig = field(default_factory=ImageDynamicsConfig)
+    """Settings of 'image' dynamics only (the paper's)."""
+    latent_dynamics: LatentDynamicsConfig = field(default_factory=LatentDynamicsConfig)
+    """Settings of 'latent' dynamics only."""
+    lld_skip: SkipConfig = field(default_factory=SkipConfig)
+    """Settings of the `lld-skip` model only."""
     e2c: E2CConfig = field(default_factory=E2CConfig)
     """Settings of the E2C / E2C++ baselines only; the other models ignore them."""
 
     def __post_init__(self) -> None:
         owner = "model_config"
         _positive(owner, self, ("latent_state", "latent_action", "action_hidden", "head_hidden"))
-        _positive(owner, self, ("dynamics_action_hidden", "rank", "refiner_channels"))
-        for name, n in (("encoder_channels", 5), ("decoder_channels", 5), ("dynamics_channels", 7)):
+        for name, n in (("encoder_channels", 5), ("decoder_channels", 5)):
             value = tuple(getattr(self, name))
             if len(value) != n or not all(isinstance(c, int) and c > 0 for c in value):
                 _fail(owner, name, value, f"must be {n} positive integers")
@@ -286,6 +323,9 @@ class RunConfig:
         """Copy with 'section.field' (or top-level 'model') keys replaced, then validated."""
         d = self.to_dict()
         for key, value in overrides.items():
+            old = key.removeprefix("model_config.")
+            if key.startswith("model_config.") and old in MOVED:  # its name before the move
+                key = "model_config." + ".".join(MOVED[old])
             *path, leaf = key.split(".")
             node = d
             for part in path:
@@ -309,6 +349,7 @@ def _to_plain(value: Any) -> Any:
 def _from_dict(cls: type, d: dict[str, Any], owner: str) -> Any:
     if not isinstance(d, dict):
         raise ValueError(f"{owner} must be a mapping, got {type(d).__name__}")
+    d = _moved_in(cls, d)
     known = {f.name: f for f in fields(cls)}
     unknown = sorted(set(d) - set(known))
     if unknown:
@@ -330,10 +371,41 @@ _NESTED = {
     (RunConfig, "model_config"): ModelConfig,
     (RunConfig, "train"): TrainConfig,
     (ModelConfig, "e2c"): E2CConfig,
+    (ModelConfig, "image_dynamics"): ImageDynamicsConfig,
+    (ModelConfig, "latent_dynamics"): LatentDynamicsConfig,
+    (ModelConfig, "lld_skip"): SkipConfig,
+}
+# Fields that moved from the flat ModelConfig into a section: old key -> (section, field).
+# A config saved before the move (config.json, a checkpoint, `--set model_config.rank=4`) is
+# read as if written after it.
+MOVED = {
+    "dynamics_channels": ("image_dynamics", "channels"),
+    "dynamics_action_hidden": ("image_dynamics", "action_hidden"),
+    "rank": ("latent_dynamics", "rank"),
+    "refiner_channels": ("lld_skip", "refiner_channels"),
 }
 # Keys a saved config may lack because they were added later; they take their defaults, the
 # values every earlier run used (E2C's settings were fixed class attributes until then).
-_ADDED_SINCE = {ModelConfig: ("e2c",)}
+_ADDED_SINCE = {ModelConfig: ("e2c", "image_dynamics", "latent_dynamics", "lld_skip")}
+
+
+def _moved_in(cls: type, d: dict[str, Any]) -> dict[str, Any]:
+    """A ModelConfig dict with the MOVED flat keys put into their sections."""
+    if cls is not ModelConfig or not any(k in d for k in MOVED):
+        return d
+    d = dict(d)
+    for old, (section, name) in MOVED.items():
+        if old in d:
+            sub = dict(d.get(section) or {})
+            if name in sub:
+                raise ValueError(f"model_config: both {old} and {section}.{name} are given")
+            sub[name] = d.pop(old)
+            d[section] = sub
+    defaults = dataclasses.asdict(ModelConfig())
+    for section in {s for s, _ in MOVED.values()}:  # a section given in part: the rest default
+        if section in d:
+            d[section] = {**defaults[section], **d[section]}
+    return d
 
 
 def config_differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
@@ -360,7 +432,7 @@ def get_preset(name: str) -> RunConfig:
             decoder_channels=(64, 64, 32, 32, 16),
             dynamics="latent",
             head_hidden=128,
-            rank=8,
+            latent_dynamics=LatentDynamicsConfig(rank=8),
             head_output_relu=False,  # K = K0 + U V^T needs signed entries
             latent_activation="none",
             theta_as_trig=True,
@@ -391,10 +463,9 @@ def get_preset(name: str) -> RunConfig:
             decoder_channels=(16, 16, 16, 8, 8),
             action_hidden=8,
             dynamics="latent",
-            dynamics_channels=(4, 4, 4, 4, 4, 4, 4),
+            image_dynamics=ImageDynamicsConfig((4, 4, 4, 4, 4, 4, 4), action_hidden=8),
             head_hidden=16,
-            dynamics_action_hidden=8,
-            rank=2,
+            latent_dynamics=LatentDynamicsConfig(rank=2),
             head_output_relu=False,
         )
         train = TrainConfig(

@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from ropedyn.actions import ACTION_LOW, ACTION_SCALE
-from ropedyn.config import ModelConfig, get_preset
+from ropedyn.config import ModelConfig, SkipConfig, get_preset
 from ropedyn.models import MODEL_NAMES, build_model
 from ropedyn.models.lld import LocallyLinearSkipModel
 from ropedyn.models.losses import action_loss
@@ -209,7 +209,7 @@ def test_presets_latent_and_action_choices() -> None:
     with pytest.raises(ValueError, match="pred_rollout"):
         ModelConfig(pred_rollout="teacher")
     with pytest.raises(ValueError, match="refiner_channels"):
-        ModelConfig(refiner_channels=0)
+        SkipConfig(refiner_channels=0)
 
 
 # -- 4. pred_rollout --------------------------------------------------------------------

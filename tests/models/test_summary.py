@@ -17,7 +17,7 @@ def test_counts_and_flops_of_a_tiny_model() -> None:
     flops = step_flops(model)
     # one latent step is a few small matrix products; the image step adds both conv stacks
     assert 0 < flops["latent step"] < flops["decode"] < flops["image step"]
-    p, q, r, h = TINY.latent_state, TINY.latent_action, TINY.rank, TINY.head_hidden
+    p, q, r, h = TINY.latent_state, TINY.latent_action, TINY.latent_dynamics.rank, TINY.head_hidden
     macs = p * p + p * r + p * r + q * p + q * r + p * r  # K0 g, V^T g, U(.), L0 a, Q^T a, P(.)
     macs += p * h + (h + q + 4) * h + 2 * h * p * r  # trunks (the control one sees u too), heads
     macs += 4 * TINY.action_hidden + TINY.action_hidden * q  # action encoder

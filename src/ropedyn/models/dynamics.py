@@ -28,8 +28,8 @@ class ImageDynamics(nn.Module):
     def __init__(self, cfg: ModelConfig, q: int) -> None:
         super().__init__()
         self.p, self.q = cfg.latent_state, q
-        self.features = ImageFeatures(cfg.dynamics_channels)
-        f, h, ha = self.features.out_features, cfg.head_hidden, cfg.dynamics_action_hidden
+        self.features = ImageFeatures(cfg.image_dynamics.channels)
+        f, h, ha = self.features.out_features, cfg.head_hidden, cfg.image_dynamics.action_hidden
         self.k_head = mlp((f, h, self.p * self.p), final_relu=cfg.head_output_relu)
         self.action_branch = mlp((action_input_dim(cfg.theta_as_trig), ha, ha), final_relu=True)
         self.l_head = mlp((f + ha, h, self.p * q), final_relu=cfg.head_output_relu)
@@ -72,7 +72,7 @@ class LatentDynamics(nn.Module):
 
     def __init__(self, cfg: ModelConfig, q: int) -> None:
         super().__init__()
-        p, r, h = cfg.latent_state, cfg.rank, cfg.head_hidden
+        p, r, h = cfg.latent_state, cfg.latent_dynamics.rank, cfg.head_hidden
         self.p, self.q, self.r = p, q, r
         self.k0 = nn.Parameter(torch.eye(p))
         self.l0 = nn.Parameter(torch.zeros(p, q))

@@ -97,7 +97,7 @@ class LocallyLinearSkipModel(LocallyLinearModel):
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__(config)
-        self.refiner = MaskRefiner(config.refiner_channels)
+        self.refiner = MaskRefiner(config.lld_skip.refiner_channels)
 
     def _predict_logits(
         self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor
