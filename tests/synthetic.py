@@ -84,7 +84,7 @@ def make_rope_data(n_episodes: int = 8, steps: int = 6, seed: int = 0) -> RopeDa
         valid=np.asarray(valid),
         episode_starts=np.asarray(starts, dtype=np.int64),
         source="simulation",
-        settings={"generator": "tests.training.synthetic", "seed": seed},
+        settings={"generator": "tests/synthetic.py make_rope_data", "seed": seed},
     )
 
 
@@ -182,6 +182,6 @@ def make_camera_data(n_episodes: int = 10, steps: int = 12, seed: int = 0) -> Ro
         centrelines=np.stack(lines).astype(np.float32),
         source="simulation",
         seed=seed,
-        settings={"sim": config.to_dict(), "generator": "tests.evaluation.conftest"},
+        settings={"sim": config.to_dict(), "generator": "tests/synthetic.py make_camera_data"},
         camera=camera.to_dict(),
     )

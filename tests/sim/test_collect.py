@@ -107,6 +107,15 @@ def simulate_args(out: Path, *extra: str) -> list[str]:
     ]
 
 
+def wait_for_a_shard(proc: subprocess.Popen, parts: Path, timeout: float = 60) -> None:
+    """Until the simulation `proc` has written its first episode shard into `parts`."""
+    deadline = time.monotonic() + timeout
+    while not list(parts.glob("episode_*.npz")):
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, f"no shard appeared within {timeout:g} s"
+        time.sleep(0.02)
+
+
 def test_kill_and_rerun(reference: Path, tmp_path: Path) -> None:
     """SIGKILL mid-run leaves only complete shards; rerunning the command completes the data."""
     out = tmp_path / "killed.h5"
@@ -119,11 +128,7 @@ def test_kill_and_rerun(reference: Path, tmp_path: Path) -> None:
         start_new_session=True,
     )
     try:
-        deadline = time.monotonic() + 60
-        while not list(parts.glob("episode_*.npz")):
-            assert proc.poll() is None, proc.stderr.read().decode()
-            assert time.monotonic() < deadline, "no shard appeared within 60 s"
-            time.sleep(0.02)
+        wait_for_a_shard(proc, parts)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -289,11 +294,7 @@ def test_ctrl_c_is_a_message_and_the_shards_stay(tmp_path: Path) -> None:
         start_new_session=True,
     )
     try:
-        deadline = time.monotonic() + 60
-        while not list(parts.glob("episode_*.npz")):
-            assert proc.poll() is None, proc.stderr.read().decode()
-            assert time.monotonic() < deadline, "no shard appeared within 60 s"
-            time.sleep(0.02)
+        wait_for_a_shard(proc, parts)
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=20)
     finally:

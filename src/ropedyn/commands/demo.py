@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from ropedyn.commands import options
-from ropedyn.errors import CommandError
-from ropedyn.experiments.demo import DemoSettingError, DemoSettings, run_demo, summary_lines
+from ropedyn.errors import SettingError
+from ropedyn.experiments.demo import DemoSettings, run_demo, summary_lines
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -48,8 +48,8 @@ def check_args(args: argparse.Namespace) -> DemoSettings:
     )
     try:
         settings.check()
-    except DemoSettingError as err:  # the same message, naming the flag rather than the field
-        raise CommandError(f"--{err.field.replace('_', '-')}{err.text}") from None
+    except SettingError as err:
+        raise options.as_flag(err) from None
     options.check_out_folder(args.out)
     return settings
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ropedyn.config import DEFAULT_THREADS
-from ropedyn.errors import CommandError
+from ropedyn.errors import CommandError, SettingError
 
 CHECKPOINTS = ("best", "last")
 
@@ -182,3 +182,8 @@ def in_flags(err: Exception, flags: dict[str, str]) -> CommandError:
     for keyword, flag in flags.items():
         message = message.replace(keyword, flag)
     return CommandError(message)
+
+
+def as_flag(err: SettingError) -> CommandError:
+    """A settings field's error said of the flag that sets it (field goal_steps: --goal-steps)."""
+    return CommandError(f"--{err.field.replace('_', '-')}{err.text}")

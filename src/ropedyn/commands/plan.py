@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 
 from ropedyn.commands import options
-from ropedyn.errors import CommandError
+from ropedyn.errors import CommandError, SettingError
 from ropedyn.models.base import MODES
 from ropedyn.planning import goals
 from ropedyn.planning.cem import CEMConfig
@@ -117,18 +117,21 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check_args(args: argparse.Namespace) -> list[str]:
-    for flag in ("trials", "horizon", "random_draws", "max_actions"):
-        if getattr(args, flag) < 1:
-            raise CommandError(
-                f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}"
-            )
+    from ropedyn.planning.protocol import PlanStudy
+
+    try:  # the study's own checks, before any file is read (goal trials: their default later)
+        PlanStudy(
+            trials=args.trials,
+            horizon=args.horizon,
+            random_draws=args.random_draws,
+            max_actions=args.max_actions,
+            goal_steps=tuple(args.goal_steps),
+            goal_trials=0 if args.goal_trials is None else args.goal_trials,
+            success_m=args.success_m,
+        )
+    except SettingError as err:
+        raise options.as_flag(err) from None
     options.check_threads(args.threads)
-    if args.goal_trials is not None and args.goal_trials < 0:
-        raise CommandError(f"--goal-trials must be >= 0, got {args.goal_trials}")
-    if any(k < 1 for k in args.goal_steps) or len(set(args.goal_steps)) != len(args.goal_steps):
-        raise CommandError(f"--goal-steps must be distinct integers >= 1, got {args.goal_steps}")
-    if not args.success_m > 0:
-        raise CommandError(f"--success-m must be > 0, got {args.success_m}")
     for run_dir in args.runs:
         options.check_run(run_dir, args.checkpoint)
     names = args.names or [Path(r).name for r in args.runs]

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ropedyn.errors import SettingError
+
 STEPS = 10
 """Prediction steps of `predict` and `evaluate` in the demo."""
 PRETRAINED = {"lld": "default", "global": "global"}
@@ -46,51 +48,43 @@ class DemoSettings:
     """Train from scratch (at this small size) instead of using the shipped weights."""
 
     def check(self) -> None:
-        """DemoSettingError naming the first bad setting (before anything is simulated)."""
+        """SettingError naming the first bad setting (before anything is simulated)."""
         from ropedyn.config import known_models
 
         for name in ("transitions", "test_transitions", "epochs", "trials", "workers"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise DemoSettingError(name, f" must be at least 1, got {value!r}")
+                raise SettingError(name, f" must be at least 1, got {value!r}")
         if self.test_transitions < STEPS:
-            raise DemoSettingError(
+            raise SettingError(
                 "test_transitions",
                 f" must be at least {STEPS} (the demo predicts {STEPS} steps), "
                 f"got {self.test_transitions}",
             )
         if self.trials > self.test_transitions:
-            raise DemoSettingError(
+            raise SettingError(
                 "trials",
                 f" {self.trials} is more than the {self.test_transitions} held-out "
                 "transitions they are drawn from",
             )
         if not self.models:
-            raise DemoSettingError("models", " must name at least one model")
+            raise SettingError("models", " must name at least one model")
         unknown = [m for m in self.models if m not in known_models()]
         if unknown:
-            raise DemoSettingError(
+            raise SettingError(
                 "models", f": unknown model {unknown[0]!r}; choose from {', '.join(known_models())}"
             )
         twice = sorted({m for m in self.models if self.models.count(m) > 1})
         if twice:
-            raise DemoSettingError("models", f" names {', '.join(twice)} more than once")
+            raise SettingError("models", f" names {', '.join(twice)} more than once")
         if not self.train:
             missing = [m for m in self.models if m not in PRETRAINED]
             if missing:
-                raise DemoSettingError(
+                raise SettingError(
                     "models",
                     f": no shipped weights for {missing[0]!r} (shipped: "
                     f"{', '.join(PRETRAINED)}); train it with the demo's train option",
                 )
-
-
-class DemoSettingError(ValueError):
-    """A bad DemoSettings field: `field`, and `text`, the rest of the message."""
-
-    def __init__(self, field: str, text: str) -> None:
-        super().__init__(field + text)
-        self.field, self.text = field, text
 
 
 def run_demo(

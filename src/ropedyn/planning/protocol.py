@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from ropedyn.data.format import RopeData
+from ropedyn.errors import SettingError
 from ropedyn.planning import goals
 from ropedyn.planning import trials as table1
 from ropedyn.planning.cem import CEMConfig
@@ -45,16 +46,18 @@ class PlanStudy:
     device: str = "cpu"
 
     def __post_init__(self) -> None:
+        """SettingError naming the first bad field (`ropedyn plan` says it of the flag)."""
         for name in ("trials", "horizon", "random_draws", "max_actions"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+                raise SettingError(name, f" must be at least 1 (an integer), got {value!r}")
         if self.goal_trials < 0:
-            raise ValueError(f"goal_trials must be >= 0, got {self.goal_trials}")
-        if any(k < 1 for k in self.goal_steps) or len(set(self.goal_steps)) != len(self.goal_steps):
-            raise ValueError(f"goal steps must be distinct integers >= 1, got {self.goal_steps}")
+            raise SettingError("goal_trials", f" must be >= 0, got {self.goal_trials}")
+        steps = list(self.goal_steps)
+        if any(k < 1 for k in steps) or len(set(steps)) != len(steps):
+            raise SettingError("goal_steps", f" must be distinct integers >= 1, got {steps}")
         if not self.success_m > 0:
-            raise ValueError(f"success_m must be > 0, got {self.success_m}")
+            raise SettingError("success_m", f" must be > 0, got {self.success_m}")
 
 
 @dataclass
