@@ -147,3 +147,15 @@ def test_family_settings_live_in_sections_and_old_flat_configs_still_load() -> N
         RunConfig.from_dict(bad)
     with pytest.raises(ValueError, match="model_config.latent_dynamics.rank"):
         config.with_overrides({"model_config.latent_dynamics.rank": 0})
+
+
+def test_config_differences_compare_start_paths_by_whether_given() -> None:
+    """A run started from runs/ae resumes after its folder moved; one with and one without
+    init_autoencoder are different runs."""
+    a = get_preset("tiny").with_overrides({"train.init_autoencoder": "/old/runs/ae"})
+    moved = a.with_overrides({"train.init_autoencoder": "/new/runs/ae"})
+    assert config_differences(a.to_dict(), moved.to_dict()) == []
+    none = a.with_overrides({"train.init_autoencoder": ""})
+    assert config_differences(a.to_dict(), none.to_dict()) == [
+        "train.init_autoencoder: '/old/runs/ae' != ''"
+    ]

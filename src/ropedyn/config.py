@@ -47,6 +47,10 @@ def known_models() -> tuple[str, ...]:
 # Fields that describe where and how visibly a run executes, not what it computes: a resumed
 # run may change them without counting as a different run.
 RUNTIME_FIELDS = ("train.device", "train.progress", "train.num_threads", "train.tensorboard")
+# Paths read only when a run starts: the autoencoders that `init_autoencoder` names are copied
+# into the run's first checkpoint, so a resumed run may find them elsewhere (a moved folder);
+# only whether one is given changes what the run computes.
+START_PATH_FIELDS = ("train.init_autoencoder",)
 
 
 def _fail(owner: str, name: str, value: Any, why: str) -> None:
@@ -409,13 +413,17 @@ def _moved_in(cls: type, d: dict[str, Any]) -> dict[str, Any]:
 
 
 def config_differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ between two to_dict() results, runtime fields excluded."""
+    """Dotted keys whose values differ between two to_dict() results, runtime fields excluded
+    and start paths (START_PATH_FIELDS) compared by whether they are given."""
     out = []
     for key in sorted(set(a) | set(b)):
         name = f"{prefix}{key}"
         va, vb = a.get(key), b.get(key)
         if isinstance(va, dict) and isinstance(vb, dict):
             out += config_differences(va, vb, f"{name}.")
+        elif name in START_PATH_FIELDS:
+            if bool(va) != bool(vb):
+                out.append(f"{name}: {va!r} != {vb!r}")
         elif va != vb and name not in RUNTIME_FIELDS:
             out.append(f"{name}: {va!r} != {vb!r}")
     return out

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 from typing import Any
@@ -26,6 +24,7 @@ import torch
 
 from ropedyn.atomic import write_text_atomic
 from ropedyn.config import get_preset
+from ropedyn.machine import machine_info
 
 CANDIDATES: dict[str, dict[str, Any]] = {
     # the default preset's narrow widths, as they were: ReLU latent, shifts and both flips
@@ -119,7 +118,7 @@ def run_candidate(
             if n.startswith(("state_encoder", "state_decoder"))
         ),
         "threads": torch.get_num_threads(),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "machine": machine_info(),
         "torch": torch.__version__,
         "curve": curve,
     }

@@ -264,9 +264,8 @@ def _fmt(value, digits: int = 3) -> str:
 
 def write_report(out: Path, settings: DemoSettings, summary: dict[str, Any]) -> Path:
     """DIR/report.md: what ran, prediction beside copy, planning beside no-op, the figures."""
-    import platform
-
     from ropedyn.atomic import write_text_atomic
+    from ropedyn.machine import machine_line
 
     metrics, plan = summary["metrics"], summary["plan"]
     runs = {**metrics["runs"], **metrics["baselines"]}
@@ -359,7 +358,7 @@ def write_report(out: Path, settings: DemoSettings, summary: dict[str, Any]) -> 
         "",
         "Wall time per stage: "
         + ", ".join(f"{k} {v:.0f} s" for k, v in summary["seconds"].items())
-        + f". Machine: {platform.platform()}, {platform.processor() or platform.machine()}.",
+        + f". Machine: {machine_line()}.",
         "Every number here is also in evaluate/metrics.json and plan/plan.json.",
         "",
     ]

@@ -19,28 +19,17 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
 import torch
 
 from ropedyn.atomic import write_text_atomic
+from ropedyn.machine import machine_info
 from ropedyn.planning import report
 from ropedyn.planning.cem import CEMConfig
 from ropedyn.planning.protocol import PlanStudy, StudyResult, choose_trials, run_model
 from ropedyn.planning.rope_cost import COSTS
-
-
-def machine() -> dict:
-    return {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "cpus": os.cpu_count(),
-        "torch": torch.__version__,
-        "torch_threads": torch.get_num_threads(),
-    }
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -64,18 +53,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     from ropedyn.data.format import load_dataset
-    from ropedyn.planning.closed_loop import ClosedLoop
-    from ropedyn.planning.protocol import run_references
-    from ropedyn.sim.config import SimConfig
-    from ropedyn.sim.rope import RopeSim
-    from ropedyn.training.run import load_run
 
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     runs = dict(item.split("=", 1) for item in args.run)
-    data = load_dataset(args.data)
     study = PlanStudy(
         trials=args.trials,
         split=args.split,
@@ -86,45 +67,85 @@ def main(argv: list[str] | None = None) -> int:
         cem=CEMConfig(population=args.population, elites=args.elites),
     )
     suffix = "" if (args.population, args.elites) == (100, 50) else f"-N{args.population}"
+    candidates = {
+        f"{name}-{cost}-H{h}{suffix}": (run_dir, {"cost": cost, "horizon": h})
+        for name, run_dir in runs.items()
+        for cost in args.costs
+        for h in args.horizons
+    }
+    refs, summaries = plan_each(study, load_dataset(args.data), args.data, candidates, args.out)
+    table = summary_table(summaries, refs["baselines"])
+    write_text_atomic(Path(args.out) / "summary.md", table + "\n")
+    print(table)
+    return 0
+
+
+def plan_each(
+    study: PlanStudy,
+    data,
+    data_path: str | Path,
+    candidates: dict[str, tuple[str, dict]],
+    out: str | Path,
+    log=print,
+) -> tuple[dict, dict[str, dict]]:
+    """Plan every candidate on the same trials; returns (OUT/baselines.json's tree, label ->
+    the candidate's entry).
+
+    candidates: label -> (run folder or 'pretrained:NAME', PlanStudy fields to change for it,
+    e.g. {"cost": "bce", "horizon": 2}; "goals": False plans the one-step trials only). The
+    references run once, each candidate's entry is written to OUT/LABEL.json as soon as it is
+    done and read back instead of planned again when it exists."""
+    from ropedyn.planning.closed_loop import ClosedLoop
+    from ropedyn.planning.protocol import run_references
+    from ropedyn.sim.config import SimConfig
+    from ropedyn.sim.rope import RopeSim
+    from ropedyn.training.run import load_run
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    refs_path = out / "baselines.json"
+    if refs_path.is_file() and all((out / f"{label}.json").is_file() for label in candidates):
+        log("plan: every candidate was planned before, kept")
+        read = {label: json.loads((out / f"{label}.json").read_text()) for label in candidates}
+        return json.loads(refs_path.read_text()), read
     frames, starts = choose_trials(study, data)
     result = StudyResult(study, frames, starts)
     loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
+    run_dirs = {label: run_dir for label, (run_dir, _) in candidates.items()}
     start = time.perf_counter()
     run_references(result, data, loop)  # cheap next to planning, and deterministic
     refs = {
         "baselines": report.baselines_summary(result, data),
-        "settings": report.settings(result, args.data, runs, "best"),
+        "settings": report.settings(result, data_path, run_dirs, "best"),
         "seconds": time.perf_counter() - start,
-        "machine": machine(),
+        "machine": machine_info(),
     }
-    write_text_atomic(out / "baselines.json", json.dumps(refs, indent=2) + "\n")
+    write_text_atomic(refs_path, json.dumps(refs, indent=2) + "\n")
     summaries = {}
-    for name, run_dir in runs.items():
+    for label, (run_dir, changes) in candidates.items():
+        path = out / f"{label}.json"
+        if path.exists():
+            summaries[label] = json.loads(path.read_text())
+            log(f"plan {label}: done before, kept")
+            continue
+        log(f"plan {label}: planning ...")
+        changes = dict(changes)
+        with_goals = changes.pop("goals", True)
         model, config = load_run(run_dir, "best", "cpu")
-        for cost in args.costs:
-            for h in args.horizons:
-                label = f"{name}-{cost}-H{h}{suffix}"
-                path = out / f"{label}.json"
-                if path.exists():
-                    summaries[label] = json.loads(path.read_text())
-                    print(f"{label}: done before, skipped", flush=True)
-                    continue
-                print(f"{label}: planning ...", flush=True)
-                combo = dataclasses.replace(
-                    result, study=dataclasses.replace(study, cost=cost, horizon=h), runs={}
-                )
-                t0 = time.perf_counter()
-                combo.runs[label] = run_model(combo, data, model, loop)
-                entry = report.run_summary(combo, label, run_dir, config)
-                entry.update(cost=cost, horizon=h, seconds=time.perf_counter() - t0)
-                entry["machine"] = machine()
-                write_text_atomic(path, json.dumps(entry, indent=2) + "\n")
-                summaries[label] = entry
-                print(f"{label}: {entry['seconds']:.0f} s", flush=True)
-    table = summary_table(summaries, refs["baselines"])
-    write_text_atomic(out / "summary.md", table + "\n")
-    print(table)
-    return 0
+        combo = dataclasses.replace(
+            result,
+            study=dataclasses.replace(study, **changes),
+            goal_frames=result.goal_frames if with_goals else {},
+            runs={},
+        )
+        t0 = time.perf_counter()
+        combo.runs[label] = run_model(combo, data, model, loop)
+        entry = report.run_summary(combo, label, run_dir, config)
+        entry.update(seconds=time.perf_counter() - t0, machine=machine_info(), **changes)
+        write_text_atomic(path, json.dumps(entry, indent=2) + "\n")
+        summaries[label] = entry
+        log(f"plan {label}: {entry['seconds']:.0f} s")
+    return refs, summaries
 
 
 def summary_table(summaries: dict, baselines: dict) -> str:

@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ropedyn.machine import machine_info
 
 SETTINGS = (
     # (bend = twist stiffness in Pa, joint damping in N m s / rad)
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     draw(results, out / "rope_shape.png")
     summary = {
         "seed": args.seed,
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "machine": machine_info(),
         "settings": [{k: v for k, v in r.items() if not k.startswith("_")} for r in results],
     }
     (out / "rope_shape.json").write_text(json.dumps(summary, indent=2) + "\n")

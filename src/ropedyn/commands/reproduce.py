@@ -1,0 +1,55 @@
+"""`ropedyn reproduce`: simulate, train every compared model and the ablations, evaluate,
+plan and write DIR/report.md; a thin layer over `ropedyn.experiments.reproduce` (which says
+what each stage does). Rerunning the same command resumes where it stopped."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from ropedyn.commands import options
+from ropedyn.errors import CommandError
+from ropedyn.experiments.reproduce import SCALES, run_reproduce
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    options.add_out(p, "output folder (data, runs, evaluate, plan, report.md)")
+    p.add_argument(
+        "--scale",
+        choices=tuple(SCALES),
+        default="small",
+        help="small: 2,000 transitions, about 40 minutes on 2 cores; full: 20,000, the README's "
+        "results (hours); tiny: seconds, for tests (default: small)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="simulation processes and training jobs at a time, one thread each (default 2)",
+    )
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        default=None,
+        metavar="ADDRESS",
+        help="run the simulation and the training jobs as Ray tasks: on a local cluster, or "
+        "on the cluster at ADDRESS (needs pip install 'ropedyn[distributed]')",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    options.check_out_folder(args.out)
+    if args.workers < 1:
+        raise CommandError(f"--workers must be at least 1, got {args.workers}")
+    start = time.time()
+    run_reproduce(SCALES[args.scale], args.out, args.workers, args.ray, log=_print)
+    print(
+        f"\nreproduce finished in {(time.time() - start) / 60:.1f} min; report: "
+        f"{args.out / 'report.md'}"
+    )
+    return 0
+
+
+def _print(line: str) -> None:
+    print(line, flush=True)

@@ -1,0 +1,333 @@
+"""The paper's study end to end, in one folder: `ropedyn reproduce --out DIR --scale S`.
+
+    from ropedyn.experiments.reproduce import SCALES, run_reproduce
+    run_reproduce(SCALES["small"], "repro-small", workers=2)
+
+Stages, each with a progress line, each skipped when an earlier call finished it:
+
+1. simulate   DIR/data/train.h5 (seed S) and DIR/data/test.h5 (seed S + 1, held out)
+2. train      every model of the comparison and the ablations (`training_jobs`), as a job
+              graph (`ropedyn.distributed.jobs`): local processes, or Ray tasks
+3. evaluate   ten-step prediction of every run beside `copy`, in image-feedback and latent
+              mode: DIR/evaluate/{image,latent}/metrics.json
+4. plan       Table I's one-step goals in closed loop for every run, and goals k actions away
+              by model-predictive control for the compared models, beside ground truth,
+              random and no-op: DIR/plan/*.json
+5. report     DIR/report.md, DIR/results.json, DIR/*.csv and the figures
+              (`ropedyn.experiments.reproduce_report`)
+
+Rerunning the same call resumes: simulation resumes from its shards, each training run from
+its last checkpoint (a finished run is kept), each planned run is read back from its file.
+DIR/stages.json keeps each stage's wall time over all calls.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ropedyn.atomic import write_text_atomic
+
+STATE_SIZES = (10, 20, 50, 80, 160)
+"""The paper's latent state sizes p (SPEC 3: below 50 fails, 300+ adds cost without gain)."""
+ACTION_SIZES = (2, 5, 10, 20, 80)
+"""The paper's latent action sizes q (SPEC 3: below 10 fails)."""
+COMPARED = ("lld", "global", "lld-noact", "lld-joint", "e2c", "e2c++")
+"""The runs of the main comparison; they are also planned on multi-step goals."""
+
+
+@dataclass(frozen=True)
+class Scale:
+    """How big a reproduction is: data, training budget, ablation grid, planning trials."""
+
+    name: str
+    preset: str
+    transitions: int
+    test_transitions: int
+    epochs: dict[str, int] = field(default_factory=dict)
+    """Maximum epochs per stage ('autoencoder', 'dynamics', 'joint'); absent: the preset's."""
+    e2c_epochs: int = 40
+    """Epochs of E2C and E2C++ (trained jointly, as in their paper)."""
+    state_sizes: tuple[int, ...] = STATE_SIZES
+    action_sizes: tuple[int, ...] = ACTION_SIZES
+    plan_trials: int = 100
+    goal_trials: int = 20
+    max_windows: int | None = None
+    """Evaluation windows (evenly spaced); None: every window of the held-out file."""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        from ropedyn.config import PRESET_NAMES
+
+        if self.preset not in PRESET_NAMES:
+            raise ValueError(f"scale {self.name}: preset {self.preset!r} is no preset")
+        for name in ("transitions", "test_transitions", "plan_trials", "e2c_epochs"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"scale {self.name}: {name} must be at least 1")
+        if self.test_transitions < 11:
+            raise ValueError(f"scale {self.name}: ten-step windows need 11+ held-out frames")
+
+
+SCALES = {
+    # The README's results: 20,000 transitions, the default preset's own schedule.
+    "full": Scale("full", "default", 20_000, 2_000),
+    # About 40 minutes on 2 cores with two jobs at a time (docs/results/README.md).
+    "small": Scale(
+        "small",
+        "default",
+        2_000,
+        400,
+        epochs={"autoencoder": 30, "dynamics": 20, "joint": 30},
+        e2c_epochs=30,
+        plan_trials=30,
+        goal_trials=8,
+    ),
+    # For tests: seconds, not results.
+    "tiny": Scale(
+        "tiny",
+        "tiny",
+        60,
+        40,
+        epochs={"autoencoder": 1, "dynamics": 1, "joint": 1},
+        e2c_epochs=1,
+        state_sizes=(8, 16),
+        action_sizes=(4, 8),
+        plan_trials=2,
+        goal_trials=1,
+        max_windows=8,
+    ),
+}
+
+
+def training_jobs(scale: Scale, data: str | Path, runs: str | Path) -> list:
+    """The TrainJobs of a reproduction, in RUNS/NAME.
+
+    `ae` trains the state and action autoencoders once (the preset's autoencoder stage);
+    `lld`, `global` and `lld-noact` train their dynamics from it. `lld-joint` trains
+    everything at once; `e2c` and `e2c++` train jointly with their own VAE. The ablations
+    `lld-pN` (latent state N) and `lld-qN` (latent action N) each train their own
+    autoencoders, then their dynamics, as `lld` does in two runs."""
+    from ropedyn.config import get_preset
+    from ropedyn.distributed.jobs import TrainJob
+
+    runs = Path(runs)
+    base = get_preset(scale.preset)
+    budget = {f"train.epochs_{stage}": n for stage, n in scale.epochs.items()}
+    common = {**budget, "train.seed": scale.seed, "train.progress": False}
+    p, q = base.model_config.latent_state, base.model_config.latent_action
+    lr_dyn = base.train.lr_dynamics or base.train.lr
+
+    def job(name: str, after: tuple[str, ...] = (), **overrides: Any) -> TrainJob:
+        config = base.with_overrides({**common, **overrides})
+        return TrainJob(name, config.to_dict(), str(data), str(runs / name), after)
+
+    from_ae = {"train.init_autoencoder": str(runs / "ae"), "train.lr": lr_dyn}
+    e2c = {"train.order": "joint", "train.window": 1}
+    e2c.update({f"train.epochs_{s}": scale.e2c_epochs for s in ("autoencoder", "dynamics")})
+    e2c["train.epochs_joint"] = scale.e2c_epochs
+    jobs = [
+        job("ae", **{"train.epochs_dynamics": 0}),
+        job("lld", ("ae",), **from_ae),
+        job("global", ("ae",), model="global", **from_ae),
+        job("lld-noact", ("ae",), model="lld-noact", **from_ae),
+        job("lld-joint", **{"train.order": "joint"}),
+        job("e2c", model="e2c", **e2c),
+        job("e2c++", model="e2c++", **e2c),
+    ]
+    jobs += [
+        job(f"lld-p{n}", **{"model_config.latent_state": n}) for n in scale.state_sizes if n != p
+    ]
+    jobs += [
+        job(f"lld-q{n}", **{"model_config.latent_action": n}) for n in scale.action_sizes if n != q
+    ]
+    return jobs
+
+
+def ablation_runs(scale: Scale) -> dict[str, dict[int, str]]:
+    """'latent_state' / 'latent_action' -> size -> the run that has it (`lld` at the preset's)."""
+    from ropedyn.config import get_preset
+
+    m = get_preset(scale.preset).model_config
+    state = {n: "lld" if n == m.latent_state else f"lld-p{n}" for n in scale.state_sizes}
+    action = {n: "lld" if n == m.latent_action else f"lld-q{n}" for n in scale.action_sizes}
+    return {"latent_state": state, "latent_action": action}
+
+
+class Stages:
+    """DIR/stages.json: per stage its wall seconds over all calls and whether it is done."""
+
+    def __init__(self, path: Path, log: Callable[[str], None]) -> None:
+        self.path, self.log = path, log
+        self.data: dict[str, Any] = json.loads(path.read_text()) if path.is_file() else {}
+        self._clock = 0.0
+
+    def start(self, index: int, name: str, what: str) -> None:
+        self.log(f"[{index}/5] {name}: {what}")
+        self._clock = time.perf_counter()
+
+    def finish(self, name: str, **extra: Any) -> None:
+        entry = self.data.setdefault(name, {"seconds": 0.0})
+        entry["seconds"] += time.perf_counter() - self._clock
+        entry.update(done=True, **extra)
+        write_text_atomic(self.path, json.dumps(self.data, indent=2) + "\n")
+        self.log(f"      {name}: done ({entry['seconds']:.0f} s over all calls)")
+
+
+def run_reproduce(
+    scale: Scale,
+    out: str | Path,
+    workers: int = 2,
+    ray_address: str | None = None,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Run (or resume) every stage into `out`; returns results.json's tree.
+
+    workers: simulation processes and training jobs at a time; ray_address: train (and
+    simulate) on a Ray cluster instead ('local' starts one here)."""
+    from ropedyn.distributed.jobs import run_jobs
+    from ropedyn.experiments import reproduce_report
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out} is a file, not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    _check_same_scale(out, scale)
+    stages = Stages(out / "stages.json", log)
+    train_h5, test_h5 = out / "data" / "train.h5", out / "data" / "test.h5"
+
+    stages.start(1, "simulate", f"{scale.transitions} + {scale.test_transitions} transitions")
+    for path, n, seed in (
+        (train_h5, scale.transitions, scale.seed),
+        (test_h5, scale.test_transitions, scale.seed + 1),
+    ):
+        _simulate(path, n, seed, workers, ray_address, log)
+    stages.finish("simulate")
+
+    jobs = training_jobs(scale, train_h5, out / "runs")
+    stages.start(2, "train", f"{len(jobs)} runs, {workers} at a time -> {out / 'runs'}")
+    results = run_jobs(jobs, workers, ray_address, log=lambda m: log(f"      {m}"))
+    trained = {j.name: asdict(results[j.name]) for j in jobs}
+    write_text_atomic(out / "runs" / "jobs.json", json.dumps(trained, indent=2) + "\n")
+    stages.finish("train")
+
+    names = [j.name for j in jobs if j.name != "ae"]
+    stages.start(3, "evaluate", f"{len(names)} runs beside copy, image and latent mode")
+    evaluation = {
+        mode: _evaluate(scale, out / "evaluate" / mode, test_h5, out / "runs", names, mode, log)
+        for mode in ("image", "latent")
+    }
+    stages.finish("evaluate")
+
+    stages.start(4, "plan", "one-step goals for every run, goals 3 and 5 away for the compared")
+    refs, planned = _plan(scale, out / "plan", test_h5, out / "runs", names, log)
+    stages.finish("plan")
+
+    stages.start(5, "report", f"{out / 'report.md'}")
+    tree = reproduce_report.write(
+        out, scale, evaluation, {"baselines": refs, "runs": planned}, trained, stages.data
+    )
+    stages.finish("report")
+    return tree
+
+
+def _check_same_scale(out: Path, scale: Scale) -> None:
+    """DIR/scale.json: a folder holds one scale; another is an error naming both."""
+    path = out / "scale.json"
+    mine = json.loads(json.dumps(asdict(scale)))  # tuples as lists, as read back
+    if path.is_file():
+        found = json.loads(path.read_text())
+        if found != mine:
+            raise ValueError(
+                f"{out} holds a reproduction at scale {found.get('name')!r} with other settings; "
+                f"use another folder for scale {scale.name!r}"
+            )
+        return
+    write_text_atomic(path, json.dumps(mine, indent=2) + "\n")
+
+
+def _simulate(path: Path, n: int, seed: int, workers: int, ray_address, log) -> None:
+    from ropedyn.data.format import load_dataset
+    from ropedyn.sim.collect import SIM_DATA_VERSION, collect
+    from ropedyn.sim.config import SimConfig
+
+    if path.is_file():
+        data = load_dataset(path)
+        found = (data.seed, data.settings.get("transitions"))
+        if found != (seed, n):
+            raise ValueError(
+                f"{path} holds {found[1]} transitions of seed {found[0]}, not {n} of seed {seed}; "
+                "move it away to simulate it again"
+            )
+        version = data.settings.get("sim_data_version")
+        if version != SIM_DATA_VERSION or data.settings.get("sim") != SimConfig().to_dict():
+            raise ValueError(
+                f"{path} was simulated with other simulator settings or code (data version "
+                f"{version}, this code's {SIM_DATA_VERSION}); move it away to simulate it again"
+            )
+        log(f"      {path}: simulated before, kept")
+        return
+    log(f"      {path}: {n} transitions, seed {seed}")
+    kwargs = {} if ray_address is None else {"ray_address": ray_address}
+    collect(path, n, seed, workers, progress=True, **kwargs)
+
+
+def _evaluate(scale: Scale, out: Path, data_path: Path, runs: Path, names, mode, log) -> dict:
+    from ropedyn.data.format import load_dataset
+    from ropedyn.data.windows import RopeWindows
+    from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_runs
+    from ropedyn.training.run import load_run
+
+    path = out / "metrics.json"
+    if path.is_file():
+        metrics = json.loads(path.read_text())
+        if list(metrics["runs"]) == list(names) and _evaluated_after(metrics, runs, path):
+            log(f"      {mode}: evaluated before, kept")
+            return metrics
+    log(f"      {mode}: evaluating {len(names)} runs -> {out}")
+    data = load_dataset(data_path)
+    settings = EvaluationSettings(10, "all", mode, max_windows=scale.max_windows)
+    windows = RopeWindows(data, settings.steps, "all")
+    models = {}
+    for name in names:
+        model, config = load_run(runs / name, "best", "cpu")
+        models[name] = (model, config, runs / name)
+    result = evaluate_runs(models, data, windows, settings, data_path)
+    result.write(out)
+    return result.metrics
+
+
+def _evaluated_after(metrics: dict, runs: Path, path: Path) -> bool:
+    """Whether metrics.json is newer than every run's best checkpoint."""
+    written = path.stat().st_mtime
+    return all(
+        (runs / name / "checkpoints" / "best.pt").stat().st_mtime <= written
+        for name in metrics["runs"]
+    )
+
+
+def _plan(scale: Scale, out: Path, data_path: Path, runs: Path, names, log):
+    from ropedyn.data.format import load_dataset
+    from ropedyn.experiments.planning import plan_each
+    from ropedyn.planning.protocol import PlanStudy
+
+    study = PlanStudy(
+        trials=scale.plan_trials, split="all", seed=scale.seed, goal_trials=scale.goal_trials
+    )
+    candidates = {name: (str(runs / name), {"goals": name in COMPARED}) for name in names}
+    stale = [
+        name
+        for name in names
+        if (out / f"{name}.json").is_file()
+        and (runs / name / "checkpoints" / "best.pt").stat().st_mtime
+        > (out / f"{name}.json").stat().st_mtime
+    ]
+    for name in stale:  # retrained since it was planned
+        (out / f"{name}.json").unlink()
+    refs, planned = plan_each(
+        study, load_dataset(data_path), data_path, candidates, out, log=lambda m: log(f"      {m}")
+    )
+    return refs, planned

@@ -1,0 +1,180 @@
+"""`ropedyn reproduce` end to end at the tiny scale, its resume, and its report's content."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+
+import pytest
+
+from ropedyn.experiments import reproduce_report
+from ropedyn.experiments.reproduce import COMPARED, SCALES, run_reproduce, training_jobs
+
+pytestmark = pytest.mark.slow
+TINY = SCALES["tiny"]
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory):
+    """One tiny reproduction, run once for the module: (folder, its log lines)."""
+    out = tmp_path_factory.mktemp("repro") / "tiny"
+    lines: list[str] = []
+    run_reproduce(TINY, out, workers=2, log=lines.append)
+    return out, lines
+
+
+def test_every_stage_writes_its_files(done):
+    out, lines = done
+    for name in (
+        "report.md",
+        "results.json",
+        "prediction.csv",
+        "planning.csv",
+        "ablations.csv",
+        "ablations.png",
+        "stages.json",
+        "runs/jobs.json",
+        "plan/baselines.json",
+    ):
+        assert (out / name).is_file(), name
+    stages = json.loads((out / "stages.json").read_text())
+    assert set(stages) == {"simulate", "train", "evaluate", "plan", "report"}
+    assert all(s["done"] and s["seconds"] >= 0 for s in stages.values())
+    assert [line.split("]")[0] for line in lines if line.startswith("[")] == [
+        f"[{i}/5" for i in range(1, 6)
+    ]
+
+
+def test_every_job_trained_and_evaluated(done):
+    out, _ = done
+    jobs = training_jobs(TINY, out / "data" / "train.h5", out / "runs")
+    trained = json.loads((out / "runs" / "jobs.json").read_text())
+    assert list(trained) == [j.name for j in jobs]
+    assert {"ae", *COMPARED, "lld-p8", "lld-q4"} == set(trained)
+    assert all(t["epochs"] >= 1 for t in trained.values())
+    for mode in ("image", "latent"):
+        metrics = json.loads((out / "evaluate" / mode / "metrics.json").read_text())
+        assert set(metrics["runs"]) == set(trained) - {"ae"}
+        assert metrics["evaluation"]["mode"] == mode
+
+
+def test_report_numbers_are_those_of_the_result_files(done):
+    out, _ = done
+    report = (out / "report.md").read_text()
+    results = json.loads((out / "results.json").read_text())
+    metrics = json.loads((out / "evaluate" / "image" / "metrics.json").read_text())
+    copy_iou = metrics["baselines"]["copy"]["iou"]["mean"]
+    assert results["prediction"]["image"]["copy"]["iou"] == copy_iou
+    assert results["prediction"]["image"]["lld"]["iou"] == metrics["runs"]["lld"]["iou"]["mean"]
+    # the copy row of the first IoU table carries the file's numbers, formatted
+    row = next(line for line in report.splitlines() if line.startswith("| `copy` |"))
+    assert row.split("|")[2].strip() == f"{copy_iou[0]:.3f}"
+    no_op = json.loads((out / "plan" / "baselines.json").read_text())["baselines"]["no_op"]
+    assert results["planning"]["no_op"]["iou"] == no_op["closed_loop"]["iou"]["mean"]
+    assert f"| `no_op` | {no_op['closed_loop']['iou']['mean']:.3f} |" in report
+    planned = json.loads((out / "plan" / "lld.json").read_text())
+    assert results["planning"]["lld"]["iou"] == planned["closed_loop"]["iou"]["mean"]
+    for name in COMPARED:
+        assert f"| `{name}` |" in report
+    # the compared runs are planned on goals, the ablation runs on one-step goals only
+    assert results["planning"]["lld"]["goals"] and not results["planning"]["lld-p8"]["goals"]
+
+
+def test_report_has_ablations_and_a_verdict_per_claim(done):
+    out, _ = done
+    report = (out / "report.md").read_text()
+    results = json.loads((out / "results.json").read_text())
+    assert [r["size"] for r in results["ablations"]["latent_state"]] == [8, 16]
+    assert [r["run"] for r in results["ablations"]["latent_action"]] == ["lld-q4", "lld"]
+    claims = {c["claim"]: c for c in results["claims"]}
+    assert {"local", "order", "action_ae", "e2c", "e2c++"} <= set(claims)
+    for claim in claims.values():
+        assert claim["verdict"] in ("supported", "not supported", "mixed", "level")
+        assert claim["sentence"] in report
+    assert "Latent state size" in report and "| 8 | `lld-p8` |" in report
+
+
+def test_a_rerun_redoes_nothing(done, tmp_path):
+    out = tmp_path / "again"
+    shutil.copytree(done[0], out)
+    metrics = out / "evaluate" / "image" / "metrics.json"
+    before = metrics.stat().st_mtime_ns
+    lines: list[str] = []
+    run_reproduce(TINY, out, workers=1, log=lines.append)
+    text = "\n".join(lines)
+    assert text.count("finished before, kept") == len(training_jobs(TINY, "x", "y"))
+    assert "simulated before, kept" in text and "evaluated before, kept" in text
+    assert "every candidate was planned before, kept" in text
+    assert metrics.stat().st_mtime_ns == before
+
+
+def test_a_lost_run_is_trained_evaluated_and_planned_again(done, tmp_path):
+    out = tmp_path / "lost"
+    shutil.copytree(done[0], out)
+    shutil.rmtree(out / "runs" / "global")
+    lines: list[str] = []
+    run_reproduce(TINY, out, workers=1, log=lines.append)
+    text = "\n".join(lines)
+    assert "train global: 1 epochs" in text
+    assert "train lld: finished before, kept" in text
+    assert "image: evaluating" in text  # global's checkpoint is newer than metrics.json
+    assert "plan global: planning" in text and "plan lld: done before, kept" in text
+
+
+def test_a_folder_of_another_scale_is_refused(done, tmp_path):
+    out = tmp_path / "other"
+    shutil.copytree(done[0], out)
+    with pytest.raises(ValueError, match="scale 'tiny' with other settings"):
+        run_reproduce(replace(TINY, plan_trials=3), out, workers=1, log=lambda _: None)
+
+
+def test_a_data_file_of_another_seed_is_refused(done, tmp_path):
+    out = tmp_path / "seed"
+    (out / "data").mkdir(parents=True)
+    shutil.copy(done[0] / "data" / "test.h5", out / "data" / "train.h5")  # seed 1, 40
+    with pytest.raises(ValueError, match="holds 40 transitions of seed 1, not 60 of seed 0"):
+        run_reproduce(TINY, out, workers=1, log=lambda _: None)
+
+
+def _pred(iou: float, chamfer: float) -> dict:
+    return {"iou_mean": iou, "chamfer_mean": chamfer}
+
+
+@pytest.mark.parametrize(
+    ("lld", "glob", "closed", "verdict"),
+    [
+        ((0.30, 1.0), (0.20, 1.5), (0.45, 0.30), "supported"),
+        ((0.20, 1.5), (0.30, 1.0), (0.30, 0.45), "not supported"),
+        ((0.30, 1.5), (0.20, 1.0), (0.45, 0.30), "mixed"),
+        ((0.300, 1.00), (0.298, 1.02), (0.450, 0.445), "level"),
+        ((0.300, 1.00), (0.298, 1.50), (0.450, 0.445), "supported"),  # the rest is level
+    ],
+)
+def test_verdicts(lld, glob, closed, verdict):
+    pred = {"lld": _pred(*lld), "global": _pred(*glob)}
+    planned = {"lld": {"iou": closed[0]}, "global": {"iou": closed[1]}}
+    claims = reproduce_report.verdicts(pred, planned, {"latent_state": {}, "latent_action": {}})
+    assert [c["claim"] for c in claims] == ["local"]
+    assert claims[0]["verdict"] == verdict
+
+
+def test_size_claims_compare_small_sizes_with_large_ones():
+    pred = {
+        "lld-p10": _pred(0.05, 5.0),
+        "lld-p20": _pred(0.10, 3.0),
+        "lld": _pred(0.30, 1.0),
+        "lld-p160": _pred(0.29, 1.1),
+    }
+    sizes = {
+        "latent_state": {10: "lld-p10", 20: "lld-p20", 80: "lld", 160: "lld-p160"},
+        "latent_action": {},
+    }
+    (claim,) = reproduce_report.verdicts(pred, {}, sizes)
+    assert claim["claim"] == "latent_state_small" and claim["verdict"] == "supported"
+    pred["lld-p20"] = _pred(0.288, 1.12)  # a small size as good as the worst large one
+    (claim,) = reproduce_report.verdicts(pred, {}, sizes)
+    assert claim["verdict"] == "level"
+    pred["lld-p20"] = _pred(0.32, 0.9)  # better than every large one
+    (claim,) = reproduce_report.verdicts(pred, {}, sizes)
+    assert claim["verdict"] == "not supported"
