@@ -38,6 +38,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("ropedyn.commands.evaluate", "multi-step prediction metrics of trained runs"),
     "plan": ("ropedyn.commands.plan", "CEM planning trials (paper Table I, closed loop)"),
     "demo": ("ropedyn.commands.demo", "a small end-to-end run on built-in defaults"),
+    "sweep": ("ropedyn.commands.sweep", "train and evaluate a grid of configs, locally or on Ray"),
     "reproduce": (
         "ropedyn.commands.reproduce",
         "the paper's study end to end: data, every model, ablations, report",

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ropedyn.errors import CommandError
+
 
 @dataclass(frozen=True)
 class TrainJob:
@@ -34,6 +36,9 @@ class TrainJob:
     run_dir: str
     after: tuple[str, ...] = ()
     """Names of jobs that must finish first."""
+    evaluate_on: str = ""
+    """A held-out data file: after training, evaluate the run's ten-step prediction beside
+    `copy` on every window of it, into RUN/evaluate/ (kept while newer than best.pt)."""
 
 
 @dataclass
@@ -50,10 +55,13 @@ class JobResult:
     """Wall time of this call's job, start-up included."""
     stages: dict[str, int] = field(default_factory=dict)
     """Epochs per stage."""
+    evaluation: dict[str, Any] | None = None
+    """With `evaluate_on`: per-step IoU and Chamfer means of the run and of `copy`."""
 
 
-class JobsFailed(RuntimeError):
-    """Some jobs failed (and the jobs after them were not started); the rest finished."""
+class JobsFailed(CommandError):
+    """Some jobs failed (and the jobs after them were not started); the rest finished. A
+    CommandError, so that the command line reports it in one line; a rerun retries them."""
 
     def __init__(self, failed: dict[str, str], skipped: list[str], results: dict) -> None:
         self.failed, self.skipped, self.results = failed, skipped, results
@@ -86,10 +94,40 @@ def run_train_job(job: TrainJob) -> JobResult:
     run_dir = Path(job.run_dir)
     before, _, _ = _epochs(run_dir)
     train(RunConfig.from_dict(job.config), job.data, run_dir)
+    evaluation = _evaluate(job.name, run_dir, job.evaluate_on) if job.evaluate_on else None
     epochs, seconds, stages = _epochs(run_dir)
+    wall = time.perf_counter() - start
     return JobResult(
-        job.name, job.run_dir, epochs, epochs - before, seconds, time.perf_counter() - start, stages
+        job.name, job.run_dir, epochs, epochs - before, seconds, wall, stages, evaluation
     )
+
+
+def _evaluate(name: str, run_dir: Path, data_path: str) -> dict[str, Any]:
+    """RUN/evaluate/metrics.json (written unless newer than best.pt) and its headline."""
+    import json
+
+    out = run_dir / "evaluate"
+    path = out / "metrics.json"
+    best = run_dir / "checkpoints" / "best.pt"
+    if not (path.is_file() and path.stat().st_mtime >= best.stat().st_mtime):
+        from ropedyn.data.format import load_dataset
+        from ropedyn.data.windows import RopeWindows
+        from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_runs
+        from ropedyn.training.run import load_run
+
+        data = load_dataset(data_path)
+        settings = EvaluationSettings(10, "all")
+        windows = RopeWindows(data, settings.steps, "all")
+        model, config = load_run(run_dir, "best", "cpu")
+        evaluate_runs({name: (model, config, run_dir)}, data, windows, settings, data_path).write(
+            out
+        )
+    metrics = json.loads(path.read_text())
+    entries = {name: metrics["runs"][name], "copy": metrics["baselines"]["copy"]}
+    return {
+        who: {"iou": e["iou"]["mean"], "chamfer_px": e["chamfer_px"]["mean"]}
+        for who, e in entries.items()
+    }
 
 
 def check_graph(jobs: list[TrainJob]) -> None:

@@ -1,0 +1,88 @@
+"""`ropedyn sweep`: a grid of tiny train + evaluate jobs completes, resumes and reports."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from ropedyn.cli import main
+from ropedyn.commands.sweep import parse_grid
+from ropedyn.config import get_preset
+from ropedyn.distributed.sweep import grid_jobs, run_name
+from ropedyn.errors import CommandError
+
+TINY = {"train.epochs_autoencoder": 1, "train.epochs_dynamics": 1, "train.progress": False}
+
+
+def test_parse_grid_reads_lists_and_comma_separated_values():
+    grid = parse_grid(["train.seed=0,1", 'model=["lld","global"]', "train.lr=1e-3"])
+    assert grid == {"train.seed": [0, 1], "model": ["lld", "global"], "train.lr": [0.001]}
+    assert parse_grid(["model_config.encoder_channels=[[8,8,16,16,16],[4,4,8,8,8]]"]) == {
+        "model_config.encoder_channels": [[8, 8, 16, 16, 16], [4, 4, 8, 8, 8]]
+    }
+    with pytest.raises(CommandError, match="expected KEY=V1,V2"):
+        parse_grid(["train.seed"])
+    with pytest.raises(CommandError, match="given twice"):
+        parse_grid(["train.seed=0", "train.seed=1"])
+
+
+def test_grid_jobs_one_per_combination_with_readable_names(tmp_path):
+    base = get_preset("tiny")
+    jobs = grid_jobs(base, {"model": ["lld", "global"], "train.seed": [0, 1]}, "d.h5", tmp_path)
+    assert [j.name for j in jobs] == [
+        "model-lld_seed-0",
+        "model-lld_seed-1",
+        "model-global_seed-0",
+        "model-global_seed-1",
+    ]
+    assert jobs[3].config["model"] == "global" and jobs[3].config["train"]["seed"] == 1
+    assert run_name({"model_config.encoder_channels": [8, 8]}) == "encoder_channels-8x8"
+    with pytest.raises(ValueError, match="unknown config key"):
+        grid_jobs(base, {"train.sede": [0]}, "d.h5", tmp_path)
+    with pytest.raises(ValueError, match="given twice"):
+        grid_jobs(base, {"train.seed": [0, 0]}, "d.h5", tmp_path)
+
+
+def test_a_sweep_of_two_jobs_completes_and_resumes(tiny_h5, long_h5, tmp_path, capsys):
+    out = tmp_path / "sweep"
+    argv = [
+        "sweep",
+        "--data",
+        str(tiny_h5),
+        "--test",
+        str(long_h5),
+        "--out",
+        str(out),
+        "--preset",
+        "tiny",
+        "--grid",
+        "model=lld,global",
+        "--workers",
+        "2",
+    ]
+    argv += [
+        item for key, value in TINY.items() for item in ("--set", f"{key}={json.dumps(value)}")
+    ]
+    assert main(argv) == 0
+    summary = json.loads((out / "sweep.json").read_text())
+    assert [r["run"] for r in summary["runs"]] == ["model-lld", "model-global"]
+    for row in summary["runs"]:
+        assert (out / row["run"] / "checkpoints" / "best.pt").is_file()
+        assert (out / row["run"] / "evaluate" / "metrics.json").is_file()
+        ev = row["result"]["evaluation"]
+        assert len(ev[row["run"]]["iou"]) == 10 and len(ev["copy"]["iou"]) == 10
+    table = (out / "sweep.md").read_text()
+    assert "| `copy` |" in table and "| global |" in table
+    capsys.readouterr()
+    assert main(argv) == 0  # the rerun keeps both runs
+    text = capsys.readouterr().out
+    assert text.count("finished before, kept") == 2
+    again = json.loads((out / "sweep.json").read_text())
+    assert [r["result"]["epochs_now"] for r in again["runs"]] == [0, 0]
+
+
+def test_sweep_flags_are_checked_before_anything_runs(tiny_h5, tmp_path):
+    base = ["sweep", "--data", str(tiny_h5), "--out", str(tmp_path / "s"), "--preset", "tiny"]
+    assert main([*base, "--grid", "train.sede=0,1"]) != 0
+    assert not (tmp_path / "s").exists()
