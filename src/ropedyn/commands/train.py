@@ -4,6 +4,10 @@
     ropedyn train --data rope.h5 --out runs/lld --model lld --preset default --order two-stage
 
 Rerunning the same command on an interrupted run folder continues from its last checkpoint.
+Started by torchrun with several processes it trains with DistributedDataParallel, no flag
+needed (docs/scale-out-training.md):
+
+    torchrun --standalone --nproc-per-node 2 -m ropedyn train --data rope.h5 --out runs/lld
 """
 
 from __future__ import annotations
@@ -60,6 +64,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from ropedyn.models import MODEL_NAMES
 
     add = parser.add_argument
+    parser.epilog = (
+        "Launched by torchrun with several processes (torchrun --nproc-per-node N -m ropedyn "
+        "train ...), train runs with DistributedDataParallel by itself: --batch-size stays the "
+        "global batch, split across the processes; rank 0 writes the run folder."
+    )
     add("--data", required=True, help="HDF5 dataset file")
     options.add_out(parser, "run folder (created; resumed when it holds a run)")
     add("--model", default="lld", choices=MODEL_NAMES, help="model name (default: lld)")
@@ -117,6 +126,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ropedyn.distributed import torch_ddp
     from ropedyn.training.checkpoint import CheckpointError
     from ropedyn.training.run import RunFolderError, train
     from ropedyn.training.trainer import TrainingError
@@ -130,8 +140,10 @@ def run(args: argparse.Namespace) -> int:
         history = train(config, args.data, args.out, args.force_new, args.max_epochs_this_call)
     except TrainingError as err:
         raise CommandError(str(err)) from err
-    except (RunFolderError, CheckpointError) as err:  # their hints name train()'s arguments
+    except (RunFolderError, CheckpointError, torch_ddp.PeerError) as err:  # hints: train()'s args
         raise options.in_flags(err, {"force_new=True": "--force-new"}) from None
+    if not torch_ddp.is_main():  # under torchrun: one summary, rank 0's
+        return 0
     for stage in dict.fromkeys(row["stage"] for row in history):
         rows = [r for r in history if r["stage"] == stage]
         best = min(rows, key=lambda r: r["val_total"])

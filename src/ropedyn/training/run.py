@@ -14,6 +14,12 @@ file: the same bytes (size and SHA-256), wherever it lies now. One process at a 
 a run folder. A call checks everything it can before it writes or removes a file of the run
 folder: the data file, the device, the autoencoders of `init_autoencoder`, and the folder's
 own checkpoint and data file; a folder with results but no last.pt is refused, not restarted.
+
+Launched by torchrun with several processes (`ropedyn.distributed.torch_ddp`), `train` runs
+distributed by itself: rank 0 holds the lock, makes those checks and alone writes the run
+folder; the other ranks wait for its verdict, read the same last.pt when the run resumes, and
+train their share of every batch. The run folder (for resuming) and the data file must lie at
+the same paths on every node.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from ropedyn.atomic import remove_stale_temps, write_text_atomic
 from ropedyn.config import RunConfig, TrainConfig, config_differences
 from ropedyn.data.format import DatasetError, RopeData, load_dataset
 from ropedyn.data.windows import RopeWindows
+from ropedyn.distributed import torch_ddp
 from ropedyn.errors import Note
 from ropedyn.lock import LOCK_NAME, exclusive_lock
 from ropedyn.models import LatentDynamicsModel, build_model
@@ -109,31 +116,92 @@ def train(
         raise ValueError(f"max_epochs_this_call must be at least 1, got {max_epochs_this_call}")
     if not any(epochs for _, epochs in stage_plan(config.train)):
         raise ValueError("every training stage has 0 epochs: there is nothing to train")
+    if torch_ddp.launched():
+        return _train_distributed(config, data_path, run_dir, force_new, max_epochs_this_call)
     with _locked_run_folder(run_dir):
-        for folder in (run_dir, run_dir / "checkpoints"):
-            remove_stale_temps(folder)  # left by a killed process
-        data_file = data_fingerprint(data_path)
-        resume = None if force_new else _resume_state(config, run_dir, data_file)
-
+        resume, data_file = _check_run_folder(config, data_path, run_dir, force_new)
         device = resolve_device(config.train.device)
-        if config.train.num_threads > 0:
-            torch.set_num_threads(config.train.num_threads)
-        torch.manual_seed(config.train.seed)  # initialisation; the trainer owns later randomness
-        model = build_model(config.model, config.model_config).to(device)
-        if config.train.init_autoencoder and resume is None:
-            init_autoencoder(model, config, config.train.init_autoencoder)
-        train_set, val_set = training_windows(load_dataset(data_path), config.train)
+        trainer = _build_trainer(config, data_path, run_dir, device, resume, force_new, data_file)
+        return trainer.fit(max_epochs_this_call=max_epochs_this_call)
 
+
+def _train_distributed(
+    config: RunConfig,
+    data_path: Path,
+    run_dir: Path,
+    force_new: bool,
+    max_epochs_this_call: int | None,
+) -> list[dict[str, Any]]:
+    """`train` on one rank of a torchrun launch: rank 0 checks and writes, all ranks train.
+
+    Rank 0's verdict on the run folder is broadcast before anyone reads last.pt, so a refused
+    folder (locked, another config or data file) stops every rank with rank 0's message
+    instead of leaving the others waiting."""
+    with torch_ddp.process_group(config.train.device) as device:
+        main = torch_ddp.is_main()
+        with _locked_run_folder(run_dir) if main else contextlib.nullcontext():
+            resume = data_file = None
+            if main:
+                try:
+                    resume, data_file = _check_run_folder(config, data_path, run_dir, force_new)
+                except Exception as err:
+                    torch_ddp.broadcast_object(("error", str(err)))
+                    raise
+            verdict, detail = torch_ddp.broadcast_object(("ok", resume is not None))
+            if verdict == "error":
+                raise torch_ddp.PeerError(f"rank 0 stopped: {detail}")
+            if not main and detail:  # rank 0 resumes: so does every rank, from the same file
+                resume = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+            writer = run_dir if main else None
+            trainer = _build_trainer(
+                config, data_path, writer, device, resume, force_new, data_file
+            )
+            torch_ddp.barrier()  # all have read last.pt before rank 0 may write it again
+            return trainer.fit(max_epochs_this_call=max_epochs_this_call)
+
+
+def _check_run_folder(
+    config: RunConfig, data_path: Path, run_dir: Path, force_new: bool
+) -> tuple[dict | None, dict[str, Any]]:
+    """(last.pt to resume or None, the data file's fingerprint), with the lock held."""
+    for folder in (run_dir, run_dir / "checkpoints"):
+        remove_stale_temps(folder)  # left by a killed process
+    data_file = data_fingerprint(data_path)
+    resume = None if force_new else _resume_state(config, run_dir, data_file)
+    return resume, data_file
+
+
+def _build_trainer(
+    config: RunConfig,
+    data_path: Path,
+    run_dir: Path | None,
+    device: torch.device,
+    resume: dict | None,
+    force_new: bool,
+    data_file: dict[str, Any] | None,
+) -> Trainer:
+    """Model, data and Trainer of a run, resumed from `resume` when given.
+
+    run_dir None: a rank other than 0, which writes nothing (data_file is then unused)."""
+    if config.train.num_threads > 0:
+        torch.set_num_threads(config.train.num_threads)
+    torch.manual_seed(config.train.seed)  # initialisation; the trainer owns later randomness
+    model = build_model(config.model, config.model_config).to(device)
+    if config.train.init_autoencoder and resume is None:
+        init_autoencoder(model, config, config.train.init_autoencoder)
+    train_set, val_set = training_windows(load_dataset(data_path), config.train)
+
+    if run_dir is not None:
         if force_new:  # the new run can start: only now does the old one go
             for name in RUN_FILES:  # only what a run writes; anything else in the folder stays
                 path = run_dir / name
                 shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
         run_config = {**config.to_dict(), **data_file}
         write_text_atomic(run_dir / "config.json", json.dumps(run_config, indent=2) + "\n")
-        trainer = Trainer(model, config, train_set, val_set, device=device, run_dir=run_dir)
-        if resume is not None:
-            trainer.load_state_dict(resume)  # load_state_dict moves tensors to the model's device
-        return trainer.fit(max_epochs_this_call=max_epochs_this_call)
+    trainer = Trainer(model, config, train_set, val_set, device=device, run_dir=run_dir)
+    if resume is not None:
+        trainer.load_state_dict(resume)  # load_state_dict moves tensors to the model's device
+    return trainer
 
 
 @contextlib.contextmanager

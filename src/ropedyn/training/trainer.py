@@ -12,10 +12,21 @@ stage while the state loss was still falling.)
 All randomness of a run after initialisation (shuffling, augmentation) comes from one
 np.random.Generator whose state is checkpointed every epoch, so an interrupted run continues
 exactly as if it had not stopped.
+
+Under torchrun (`ropedyn.distributed.torch_ddp`) every rank runs this same loop with the same
+generator, so all ranks draw the same permutation and the same augmentation; each takes its
+contiguous slice of every global batch of `batch_size` windows, and DistributedDataParallel
+averages the gradients. The losses are sums over the batch, so a rank's loss is multiplied by
+the world size before backward: the gradient is then the single-process gradient of the whole
+global batch. The one term that is no sum, "dyn" (the L2 norm of the whole batch's latent
+residual, `ropedyn.models.losses.dynamics_loss`), is put together from the ranks' squared norms
+every step (`Trainer._global_dyn`). Epoch sums are summed over ranks, so metrics are those of
+one process (up to the order of float additions).
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from pathlib import Path
@@ -26,6 +37,7 @@ import torch
 from tqdm import tqdm
 
 from ropedyn.config import RunConfig, TrainConfig
+from ropedyn.distributed import torch_ddp
 from ropedyn.models import LatentDynamicsModel
 from ropedyn.training.checkpoint import save_checkpoint
 from ropedyn.training.metrics import MetricsLog
@@ -33,6 +45,26 @@ from ropedyn.training.metrics import MetricsLog
 
 class TrainingError(RuntimeError):
     """Training cannot go on (a loss became NaN or infinite)."""
+
+
+class LossForward(torch.nn.Module):
+    """`model.loss` as forward(): DistributedDataParallel syncs gradients of what forward()
+    computed, and the models train through loss(), not forward()."""
+
+    def __init__(self, model: LatentDynamicsModel) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(
+        self, masks: torch.Tensor, actions: torch.Tensor, stage: str
+    ) -> dict[str, torch.Tensor]:
+        return self.model.loss(masks, actions, stage)
+
+
+def shard(n: int, rank: int, world: int) -> slice:
+    """Rank `rank`'s contiguous part of n items split over `world` ranks (sizes differ by at
+    most one; the parts cover the items once)."""
+    return slice(n * rank // world, n * (rank + 1) // world)
 
 
 def stage_plan(train: TrainConfig) -> list[tuple[str, int]]:
@@ -50,7 +82,7 @@ class Trainer:
     train_set, val_set: RopeWindows (anything with __len__, set_epoch and
     batch(indices, rng) -> (masks B x (k+1) x 1 x 50 x 50, actions B x k x 4)).
     With run_dir, writes checkpoints/last.pt every epoch, checkpoints/best.pt on improvement,
-    metrics.csv and tb/."""
+    metrics.csv and tb/. In a torchrun process group only rank 0 is given a run_dir."""
 
     def __init__(
         self,
@@ -71,6 +103,8 @@ class Trainer:
         self.best_val, self.best_state, self.stopped_early = float("inf"), None, False
         self.best_terms: dict[str, float] = {}  # best validation value of each loss term
         self.optimizer: torch.optim.Optimizer | None = None
+        self.rank, self.world = torch_ddp.rank(), torch_ddp.world_size()
+        self.ddp: torch.nn.Module | None = None  # the stage's DDP wrapper (world > 1)
         self.history: list[dict[str, Any]] = []
         self.log = None if self.run_dir is None else MetricsLog(self.run_dir, self.cfg.tensorboard)
 
@@ -155,6 +189,16 @@ class Trainer:
         for p in self.model.parameters():  # frozen parts get no weight gradients at all
             p.requires_grad_(id(p) in trainable)
         self.optimizer = torch.optim.Adam(params, lr=self.stage_lr(stage))
+        if self.world > 1:
+            # DDP registers the parameters that require grad when it is built: a new stage,
+            # which changes them, needs a new wrapper. The old one goes first (its hooks too).
+            from torch.nn.parallel import DistributedDataParallel
+
+            self.ddp = None
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            # every model's loss uses all of its stage's trainable parameters, so the default
+            # find_unused_parameters=False holds
+            self.ddp = DistributedDataParallel(LossForward(self.model), device_ids=ids)
 
     def stage_lr(self, stage: str) -> float:
         """The learning rate of a stage: `lr_dynamics` for the dynamics stage when set."""
@@ -168,7 +212,7 @@ class Trainer:
         self.stage_index += 1
         self.epoch, self.bad_epochs, self.best_epoch, self.stopped_early = 0, 0, 0, False
         self.best_val, self.best_state, self.optimizer = float("inf"), None, None
-        self.best_terms = {}
+        self.best_terms, self.ddp = {}, None
         self._save("last.pt", self.state_dict())
 
     def _epoch(self) -> None:
@@ -231,23 +275,78 @@ class Trainer:
         n, bs = len(dataset), self.cfg.batch_size
         order = self.rng.permutation(n) if train else np.arange(n)
         sums: dict[str, torch.Tensor] = {}
-        show = self.cfg.progress and train and sys.stderr.isatty()
+        show = self.cfg.progress and train and sys.stderr.isatty() and self.rank == 0
         bar = tqdm(total=n, desc=desc, unit="win", leave=False, disable=not show)
         with torch.set_grad_enabled(train):
             for i in range(0, n, bs):
-                masks, actions = dataset.batch(order[i : i + bs], self.rng if train else None)
-                terms = self.model.loss(masks.to(self.device), actions.to(self.device), stage)
+                indices = order[i : i + bs]
+                masks, actions, weight = self._local_batch(dataset, indices, train)
+                if train and self.ddp is not None:
+                    terms = self.ddp(masks.to(self.device), actions.to(self.device), stage)
+                else:
+                    terms = self.model.loss(masks.to(self.device), actions.to(self.device), stage)
+                if weight != 1:
+                    terms = {k: v * weight for k, v in terms.items()}
+                if self.world > 1 and "dyn" in terms:
+                    terms = self._global_dyn(terms, train)
                 if train:
                     self.optimizer.zero_grad(set_to_none=True)
-                    terms["total"].backward()
+                    # DDP averages the ranks' gradients; the losses are sums: scaled back up
+                    loss = terms["total"] if self.world == 1 else terms["total"] * self.world
+                    loss.backward()
                     self.optimizer.step()
                 for k, v in terms.items():  # summed as tensors: no device sync per batch
                     sums[k] = sums.get(k, 0.0) + v.detach()
-                bar.update(len(masks))
+                bar.update(len(indices))
                 if show and (i // bs) % 20 == 0:
                     bar.set_postfix(loss=f"{terms['total'].item() / len(masks):.4g}")
         bar.close()
+        if self.world > 1:
+            return {k: v / n for k, v in torch_ddp.all_reduce_sum(sums, self.device).items()}
         return {k: float(v) / n for k, v in sums.items()}
+
+    def _global_dyn(self, terms: dict[str, torch.Tensor], train: bool) -> dict[str, torch.Tensor]:
+        """Terms of this rank's slice with "dyn" made the global batch's norm.
+
+        dyn = ||r|| over the whole batch, so the ranks' norms do not add up: the global norm
+        N = sqrt(sum of the ranks' squared norms) is gathered, the gradient through the local
+        norm n_r is scaled by n_r / N (then the ranks' gradients add up to that of N), and the
+        returned "dyn" (N on rank 0, 0 elsewhere) and "total" are the shares that add up to
+        the single-process values."""
+        local = terms["dyn"]
+        norm = math.sqrt(torch_ddp.all_reduce_sum({"sq": local.detach() ** 2}, self.device)["sq"])
+        if train and local.requires_grad:
+            scale = local.detach() / norm if norm > 0 else torch.zeros_like(local)
+            local.register_hook(lambda grad: grad * scale)
+        share = torch.tensor(norm if self.rank == 0 else 0.0, device=local.device)
+        # a constant offset: the value becomes this rank's share, the gradient stays
+        offset = self.model.config.w_dyn * (share - local.detach())
+        return {**terms, "dyn": share, "total": terms["total"] + offset}
+
+    def _local_batch(
+        self, dataset: Any, indices: np.ndarray, train: bool
+    ) -> tuple[torch.Tensor, torch.Tensor, float]:
+        """This rank's windows of the global batch `indices`, and the weight of their loss.
+
+        A training batch is built whole on every rank, then sliced: augmentation draws from
+        the shared generator in window order, so every rank consumes it alike and the
+        windows are those one process would see (building 64 small windows costs little
+        beside the model). Validation is not augmented: only the rank's own windows are read.
+        A rank whose slice is empty (a last batch smaller than the world) runs one window
+        with weight 0, as the models refuse empty batches and DDP needs every rank's
+        backward."""
+        if self.world == 1:
+            masks, actions = dataset.batch(indices, self.rng if train else None)
+            return masks, actions, 1.0
+        part = shard(len(indices), self.rank, self.world)
+        empty = part.start == part.stop
+        if train:
+            masks, actions = dataset.batch(indices, self.rng)
+            part = slice(0, 1) if empty else part
+            masks, actions = masks[part], actions[part]
+        else:
+            masks, actions = dataset.batch(indices[:1] if empty else indices[part], None)
+        return masks, actions, 0.0 if empty else 1.0
 
     def _save(self, name: str, payload: dict[str, Any]) -> None:
         if self.run_dir is not None:
