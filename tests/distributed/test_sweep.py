@@ -86,3 +86,30 @@ def test_sweep_flags_are_checked_before_anything_runs(tiny_h5, tmp_path):
     base = ["sweep", "--data", str(tiny_h5), "--out", str(tmp_path / "s"), "--preset", "tiny"]
     assert main([*base, "--grid", "train.sede=0,1"]) != 0
     assert not (tmp_path / "s").exists()
+
+
+def test_a_sweep_on_a_local_ray_cluster_completes_and_resumes(tiny_h5, tmp_path):
+    """The same two jobs as Ray tasks: run folders as `train` writes them, kept on a rerun."""
+    pytest.importorskip("ray")
+    import time
+
+    from ropedyn.distributed.ray_cluster import connect
+    from ropedyn.distributed.sweep import run_sweep
+
+    grid = {"model": ["lld", "global"]}
+    base = get_preset("tiny").with_overrides(TINY)
+    jobs = grid_jobs(base, grid, tiny_h5, tmp_path / "ray")
+    log: list[str] = []
+    t0 = time.perf_counter()
+    with connect(None, num_cpus=2):  # one cluster for both calls (each would reuse it)
+        t1 = time.perf_counter()
+        first = run_sweep(jobs, tmp_path / "ray", grid, 2, "local", log.append)
+        t2 = time.perf_counter()
+        again = run_sweep(jobs, tmp_path / "ray", grid, 2, "local", log.append)
+        t3 = time.perf_counter()
+    print(f"cluster {t1 - t0:.1f} s, first {t2 - t1:.1f} s, again {t3 - t2:.1f} s")
+    assert [r["result"]["epochs_now"] for r in first["runs"]] == [2, 2]
+    for job in jobs:
+        assert (tmp_path / "ray" / job.name / "checkpoints" / "last.pt").is_file()
+        assert (tmp_path / "ray" / job.name / "metrics.csv").read_text().count("\n") == 3
+    assert [r["result"]["epochs_now"] for r in again["runs"]] == [0, 0]

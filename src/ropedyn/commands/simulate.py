@@ -1,5 +1,6 @@
 """`ropedyn simulate`: collect pick-and-drag episodes into one HDF5 dataset, resumably
-(`ropedyn.sim.collect`)."""
+(`ropedyn.sim.collect`), with local worker processes or, with --ray, on a Ray cluster
+(docs/scale-out.md)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import os
 from pathlib import Path
 
 from ropedyn.commands import options
+from ropedyn.distributed.ray_cluster import LOCAL
 from ropedyn.errors import CommandError
 from ropedyn.sim.config import SimConfig
 
@@ -24,6 +26,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="simulation processes (default: the CPU count, at most 8)",
     )
     p.add_argument(
+        "--ray",
+        nargs="?",
+        const=LOCAL,
+        default=None,
+        metavar="ADDRESS",
+        help="simulate episodes as Ray tasks: alone, on a local cluster of --workers CPUs; "
+        "with ADDRESS (auto, HOST:6379, ray://HOST:10001), on that cluster, 2 tasks per CPU "
+        'in flight (needs pip install "ropedyn[distributed]")',
+    )
+    p.add_argument(
         "--max-episode-actions",
         type=int,
         default=None,
@@ -35,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ropedyn.sim.collect import collect
+    from ropedyn.sim.collect import EpisodeFailed, collect
 
     out: Path = args.out
     if out.is_dir():
@@ -51,6 +63,28 @@ def run(args: argparse.Namespace) -> int:
     overrides.update(options.set_values(args.set, prefix="sim."))
     defaults = dataclasses.asdict(SimConfig())
     config = SimConfig.from_dict({**defaults, **overrides})  # ValueError names a bad field
-    collect(out, args.transitions, args.seed, args.workers, config, progress=not args.no_progress)
+    if args.ray is not None:
+        from ropedyn.distributed.ray_cluster import RayNotInstalled, require_ray
+
+        try:
+            require_ray()  # before anything is simulated or written
+        except RayNotInstalled as err:
+            raise CommandError(str(err)) from err
+    try:
+        collect(
+            out,
+            args.transitions,
+            args.seed,
+            args.workers,
+            config,
+            progress=not args.no_progress,
+            ray_address=args.ray,
+        )
+    except EpisodeFailed as err:
+        raise CommandError(str(err)) from err
+    except ConnectionError as err:  # ray.init: no cluster at that address
+        if args.ray is None:
+            raise
+        raise CommandError(f"cannot reach the Ray cluster at {args.ray}: {err}") from err
     print(f"wrote {out}")
     return 0

@@ -5,7 +5,7 @@
 
 Rerunning the same command on an interrupted run folder continues from its last checkpoint.
 Started by torchrun with several processes it trains with DistributedDataParallel, no flag
-needed (docs/scale-out-training.md):
+needed (docs/scale-out.md):
 
     torchrun --standalone --nproc-per-node 2 -m ropedyn train --data rope.h5 --out runs/lld
 """

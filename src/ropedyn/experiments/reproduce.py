@@ -188,14 +188,23 @@ def run_reproduce(
 
     workers: simulation processes and training jobs at a time; ray_address: train (and
     simulate) on a Ray cluster instead ('local' starts one here)."""
-    from ropedyn.distributed.jobs import run_jobs
-    from ropedyn.experiments import reproduce_report
-
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
     _check_same_scale(out, scale)
+    if ray_address is not None:  # one connection for every stage (each would reuse it)
+        from ropedyn.distributed.ray_cluster import connect
+
+        with connect(ray_address, num_cpus=workers):
+            return _stages(scale, out, workers, ray_address, log)
+    return _stages(scale, out, workers, ray_address, log)
+
+
+def _stages(scale: Scale, out: Path, workers: int, ray_address: str | None, log) -> dict:
+    from ropedyn.distributed.jobs import run_jobs
+    from ropedyn.experiments import reproduce_report
+
     stages = Stages(out / "stages.json", log)
     train_h5, test_h5 = out / "data" / "train.h5", out / "data" / "test.h5"
 
