@@ -33,6 +33,7 @@ def test_every_stage_writes_its_files(done):
         "planning.csv",
         "ablations.csv",
         "ablations.png",
+        "success.png",
         "stages.json",
         "runs/jobs.json",
         "plan/baselines.json",
@@ -178,3 +179,15 @@ def test_size_claims_compare_small_sizes_with_large_ones():
     pred["lld-p20"] = _pred(0.32, 0.9)  # better than every large one
     (claim,) = reproduce_report.verdicts(pred, {}, sizes)
     assert claim["verdict"] == "not supported"
+
+
+def test_reproduce_flags_are_checked_before_anything_runs(tmp_path, capsys):
+    from ropedyn.cli import main
+
+    file = tmp_path / "a-file"
+    file.write_text("")
+    assert main(["reproduce", "--out", str(file), "--scale", "tiny"]) != 0
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert main(["reproduce", "--out", str(tmp_path / "r"), "--workers", "0"]) != 0
+    assert "--workers must be at least 1" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

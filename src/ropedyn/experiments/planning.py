@@ -113,6 +113,7 @@ def plan_each(
     loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
     run_dirs = {label: run_dir for label, (run_dir, _) in candidates.items()}
     start = time.perf_counter()
+    log("plan: references (ground truth, random, no-op) on every trial ...")
     run_references(result, data, loop)  # cheap next to planning, and deterministic
     refs = {
         "baselines": report.baselines_summary(result, data),

@@ -10,6 +10,7 @@ and writes, into `out`:
     prediction.csv   run, mode, step, IoU, Chamfer px (runs and `copy`)
     planning.csv     run, one-step closed-loop IoU, normalised scores, goal success and error
     ablations.png    ten-step IoU and Chamfer against the latent sizes, `copy` as a line
+    success.png      goal success rate against actions taken, beside the references
 """
 
 from __future__ import annotations
@@ -333,6 +334,12 @@ def write(out: Path, scale: Any, evaluation: dict, plan: dict, trained: dict, st
     if ablation_csv:
         write_text_atomic(out / "ablations.csv", _csv(ablation_csv))
         draw_ablations(ablations, image, planned, out / "ablations.png")
+    curves = {n: r["goals"] for n, r in {**plan["runs"], **plan["baselines"]["baselines"]}.items()}
+    curves = json.loads(json.dumps({n: g for n, g in curves.items() if g}))  # k as strings
+    if curves:
+        from ropedyn.planning.figures import success_figure
+
+        success_figure(curves, out / "success.png")
     text = _markdown(scale, tree, pred, planned, ablations, claims, compared, machine_line(machine))
     write_text_atomic(out / "report.md", text)
     return tree
@@ -387,7 +394,7 @@ def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine) 
         "",
     ]
     lines += _planning_table(planned, compared)
-    lines += ["", "![success rate against actions taken](plan/success.png)", ""]
+    lines += ["", "![success rate against actions taken](success.png)", ""]
     lines += ["## Ablations", ""]
     for axis, rows in ablations.items():
         if not rows:
