@@ -231,8 +231,15 @@ def test_planning_study_matches_plan_and_resumes(run_dir, data_file, tmp_path, c
     capsys.readouterr()
     before = (tmp_path / "study" / "tiny-bce-H1.json").stat().st_mtime_ns
     assert study(args + common + ["--out", str(tmp_path / "study")]) == 0
-    assert "tiny-bce-H1: done before, skipped" in capsys.readouterr().out
+    assert "every candidate was planned before, kept" in capsys.readouterr().out
     assert (tmp_path / "study" / "tiny-bce-H1.json").stat().st_mtime_ns == before
+    # one candidate lost: only it is planned again, on the same trials
+    (tmp_path / "study" / "tiny-latent-H1.json").unlink()
+    assert study(args + common + ["--out", str(tmp_path / "study")]) == 0
+    out = capsys.readouterr().out
+    assert "plan tiny-bce-H1: done before, kept" in out and "plan tiny-latent-H1: planning" in out
+    again = json.loads((tmp_path / "study" / "tiny-latent-H1.json").read_text())
+    assert again["closed_loop"] == entry["closed_loop"]
 
 
 @pytest.mark.parametrize(
