@@ -39,7 +39,7 @@ def test_bad_set_keys_are_one_line_errors(tmp_path, capsys) -> None:
 def test_simulate_set_reaches_the_simulator_config(tmp_path, monkeypatch) -> None:
     seen = {}
 
-    def fake_collect(out, transitions, seed, workers, config, progress):
+    def fake_collect(out, transitions, seed, workers, config, progress, ray_address=None):
         seen["config"] = config
 
     import importlib

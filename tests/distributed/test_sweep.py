@@ -113,3 +113,20 @@ def test_a_sweep_on_a_local_ray_cluster_completes_and_resumes(tiny_h5, tmp_path)
         assert (tmp_path / "ray" / job.name / "checkpoints" / "last.pt").is_file()
         assert (tmp_path / "ray" / job.name / "metrics.csv").read_text().count("\n") == 3
     assert [r["result"]["epochs_now"] for r in again["runs"]] == [0, 0]
+
+
+@pytest.mark.parametrize("command", ["sweep", "reproduce"])
+def test_ray_missing_is_one_line_before_anything_runs(
+    command, tiny_h5, tmp_path, monkeypatch, capsys
+):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now raises ImportError
+    out = tmp_path / "out"
+    argv = {
+        "sweep": ["sweep", "--data", str(tiny_h5), "--grid", "train.seed=0"],
+        "reproduce": ["reproduce", "--scale", "tiny"],
+    }[command]
+    assert main([*argv, "--out", str(out), "--ray"]) != 0
+    assert 'pip install "ropedyn[distributed]"' in capsys.readouterr().err
+    assert not out.exists()

@@ -187,3 +187,29 @@ def in_flags(err: Exception, flags: dict[str, str]) -> CommandError:
 def as_flag(err: SettingError) -> CommandError:
     """A settings field's error said of the flag that sets it (field goal_steps: --goal-steps)."""
     return CommandError(f"--{err.field.replace('_', '-')}{err.text}")
+
+
+def add_ray(parser: argparse.ArgumentParser, what: str) -> None:
+    """--ray [ADDRESS]: alone, a local Ray cluster ('local'); with an address, that cluster."""
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        default=None,
+        metavar="ADDRESS",
+        help=f"{what} as Ray tasks: alone, on a local cluster of --workers CPUs; with ADDRESS "
+        "(auto, HOST:6379, ray://HOST:10001), on that cluster (needs pip install "
+        '"ropedyn[distributed]")',
+    )
+
+
+def check_ray(address: str | None) -> None:
+    """With --ray: a CommandError now, before anything runs, when Ray is not installed."""
+    if address is None:
+        return
+    from ropedyn.distributed.ray_cluster import RayNotInstalled, require_ray
+
+    try:
+        require_ray()
+    except RayNotInstalled as err:
+        raise CommandError(str(err)) from err

@@ -27,21 +27,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=2,
         help="simulation processes and training jobs at a time, one thread each (default 2)",
     )
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="local",
-        default=None,
-        metavar="ADDRESS",
-        help="run the simulation and the training jobs as Ray tasks: on a local cluster, or "
-        "on the cluster at ADDRESS (needs pip install 'ropedyn[distributed]')",
-    )
+    options.add_ray(p, "run the simulation and the training jobs")
 
 
 def run(args: argparse.Namespace) -> int:
     options.check_out_folder(args.out)
     if args.workers < 1:
         raise CommandError(f"--workers must be at least 1, got {args.workers}")
+    options.check_ray(args.ray)
     start = time.time()
     run_reproduce(SCALES[args.scale], args.out, args.workers, args.ray, log=_print)
     print(

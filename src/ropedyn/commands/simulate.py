@@ -10,7 +10,6 @@ import os
 from pathlib import Path
 
 from ropedyn.commands import options
-from ropedyn.distributed.ray_cluster import LOCAL
 from ropedyn.errors import CommandError
 from ropedyn.sim.config import SimConfig
 
@@ -25,16 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=max(1, min(os.cpu_count() or 1, 8)),
         help="simulation processes (default: the CPU count, at most 8)",
     )
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const=LOCAL,
-        default=None,
-        metavar="ADDRESS",
-        help="simulate episodes as Ray tasks: alone, on a local cluster of --workers CPUs; "
-        "with ADDRESS (auto, HOST:6379, ray://HOST:10001), on that cluster, 2 tasks per CPU "
-        'in flight (needs pip install "ropedyn[distributed]")',
-    )
+    options.add_ray(p, "simulate the episodes")
     p.add_argument(
         "--max-episode-actions",
         type=int,
@@ -63,13 +53,7 @@ def run(args: argparse.Namespace) -> int:
     overrides.update(options.set_values(args.set, prefix="sim."))
     defaults = dataclasses.asdict(SimConfig())
     config = SimConfig.from_dict({**defaults, **overrides})  # ValueError names a bad field
-    if args.ray is not None:
-        from ropedyn.distributed.ray_cluster import RayNotInstalled, require_ray
-
-        try:
-            require_ray()  # before anything is simulated or written
-        except RayNotInstalled as err:
-            raise CommandError(str(err)) from err
+    options.check_ray(args.ray)  # before anything is simulated or written
     try:
         collect(
             out,

@@ -35,14 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     options.add_set(p, "every run's config (section.field=value)")
     p.add_argument("--workers", type=int, default=1, help="runs at a time (default 1)")
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="local",
-        default=None,
-        metavar="ADDRESS",
-        help="run the jobs as Ray tasks: a local cluster, or the one at ADDRESS",
-    )
+    options.add_ray(p, "run the jobs")
 
 
 def parse_grid(items: list[str]) -> dict[str, list[Any]]:
@@ -78,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     options.check_out_folder(args.out)
     if args.workers < 1:
         raise CommandError(f"--workers must be at least 1, got {args.workers}")
+    options.check_ray(args.ray)
     for flag in ("data", "test"):
         path = getattr(args, flag)
         if path is not None and not Path(path).is_file():
