@@ -191,3 +191,22 @@ def test_reproduce_flags_are_checked_before_anything_runs(tmp_path, capsys):
     assert main(["reproduce", "--out", str(tmp_path / "r"), "--workers", "0"]) != 0
     assert "--workers must be at least 1" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_a_partial_report_leaves_unfinished_runs_out_and_trains_nothing(done, tmp_path):
+    out = tmp_path / "partial"
+    shutil.copytree(done[0], out)
+    shutil.rmtree(out / "runs" / "lld-q4")  # as if its job had not started yet
+    (out / "runs" / "e2c" / "checkpoints" / "last.pt").unlink()  # nor this one finished
+    (out / "runs" / "e2c" / "checkpoints" / "best.pt").unlink()
+    stages = (out / "stages.json").read_text()
+    lines: list[str] = []
+    tree = run_reproduce(TINY, out, workers=1, log=lines.append, partial=True)
+    assert tree["missing_runs"] == ["e2c", "lld-q4"]
+    assert "partial: 7 of 9 runs finished" in "\n".join(lines)
+    assert not (out / "runs" / "lld-q4").exists()  # nothing trained
+    assert (out / "stages.json").read_text() == stages  # left to the call that trains
+    report = (out / "report.md").read_text()
+    assert "**Partial report**: 2 runs had not finished training" in report
+    assert "| `e2c` |" not in report and "| `e2c++` |" in report
+    assert [r["run"] for r in tree["ablations"]["latent_action"]] == ["lld"]

@@ -28,6 +28,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="simulation processes and training jobs at a time, one thread each (default 2)",
     )
     options.add_ray(p, "run the simulation and the training jobs")
+    p.add_argument(
+        "--partial",
+        action="store_true",
+        help="train nothing: evaluate, plan and report the runs finished so far (safe while "
+        "another reproduce trains in the same folder)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,7 +42,9 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--workers must be at least 1, got {args.workers}")
     options.check_ray(args.ray)
     start = time.time()
-    run_reproduce(SCALES[args.scale], args.out, args.workers, args.ray, log=_print)
+    run_reproduce(
+        SCALES[args.scale], args.out, args.workers, args.ray, log=_print, partial=args.partial
+    )
     print(
         f"\nreproduce finished in {(time.time() - start) / 60:.1f} min; report: "
         f"{args.out / 'report.md'}"

@@ -160,8 +160,8 @@ def ablation_runs(scale: Scale) -> dict[str, dict[int, str]]:
 class Stages:
     """DIR/stages.json: per stage its wall seconds over all calls and whether it is done."""
 
-    def __init__(self, path: Path, log: Callable[[str], None]) -> None:
-        self.path, self.log = path, log
+    def __init__(self, path: Path, log: Callable[[str], None], record: bool = True) -> None:
+        self.path, self.log, self.record = path, log, record
         self.data: dict[str, Any] = json.loads(path.read_text()) if path.is_file() else {}
         self._clock = 0.0
 
@@ -173,7 +173,8 @@ class Stages:
         entry = self.data.setdefault(name, {"seconds": 0.0})
         entry["seconds"] += time.perf_counter() - self._clock
         entry.update(done=True, **extra)
-        write_text_atomic(self.path, json.dumps(self.data, indent=2) + "\n")
+        if self.record:
+            write_text_atomic(self.path, json.dumps(self.data, indent=2) + "\n")
         self.log(f"      {name}: done ({entry['seconds']:.0f} s over all calls)")
 
 
@@ -183,16 +184,21 @@ def run_reproduce(
     workers: int = 2,
     ray_address: str | None = None,
     log: Callable[[str], None] = print,
+    partial: bool = False,
 ) -> dict[str, Any]:
     """Run (or resume) every stage into `out`; returns results.json's tree.
 
     workers: simulation processes and training jobs at a time; ray_address: train (and
-    simulate) on a Ray cluster instead ('local' starts one here)."""
+    simulate) on a Ray cluster instead ('local' starts one here). partial: train nothing;
+    evaluate, plan and report the runs that have finished so far (while another call may be
+    training the rest in the same folder; stages.json is left to that call)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
     _check_same_scale(out, scale)
+    if partial:
+        return _stages(scale, out, workers, None, log, partial=True)
     if ray_address is not None:  # one connection for every stage (each would reuse it)
         from ropedyn.distributed.ray_cluster import connect
 
@@ -201,11 +207,43 @@ def run_reproduce(
     return _stages(scale, out, workers, ray_address, log)
 
 
-def _stages(scale: Scale, out: Path, workers: int, ray_address: str | None, log) -> dict:
+def finished_runs(runs: Path, names: list[str]) -> list[str]:
+    """The names whose RUNS/NAME/checkpoints/last.pt says every stage is done."""
+    from ropedyn.training.checkpoint import CheckpointError, load_checkpoint
+
+    done = []
+    for name in names:
+        last = runs / name / "checkpoints" / "last.pt"
+        try:
+            if last.is_file() and load_checkpoint(last).get("stage") == "done":
+                done.append(name)
+        except (CheckpointError, OSError):  # being written by a running job: not finished
+            continue
+    return done
+
+
+def _partial_training(jobs: list, runs: Path, log) -> tuple[dict, list[str]]:
+    """jobs.json's entries of the finished runs, and those runs' names (nothing is trained)."""
+    from dataclasses import asdict
+
+    from ropedyn.distributed.jobs import JobResult, _epochs
+
+    done = finished_runs(runs, [j.name for j in jobs])
+    log(f"      partial: {len(done)} of {len(jobs)} runs finished ({', '.join(done) or 'none'})")
+    trained = {}
+    for name in done:
+        epochs, seconds, stages = _epochs(runs / name)
+        trained[name] = asdict(JobResult(name, str(runs / name), epochs, 0, seconds, 0.0, stages))
+    return trained, done
+
+
+def _stages(
+    scale: Scale, out: Path, workers: int, ray_address: str | None, log, partial: bool = False
+) -> dict:
     from ropedyn.distributed.jobs import run_jobs
     from ropedyn.experiments import reproduce_report
 
-    stages = Stages(out / "stages.json", log)
+    stages = Stages(out / "stages.json", log, record=not partial)
     train_h5, test_h5 = out / "data" / "train.h5", out / "data" / "test.h5"
 
     stages.start(1, "simulate", f"{scale.transitions} + {scale.test_transitions} transitions")
@@ -217,13 +255,20 @@ def _stages(scale: Scale, out: Path, workers: int, ray_address: str | None, log)
     stages.finish("simulate")
 
     jobs = training_jobs(scale, train_h5, out / "runs")
-    stages.start(2, "train", f"{len(jobs)} runs, {workers} at a time -> {out / 'runs'}")
-    results = run_jobs(jobs, workers, ray_address, log=lambda m: log(f"      {m}"))
-    trained = {j.name: asdict(results[j.name]) for j in jobs}
-    write_text_atomic(out / "runs" / "jobs.json", json.dumps(trained, indent=2) + "\n")
+    if partial:
+        stages.start(2, "train", "partial report: nothing is trained")
+        trained, done = _partial_training(jobs, out / "runs", log)
+    else:
+        stages.start(2, "train", f"{len(jobs)} runs, {workers} at a time -> {out / 'runs'}")
+        results = run_jobs(jobs, workers, ray_address, log=lambda m: log(f"      {m}"))
+        trained = {j.name: asdict(results[j.name]) for j in jobs}
+        write_text_atomic(out / "runs" / "jobs.json", json.dumps(trained, indent=2) + "\n")
+        done = list(trained)
     stages.finish("train")
 
-    names = [j.name for j in jobs if j.name != "ae"]
+    names = [j.name for j in jobs if j.name != "ae" and j.name in done]
+    if not names:
+        raise ValueError(f"no run in {out / 'runs'} has finished yet: nothing to report")
     stages.start(3, "evaluate", f"{len(names)} runs beside copy, image and latent mode")
     evaluation = {
         mode: _evaluate(scale, out / "evaluate" / mode, test_h5, out / "runs", names, mode, log)
@@ -237,7 +282,13 @@ def _stages(scale: Scale, out: Path, workers: int, ray_address: str | None, log)
 
     stages.start(5, "report", f"{out / 'report.md'}")
     tree = reproduce_report.write(
-        out, scale, evaluation, {"baselines": refs, "runs": planned}, trained, stages.data
+        out,
+        scale,
+        evaluation,
+        {"baselines": refs, "runs": planned},
+        trained,
+        stages.data,
+        missing=[j.name for j in jobs if j.name not in done],
     )
     stages.finish("report")
     return tree

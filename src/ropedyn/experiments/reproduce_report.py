@@ -283,8 +283,17 @@ def _csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def write(out: Path, scale: Any, evaluation: dict, plan: dict, trained: dict, stages: dict) -> dict:
-    """Write the report files into `out`; returns results.json's tree."""
+def write(
+    out: Path,
+    scale: Any,
+    evaluation: dict,
+    plan: dict,
+    trained: dict,
+    stages: dict,
+    missing: list[str] | None = None,
+) -> dict:
+    """Write the report files into `out`; returns results.json's tree. missing: runs not
+    finished yet (a partial report says so at its top and leaves them out)."""
     from dataclasses import asdict
 
     from ropedyn.experiments.reproduce import COMPARED, ablation_runs
@@ -308,6 +317,7 @@ def write(out: Path, scale: Any, evaluation: dict, plan: dict, trained: dict, st
         "stages": stages,
         "machine": machine,
         "data": evaluation["image"]["data"],
+        "missing_runs": list(missing or []),
     }
     write_text_atomic(out / "results.json", json.dumps(tree, indent=2) + "\n")
     rows = [
@@ -348,9 +358,15 @@ def write(out: Path, scale: Any, evaluation: dict, plan: dict, trained: dict, st
 def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine) -> str:
     data = tree["data"]
     recon = pred["image"]
-    lines = [
-        f"# ropedyn reproduction, scale `{scale.name}`",
-        "",
+    lines = [f"# ropedyn reproduction, scale `{scale.name}`", ""]
+    if tree["missing_runs"]:
+        lines += [
+            f"**Partial report**: {len(tree['missing_runs'])} runs had not finished training "
+            f"and are left out ({', '.join(tree['missing_runs'])}); wall times cover the "
+            "stages finished so far.",
+            "",
+        ]
+    lines += [
         f"Data: {scale.transitions} training transitions simulated with seed {scale.seed}; held "
         f"out: {scale.test_transitions} transitions with seed {scale.seed + 1} "
         f"({data['n_windows']} ten-step windows evaluated). Preset `{scale.preset}`"
