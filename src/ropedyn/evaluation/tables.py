@@ -3,6 +3,8 @@
 `step_tables`: one table per reported step (the first and the last), a row per run and then
 per baseline, a column per metric (means) and the fraction of empty predictions.
 `reconstruction_table`: a row per run, its autoencoder's reconstruction scores and live units.
+`markdown_steps`: the Markdown table of one metric per step that the reports (the demo's, the
+reproduction's) show, a row per run, optionally bold where a run beats a reference row.
 """
 
 from __future__ import annotations
@@ -24,6 +26,36 @@ def _cell(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:.4g}"
     return str(value)
+
+
+def fixed(value: float | None, digits: int = 3) -> str:
+    """`value` with `digits` decimals; '-' for None (a step with no finite value)."""
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def markdown_steps(
+    values: dict[str, list[float | None]],
+    steps: Sequence[int],
+    reference: str | None = None,
+    better: str = "higher",
+) -> list[str]:
+    """Markdown lines: a header of `steps` (1-based) and a row per name of its per-step values.
+
+    With `reference` (a name of `values`, e.g. 'copy'), another row's value is bold where it
+    is better than the reference's at that step ('higher' or 'lower' is better)."""
+    lines = [
+        "| step | " + " | ".join(str(s) for s in steps) + " |",
+        "|---" * (len(steps) + 1) + "|",
+    ]
+    ref = values.get(reference) if reference is not None else None
+    for name, row in values.items():
+        cells = []
+        for s in steps:
+            v, r = row[s - 1], None if ref is None or name == reference else ref[s - 1]
+            wins = v is not None and r is not None and (v > r if better == "higher" else v < r)
+            cells.append(f"**{fixed(v)}**" if wins else fixed(v))
+        lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    return lines
 
 
 def format_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:

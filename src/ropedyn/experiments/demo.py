@@ -258,13 +258,10 @@ def summary_lines(summary: dict[str, Any]) -> list[str]:
 REPORT_STEPS = (1, 3, 5, 10)
 
 
-def _fmt(value, digits: int = 3) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
-
-
 def write_report(out: Path, settings: DemoSettings, summary: dict[str, Any]) -> Path:
     """DIR/report.md: what ran, prediction beside copy, planning beside no-op, the figures."""
     from ropedyn.atomic import write_text_atomic
+    from ropedyn.evaluation.tables import fixed, markdown_steps
     from ropedyn.machine import machine_line
 
     metrics, plan = summary["metrics"], summary["plan"]
@@ -295,11 +292,7 @@ def write_report(out: Path, settings: DemoSettings, summary: dict[str, Any]) -> 
         if key not in runs[next(iter(runs))]:
             continue
         lines += [f"{label} ({better} is better):", ""]
-        lines.append("| step | " + " | ".join(str(s) for s in steps) + " |")
-        lines.append("|---" * (len(steps) + 1) + "|")
-        for name, entry in runs.items():
-            cells = [_fmt(entry[key]["mean"][s - 1]) for s in steps]
-            lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+        lines += markdown_steps({name: entry[key]["mean"] for name, entry in runs.items()}, steps)
         lines.append("")
     lines += [
         "![one rollout](predict.png)",
@@ -320,8 +313,8 @@ def write_report(out: Path, settings: DemoSettings, summary: dict[str, Any]) -> 
             continue
         norm = (c.get("normalised_vs_no_op") or {}).get("mean")
         lines.append(
-            f"| `{name}` | {_fmt(c['iou']['mean'])} | {_fmt(100 * c['centreline_m']['mean'], 2)}"
-            f" | {_fmt(norm, 2)} |"
+            f"| `{name}` | {fixed(c['iou']['mean'])} | {fixed(100 * c['centreline_m']['mean'], 2)}"
+            f" | {fixed(norm, 2)} |"
         )
     goal_rows = {n: r["goals"] for n, r in {**plan["runs"], **plan["baselines"]}.items()}
     goal_rows = {n: g for n, g in goal_rows.items() if g}
@@ -342,8 +335,8 @@ def write_report(out: Path, settings: DemoSettings, summary: dict[str, Any]) -> 
             cells = []
             for k in ks:
                 cells += [
-                    _fmt(g[k]["success_rate"], 2),
-                    _fmt(100 * g[k]["centreline_m"]["mean"], 2),
+                    fixed(g[k]["success_rate"], 2),
+                    fixed(100 * g[k]["centreline_m"]["mean"], 2),
                 ]
             lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
     lines += [

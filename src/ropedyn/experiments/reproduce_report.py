@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from ropedyn.atomic import write_text_atomic
+from ropedyn.evaluation.tables import fixed, markdown_steps
 
 CLAIMS = (
     ("local", "Locally linear dynamics predict better than globally linear ones", "lld", "global"),
@@ -36,10 +37,6 @@ CLAIMS = (
 def _mean(values: list) -> float | None:
     values = [v for v in values if v is not None]
     return sum(values) / len(values) if values else None
-
-
-def _f(value: float | None, digits: int = 3) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
 
 
 def prediction_summary(metrics: dict) -> dict[str, dict]:
@@ -159,7 +156,9 @@ def _verdict(key: str, claim: str, compared: str, votes: dict) -> dict:
         verdict = "not supported"
     else:
         verdict = "mixed"
-    numbers = "; ".join(f"{what} {_f(a)} against {_f(b)}" for what, (a, b, _) in votes.items())
+    numbers = "; ".join(
+        f"{what} {fixed(a)} against {fixed(b)}" for what, (a, b, _) in votes.items()
+    )
     return {
         "claim": key,
         "text": claim,
@@ -172,20 +171,6 @@ def _verdict(key: str, claim: str, compared: str, votes: dict) -> dict:
     }
 
 
-def _prediction_table(pred: dict, names: list[str], key: str, better: str) -> list[str]:
-    steps = range(1, len(pred["copy"][key]) + 1)
-    lines = ["| run | " + " | ".join(str(s) for s in steps) + " |", "|---" * (len(steps) + 1) + "|"]
-    copy = pred["copy"][key]
-    for name in [*names, "copy"]:
-        cells = []
-        for i, v in enumerate(pred[name][key]):
-            wins = name != "copy" and v is not None and copy[i] is not None
-            wins = wins and (v > copy[i] if better == "higher" else v < copy[i])
-            cells.append(f"**{_f(v)}**" if wins else _f(v))
-        lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
-    return lines
-
-
 def _planning_table(planned: dict, names: list[str]) -> list[str]:
     ks = sorted({k for n in names for k in planned[n]["goals"]}, key=int)
     head = ["policy", "IoU", "- no-op", "norm. vs random", "norm. vs no-op"]
@@ -195,12 +180,14 @@ def _planning_table(planned: dict, names: list[str]) -> list[str]:
     for name in [*names, "ground_truth", "random", "no_op"]:
         p = planned[name]
         gain = p["iou_minus_no_op"]
-        cells = [f"`{name}`", _f(p["iou"]), "-" if gain is None else f"{gain:+.3f}"]
-        cells += [_f(p["normalised"], 2), _f(p["normalised_vs_no_op"], 2)]
+        cells = [f"`{name}`", fixed(p["iou"]), "-" if gain is None else f"{gain:+.3f}"]
+        cells += [fixed(p["normalised"], 2), fixed(p["normalised_vs_no_op"], 2)]
         for k in ks:
             g = p["goals"].get(k)
             cells += (
-                ["-", "-"] if g is None else [_f(g["success_rate"], 2), _f(g["centreline_cm"], 2)]
+                ["-", "-"]
+                if g is None
+                else [fixed(g["success_rate"], 2), fixed(g["centreline_cm"], 2)]
             )
         lines.append("| " + " | ".join(cells) + " |")
     return lines
@@ -379,7 +366,9 @@ def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine) 
     for mode, title in (("image", "image-feedback mode (the paper's)"), ("latent", "latent mode")):
         for key, label, better in (("iou", "IoU", "higher"), ("chamfer_px", "Chamfer px", "lower")):
             lines += [f"{label} ({better} is better), {title}:", ""]
-            lines += _prediction_table(pred[mode], compared, key, better)
+            rows = {name: pred[mode][name][key] for name in [*compared, "copy"]}
+            steps = range(1, len(rows["copy"]) + 1)
+            lines += markdown_steps(rows, steps, reference="copy", better=better)
             lines.append("")
     lines += [
         "Each run's autoencoder on the true held-out frames (the ceiling of its predictions):",
@@ -392,8 +381,8 @@ def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine) 
         units = recon[name]["latent_units"] or {}
         empty = (recon[name]["empty_fraction"] or [None])[0]
         lines.append(
-            f"| `{name}` | {_f(r.get('iou'))} | {_f(r.get('chamfer_px'))} | "
-            f"{units.get('live', '-')} of {units.get('total', '-')} | {_f(empty, 2)} |"
+            f"| `{name}` | {fixed(r.get('iou'))} | {fixed(r.get('chamfer_px'))} | "
+            f"{units.get('live', '-')} of {units.get('total', '-')} | {fixed(empty, 2)} |"
         )
     lines += [
         "",
@@ -417,20 +406,19 @@ def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine) 
             continue
         copy = pred["image"]["copy"]
         lines += [
-            f"{axis.replace('_', ' ').capitalize()} size (copy: IoU {_f(copy['iou'][0])} at "
-            f"step 1, {_f(copy['iou'][-1])} at 10; Chamfer {_f(copy['chamfer_px'][0])} / "
-            f"{_f(copy['chamfer_px'][-1])}; no-op closed-loop IoU {_f(planned['no_op']['iou'])}):",
+            f"{axis.replace('_', ' ').capitalize()} size (copy: IoU {fixed(copy['iou'][0])} at "
+            f"step 1, {fixed(copy['iou'][-1])} at 10; Chamfer {fixed(copy['chamfer_px'][0])} / "
+            f"{fixed(copy['chamfer_px'][-1])}; no-op closed-loop IoU "
+            f"{fixed(planned['no_op']['iou'])}):",
             "",
             "| size | run | IoU@1 | IoU@10 | Chamfer@1 | Chamfer@10 | recon. IoU "
             "| closed-loop IoU |",
             "|---|---|---|---|---|---|---|---|",
         ]
         for r in rows:
-            lines.append(
-                f"| {r['size']} | `{r['run']}` | {_f(r['iou_1'])} | {_f(r['iou_10'])} | "
-                f"{_f(r['chamfer_1'])} | {_f(r['chamfer_10'])} | {_f(r['reconstruction_iou'])} | "
-                f"{_f(r['closed_loop_iou'])} |"
-            )
+            keys = ("iou_1", "iou_10", "chamfer_1", "chamfer_10", "reconstruction_iou")
+            cells = [fixed(r[k]) for k in (*keys, "closed_loop_iou")]
+            lines.append(f"| {r['size']} | `{r['run']}` | " + " | ".join(cells) + " |")
         lines.append("")
     lines += [
         "![ablations](ablations.png)",
