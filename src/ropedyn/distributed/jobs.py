@@ -16,7 +16,6 @@ a cliff, docs/reliability.md).
 
 from __future__ import annotations
 
-import csv
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -71,31 +70,18 @@ class JobsFailed(CommandError):
         super().__init__(f"{len(failed)} training job(s) failed; " + "; ".join(lines))
 
 
-def _epochs(run_dir: Path) -> tuple[int, float, dict[str, int]]:
-    """(rows, summed seconds, rows per stage) of RUN/metrics.csv; zeros when it is missing."""
-    path = run_dir / "metrics.csv"
-    if not path.is_file():
-        return 0, 0.0, {}
-    rows, seconds, stages = 0, 0.0, {}
-    with open(path, newline="") as fh:
-        for row in csv.DictReader(fh):
-            rows += 1
-            seconds += float(row.get("seconds") or 0.0)
-            stages[row["stage"]] = stages.get(row["stage"], 0) + 1
-    return rows, seconds, stages
-
-
 def run_train_job(job: TrainJob) -> JobResult:
     """Train (or resume, or keep) one job's run; the same call in every backend."""
     from ropedyn.config import RunConfig
+    from ropedyn.training.metrics import epoch_summary
     from ropedyn.training.run import train
 
     start = time.perf_counter()
     run_dir = Path(job.run_dir)
-    before, _, _ = _epochs(run_dir)
+    before, _, _ = epoch_summary(run_dir)
     train(RunConfig.from_dict(job.config), job.data, run_dir)
     evaluation = _evaluate(job.name, run_dir, job.evaluate_on) if job.evaluate_on else None
-    epochs, seconds, stages = _epochs(run_dir)
+    epochs, seconds, stages = epoch_summary(run_dir)
     wall = time.perf_counter() - start
     return JobResult(
         job.name, job.run_dir, epochs, epochs - before, seconds, wall, stages, evaluation
@@ -103,26 +89,18 @@ def run_train_job(job: TrainJob) -> JobResult:
 
 
 def _evaluate(name: str, run_dir: Path, data_path: str) -> dict[str, Any]:
-    """RUN/evaluate/metrics.json (written unless newer than best.pt) and its headline."""
-    import json
+    """RUN/evaluate/ (kept while newer than best.pt) and its headline: per-step IoU and
+    Chamfer means of the run and of `copy`."""
+    from ropedyn.evaluation.protocol import (
+        EvaluationSettings,
+        evaluate_run_folders,
+        fresh_metrics,
+    )
 
-    out = run_dir / "evaluate"
-    path = out / "metrics.json"
-    best = run_dir / "checkpoints" / "best.pt"
-    if not (path.is_file() and path.stat().st_mtime >= best.stat().st_mtime):
-        from ropedyn.data.format import load_dataset
-        from ropedyn.data.windows import RopeWindows
-        from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_runs
-        from ropedyn.training.run import load_run
-
-        data = load_dataset(data_path)
-        settings = EvaluationSettings(10, "all")
-        windows = RopeWindows(data, settings.steps, "all")
-        model, config = load_run(run_dir, "best", "cpu")
-        evaluate_runs({name: (model, config, run_dir)}, data, windows, settings, data_path).write(
-            out
-        )
-    metrics = json.loads(path.read_text())
+    out, run_dirs = run_dir / "evaluate", {name: run_dir}
+    metrics = fresh_metrics(out, run_dirs)
+    if metrics is None:
+        metrics = evaluate_run_folders(run_dirs, data_path, out, EvaluationSettings(10, "all"))
     entries = {name: metrics["runs"][name], "copy": metrics["baselines"]["copy"]}
     return {
         who: {"iou": e["iou"]["mean"], "chamfer_px": e["chamfer_px"]["mean"]}

@@ -311,3 +311,38 @@ def evaluate_runs(
         "evaluation": {**asdict(settings), "comparison_windows": indices[cases].tolist()},
     }
     return Evaluation(metrics, windows, indices[cases], kept, kept_baselines)
+
+
+def fresh_metrics(out: str | Path, run_dirs: dict[str, Path]) -> dict[str, Any] | None:
+    """OUT/metrics.json when it covers these runs, in this order, and is newer than every
+    run's checkpoints/best.pt (so evaluating again would give it back); else None."""
+    path = Path(out) / "metrics.json"
+    if not path.is_file():
+        return None
+    metrics = json.loads(path.read_text())
+    written = path.stat().st_mtime
+    if list(metrics["runs"]) != list(run_dirs) or any(
+        (Path(d) / "checkpoints" / "best.pt").stat().st_mtime > written for d in run_dirs.values()
+    ):
+        return None
+    return metrics
+
+
+def evaluate_run_folders(
+    run_dirs: dict[str, Path], data_path: str | Path, out: str | Path, settings: EvaluationSettings
+) -> dict[str, Any]:
+    """Evaluate these run folders' checkpoints (settings.checkpoint) on the data file into
+    `out` (`Evaluation.write`); returns metrics.json's tree."""
+    from ropedyn.data.format import load_dataset
+    from ropedyn.data.windows import RopeWindows
+    from ropedyn.training.run import load_run
+
+    data = load_dataset(data_path)
+    windows = RopeWindows(data, settings.steps, settings.split)
+    runs = {}
+    for name, run_dir in run_dirs.items():
+        model, config = load_run(run_dir, settings.checkpoint, "cpu")
+        runs[name] = (model, config, run_dir)
+    result = evaluate_runs(runs, data, windows, settings, data_path)
+    result.write(Path(out))
+    return result.metrics

@@ -226,13 +226,14 @@ def _partial_training(jobs: list, runs: Path, log) -> tuple[dict, list[str]]:
     """jobs.json's entries of the finished runs, and those runs' names (nothing is trained)."""
     from dataclasses import asdict
 
-    from ropedyn.distributed.jobs import JobResult, _epochs
+    from ropedyn.distributed.jobs import JobResult
+    from ropedyn.training.metrics import epoch_summary
 
     done = finished_runs(runs, [j.name for j in jobs])
     log(f"      partial: {len(done)} of {len(jobs)} runs finished ({', '.join(done) or 'none'})")
     trained = {}
     for name in done:
-        epochs, seconds, stages = _epochs(runs / name)
+        epochs, seconds, stages = epoch_summary(runs / name)
         trained[name] = asdict(JobResult(name, str(runs / name), epochs, 0, seconds, 0.0, stages))
     return trained, done
 
@@ -336,37 +337,20 @@ def _simulate(path: Path, n: int, seed: int, workers: int, ray_address, log) -> 
 
 
 def _evaluate(scale: Scale, out: Path, data_path: Path, runs: Path, names, mode, log) -> dict:
-    from ropedyn.data.format import load_dataset
-    from ropedyn.data.windows import RopeWindows
-    from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_runs
-    from ropedyn.training.run import load_run
-
-    path = out / "metrics.json"
-    if path.is_file():
-        metrics = json.loads(path.read_text())
-        if list(metrics["runs"]) == list(names) and _evaluated_after(metrics, runs, path):
-            log(f"      {mode}: evaluated before, kept")
-            return metrics
-    log(f"      {mode}: evaluating {len(names)} runs -> {out}")
-    data = load_dataset(data_path)
-    settings = EvaluationSettings(10, "all", mode, max_windows=scale.max_windows)
-    windows = RopeWindows(data, settings.steps, "all")
-    models = {}
-    for name in names:
-        model, config = load_run(runs / name, "best", "cpu")
-        models[name] = (model, config, runs / name)
-    result = evaluate_runs(models, data, windows, settings, data_path)
-    result.write(out)
-    return result.metrics
-
-
-def _evaluated_after(metrics: dict, runs: Path, path: Path) -> bool:
-    """Whether metrics.json is newer than every run's best checkpoint."""
-    written = path.stat().st_mtime
-    return all(
-        (runs / name / "checkpoints" / "best.pt").stat().st_mtime <= written
-        for name in metrics["runs"]
+    from ropedyn.evaluation.protocol import (
+        EvaluationSettings,
+        evaluate_run_folders,
+        fresh_metrics,
     )
+
+    run_dirs = {name: runs / name for name in names}
+    metrics = fresh_metrics(out, run_dirs)
+    if metrics is not None:
+        log(f"      {mode}: evaluated before, kept")
+        return metrics
+    log(f"      {mode}: evaluating {len(names)} runs -> {out}")
+    settings = EvaluationSettings(10, "all", mode, max_windows=scale.max_windows)
+    return evaluate_run_folders(run_dirs, data_path, out, settings)
 
 
 def _plan(scale: Scale, out: Path, data_path: Path, runs: Path, names, log):

@@ -83,3 +83,18 @@ class MetricsLog:
 
 def _csv_row(row: dict[str, Any]) -> dict[str, Any]:
     return {k: ("" if row.get(k) is None else row.get(k)) for k in COLUMNS}
+
+
+def epoch_summary(run_dir: str | Path) -> tuple[int, float, dict[str, int]]:
+    """(epochs, summed epoch seconds, epochs per stage) of RUN_DIR/metrics.csv; zeros and {}
+    when it is missing (a run not started)."""
+    path = Path(run_dir) / "metrics.csv"
+    if not path.is_file():
+        return 0, 0.0, {}
+    rows, seconds, stages = 0, 0.0, {}
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            rows += 1
+            seconds += float(row.get("seconds") or 0.0)
+            stages[row["stage"]] = stages.get(row["stage"], 0) + 1
+    return rows, seconds, stages
