@@ -130,3 +130,18 @@ def test_ray_missing_is_one_line_before_anything_runs(
     assert main([*argv, "--out", str(out), "--ray"]) != 0
     assert 'pip install "ropedyn[distributed]"' in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_grid_keys_by_their_old_names_are_recorded_as_given(tiny_h5, tmp_path):
+    """A key the config moved into a section (model_config.rank) names its runs and rows."""
+    from ropedyn.distributed.sweep import run_sweep
+
+    grid = {"model_config.rank": [2, 3]}
+    jobs = grid_jobs(get_preset("tiny").with_overrides(TINY), grid, tiny_h5, tmp_path / "s")
+    assert [j.config["model_config"]["latent_dynamics"]["rank"] for j in jobs] == [2, 3]
+    summary = run_sweep(jobs, tmp_path / "s", grid, workers=1, log=lambda _: None)
+    assert [r["values"] for r in summary["runs"]] == [
+        {"model_config.rank": 2},
+        {"model_config.rank": 3},
+    ]
+    assert [r["run"] for r in summary["runs"]] == ["rank-2", "rank-3"]

@@ -157,8 +157,6 @@ def add_set(parser: argparse.ArgumentParser, what: str) -> None:
 def set_values(items: list[str], prefix: str = "") -> dict[str, Any]:
     """'--set' items -> {key: value}. A key may carry `prefix` (e.g. "sim."), which is removed;
     a value is read as JSON when it parses (1e-3, true, [8, 16]), else kept as a string."""
-    import json
-
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")
@@ -167,12 +165,19 @@ def set_values(items: list[str], prefix: str = "") -> dict[str, Any]:
             raise CommandError(f"--set {item!r}: expected KEY=VALUE, e.g. train.lr=1e-3")
         if prefix and key.startswith(prefix):
             key = key[len(prefix) :]
-        try:
-            value = json.loads(raw)
-        except ValueError:
-            value = raw
-        out[key] = value
+        out[key] = parse_value(raw)
     return out
+
+
+def parse_value(raw: str) -> Any:
+    """A command-line value: JSON when it parses (1e-3, true, [8, 16], "text"), else the
+    text itself."""
+    import json
+
+    try:
+        return json.loads(raw)
+    except ValueError:
+        return raw
 
 
 def in_flags(err: Exception, flags: dict[str, str]) -> CommandError:

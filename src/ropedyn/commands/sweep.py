@@ -10,7 +10,6 @@ Rerunning the same command resumes: finished runs are kept, interrupted ones con
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
@@ -48,21 +47,11 @@ def parse_grid(items: list[str]) -> dict[str, list[Any]]:
             raise CommandError(f"--grid {item!r}: expected KEY=V1,V2, e.g. train.seed=0,1")
         if key in grid:
             raise CommandError(f"--grid {key} is given twice")
-        try:
-            values = json.loads(raw)
-        except ValueError:
-            values = None
+        values = options.parse_value(raw)
         if not isinstance(values, list):
-            values = [_value(v) for v in raw.split(",")]
+            values = [options.parse_value(v.strip()) for v in raw.split(",")]
         grid[key] = values
     return grid
-
-
-def _value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except ValueError:
-        return text.strip()
 
 
 def run(args: argparse.Namespace) -> int:

@@ -36,6 +36,12 @@ def run_name(values: dict[str, Any]) -> str:
     return "_".join(parts) or "base"
 
 
+def grid_points(grid: dict[str, list[Any]]) -> list[dict[str, Any]]:
+    """Every combination of `grid`'s values, as {key: value}, in `itertools.product` order
+    (the order of `grid_jobs`' jobs)."""
+    return [dict(zip(grid, combo, strict=True)) for combo in itertools.product(*grid.values())]
+
+
 def grid_jobs(
     base: RunConfig,
     grid: dict[str, list[Any]],
@@ -51,8 +57,7 @@ def grid_jobs(
         if len(set(map(json.dumps, values))) != len(values):
             raise ValueError(f"grid {key}: a value is given twice")
     jobs = []
-    for combo in itertools.product(*grid.values()):
-        values = dict(zip(grid, combo, strict=True))
+    for values in grid_points(grid):
         config = base.with_overrides(values)  # ValueError names an unknown key or bad value
         name = run_name(values)
         run_dir = Path(out) / name
@@ -73,8 +78,9 @@ def run_sweep(
     ray_address: str | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
-    """Run the grid's jobs; write OUT/sweep.json and OUT/sweep.md (also when some failed:
-    the finished ones are kept and the error is raised after the files are written)."""
+    """Run the grid's jobs (`grid_jobs(..., grid, ...)`, in its order); write OUT/sweep.json and
+    OUT/sweep.md (also when some failed: the finished ones are kept and the error is raised
+    after the files are written)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     failure = None
@@ -83,8 +89,7 @@ def run_sweep(
     except JobsFailed as err:
         results, failure = err.results, err
     rows = []
-    for job in jobs:
-        values = {k: v for k, v in zip(grid, _values(job, grid), strict=True)}
+    for job, values in zip(jobs, grid_points(grid), strict=True):  # jobs: grid_jobs(grid)
         result = results.get(job.name)
         rows.append(
             {
@@ -99,17 +104,6 @@ def run_sweep(
     if failure is not None:
         raise failure
     return summary
-
-
-def _values(job: TrainJob, grid: dict[str, list[Any]]) -> list[Any]:
-    config = job.config
-    out = []
-    for key in grid:
-        node: Any = config
-        for part in key.split("."):
-            node = node[part]
-        out.append(node)
-    return out
 
 
 def table(summary: dict[str, Any]) -> str:
