@@ -246,8 +246,8 @@ def _schedule(jobs: list[TrainJob], pool: Any, log: Callable[[str], None]) -> di
     total = len(jobs)
     try:
         while waiting or running:
-            blocked = [j for j in waiting if set(j.after) & (set(failed) | _blocked(failed, jobs))]
-            waiting = [j for j in waiting if j not in blocked]
+            stuck = _blocked(failed, jobs)  # never startable: after a failed job
+            waiting = [j for j in waiting if j.name not in stuck]
             ready = [j for j in waiting if set(j.after) <= set(results)]
             while ready and len(running) < pool.slots:
                 job = ready.pop(0)

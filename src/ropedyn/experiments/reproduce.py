@@ -169,10 +169,10 @@ class Stages:
         self.log(f"[{index}/5] {name}: {what}")
         self._clock = time.perf_counter()
 
-    def finish(self, name: str, **extra: Any) -> None:
+    def finish(self, name: str) -> None:
         entry = self.data.setdefault(name, {"seconds": 0.0})
         entry["seconds"] += time.perf_counter() - self._clock
-        entry.update(done=True, **extra)
+        entry["done"] = True
         if self.record:
             write_text_atomic(self.path, json.dumps(self.data, indent=2) + "\n")
         self.log(f"      {name}: done ({entry['seconds']:.0f} s over all calls)")

@@ -218,12 +218,10 @@ def _ablation_rows(pred: dict, planned: dict, runs: dict[int, str]) -> list[dict
 
 def draw_ablations(ablations: dict, pred: dict, planned: dict, path: Path) -> None:
     """IoU and Chamfer (steps 1 and 10) and closed-loop IoU against each latent size."""
-    import matplotlib
+    from matplotlib.figure import Figure  # no pyplot: no global figure state in the library
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(len(ablations), 3, figsize=(12, 3.2 * len(ablations)), squeeze=False)
+    fig = Figure(figsize=(12, 3.2 * len(ablations)), layout="constrained")
+    axes = fig.subplots(len(ablations), 3, squeeze=False)
     copy, no_op = pred["copy"], planned["no_op"]["iou"]
     for row, (axis, rows) in zip(axes, ablations.items(), strict=True):
         sizes = [r["size"] for r in rows]
@@ -253,13 +251,12 @@ def draw_ablations(ablations: dict, pred: dict, planned: dict, path: Path) -> No
                         ref[step - 1], ls="--", c=colour, alpha=0.6, label=f"copy, step {step}"
                     )
             ax.set_xscale("log")
+            ax.minorticks_off()  # the sizes alone are labelled, not 9 x 10^0 between them
             ax.set_xticks(sizes, [str(s) for s in sizes])
             ax.set_xlabel(axis.replace("_", " ") + " size")
             ax.set_ylabel(label)
             ax.legend(fontsize=7)
-    fig.tight_layout()
     fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 def _csv(rows: list[dict]) -> str:
