@@ -254,6 +254,10 @@ class TrainConfig:
     augment_vflip: bool = True
     """Vertical flips as well as horizontal ones (SPEC 4: both). Under this project's oblique
     camera only the horizontal flip is exact (docs/models.md)."""
+    augment_world: int = 0
+    """Rigid copies per training episode (`ropedyn.data.rigid`): each episode turned and moved on
+    the table and re-drawn through the camera, exact under this camera where image shifts are
+    not; made once when training starts. Needs a simulated file (centrelines). 0: none."""
     seed: int = 0
     """The one seed of a run: initialisation, shuffling and augmentation."""
     init_autoencoder: str = ""
@@ -283,6 +287,7 @@ class TrainConfig:
             "epochs_joint",
             "patience",
             "augment_shift",
+            "augment_world",
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:

@@ -16,6 +16,14 @@ its action gives another plausible transition. In this simulator:
   metres; away from the centre the same metres are a slightly different number of pixels
   (measured: Chamfer 0.01 to 0.16 px, IoU 0.72 to 0.97).
 
+- a turn of the whole scene about the table normal plus a move along the table (the rigid copies
+  of `train.augment_world`, `ropedyn.data.rigid`) gives the turned and moved outcome: measured
+  on these cases, equal to round-off (1e-12 m) at 90 and 180 degrees and at some other angles,
+  and elsewhere within 3.2 mm after drags that moved the rope 8 to 15 cm (IoU >= 0.918,
+  Chamfer <= 0.041 px). Where it is not exact, the laid rope had already settled up to 0.5 mm
+  differently before the drag (round-off in which contacts exist first, as for the shifts), and
+  the drag amplified that; MuJoCo's pyramidal friction cone, not exactly isotropic, may add to it.
+
 IoU is a harsh measure on a rope one to two pixels wide (half a pixel of offset halves it);
 the Chamfer distance is the meaningful one for the approximate cases.
 """
@@ -27,6 +35,7 @@ import pytest
 
 from ropedyn.actions import flip_horizontal, flip_vertical, translate
 from ropedyn.data.augment import flip_masks_horizontal, flip_masks_vertical, translate_masks
+from ropedyn.data.rigid import RigidMotion
 from ropedyn.sim import RopeSim
 
 from .helpers import mask_scores, pixel_of, wavy_shape
@@ -102,3 +111,22 @@ def test_translation_is_close(sim: RopeSim, params, dx: int, dy: int) -> None:
     for a, b in ((before_a, before_b), (after_a, after_b)):
         score_iou, score_chamfer = mask_scores(b, translate_masks(a[None], dx, dy)[0])
         assert score_iou >= 0.5 and score_chamfer <= 1.0, (score_iou, score_chamfer)
+
+
+@pytest.mark.parametrize("params", CASES)
+@pytest.mark.parametrize("degrees", [90, 30])
+def test_rigid_motion_is_close(sim: RopeSim, params, degrees: int) -> None:
+    vertices, u = case(sim, params)
+    motion = RigidMotion(np.radians(degrees), vertices.mean(axis=0), np.array([0.02, -0.03]))
+    _, after_a, line_a, result_a = outcome(sim, vertices, u)
+    moved_u = motion.actions(u, sim.camera, sim.config.rope_radius)
+    _, after_b, line_b, result_b = outcome(sim, motion.points(vertices), moved_u)
+    assert result_a.valid and result_b.valid
+    assert result_b.grasped_body == result_a.grasped_body
+    expected = motion.centrelines(line_a)
+    tolerance = 1e-6 if degrees == 90 else 5e-3  # measured: 1e-12 m and up to 3.2 mm
+    assert np.abs(line_b[:, :2] - expected[:, :2]).max() < tolerance
+    score_iou, score_chamfer = mask_scores(after_b, sim.rasteriser.rasterise(expected))
+    assert score_iou >= 0.85 and score_chamfer <= 0.1, (score_iou, score_chamfer)
+    # the rope did move, so the check is not of a rope left alone
+    assert np.abs(line_a[:, :2] - vertices).max() > 0.05

@@ -45,6 +45,9 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "model_config.decoder_channels": [128, 128, 128, 64, 32],
     },
     "mid-noaug": {"train.augment": False},
+    # the default plus rigid copies of each training episode (ropedyn.data.rigid)
+    "mid-world4": {"train.augment_world": 4},
+    "mid-world8": {"train.augment_world": 8},
 }
 
 
@@ -89,9 +92,11 @@ def run_candidate(
     torch.manual_seed(seed)
     model = build_model(config.model, config.model_config)
     data, test = load_dataset(train_path), load_dataset(test_path)
+    start = time.perf_counter()  # making the training windows (rigid copies) counts too
     train_set, val_set = training_windows(data, config.train, k=1)
+    prepare_s = time.perf_counter() - start
     trainer = Trainer(model, config, train_set, val_set)
-    curve, start = [], time.perf_counter()
+    curve = []
     while time.perf_counter() - start < budget_s:
         trainer.fit(max_epochs_this_call=1)
         row = trainer.history[-1]
@@ -111,6 +116,7 @@ def run_candidate(
         "budget_s": budget_s,
         "train": str(train_path),
         "train_windows": len(train_set),
+        "prepare_s": round(prepare_s, 1),
         "test": str(test_path),
         "parameters": sum(
             p.numel()

@@ -38,7 +38,7 @@ import torch
 from ropedyn.atomic import remove_stale_temps, write_text_atomic
 from ropedyn.config import RunConfig, TrainConfig, config_differences
 from ropedyn.data.format import DatasetError, RopeData, load_dataset
-from ropedyn.data.windows import RopeWindows
+from ropedyn.data.windows import RopeWindows, split_frames
 from ropedyn.distributed import torch_ddp
 from ropedyn.errors import Note
 from ropedyn.lock import LOCK_NAME, exclusive_lock
@@ -315,18 +315,36 @@ def training_windows(
 ) -> tuple[RopeWindows, RopeWindows]:
     """The train split's windows, augmented as `train` says, and the val split's, plain.
 
+    With `train.augment_world` N > 0 the training windows come from the train split's episodes
+    and N rigid copies of each (`ropedyn.data.rigid`); validation stays the file's own episodes.
+
     k: transitions per window; None takes `train.window`."""
     k = train.window if k is None else k
+    train_data, split = data, "train"
+    if train.augment_world:  # the train split's episodes and their copies, nothing else
+        train_data, split = _with_rigid_copies(data, train), "all"
     train_set = RopeWindows(
-        data,
+        train_data,
         k=k,
-        split="train",
+        split=split,
         augment=train.augment,
         seed=train.seed,
         max_shift=train.augment_shift,
         vflip=train.augment_vflip,
     )
     return train_set, RopeWindows(data, k=k, split="val", augment=False, seed=train.seed)
+
+
+def _with_rigid_copies(data: RopeData, train: TrainConfig) -> RopeData:
+    from ropedyn.data.rigid import with_rigid_copies
+
+    split = split_frames(data)
+    if split.by != "episodes":
+        raise ValueError(
+            f"train.augment_world copies whole training episodes, but this file is split by "
+            f"frames ({split.describe('train')}); simulate more episodes or set augment_world 0"
+        )
+    return with_rigid_copies(data, split.episodes["train"], train.augment_world, train.seed)[0]
 
 
 AUTOENCODER_FIELDS = (
