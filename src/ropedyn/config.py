@@ -395,7 +395,10 @@ MOVED = {
 }
 # Keys a saved config may lack because they were added later; they take their defaults, the
 # values every earlier run used (E2C's settings were fixed class attributes until then).
-_ADDED_SINCE = {ModelConfig: ("e2c", "image_dynamics", "latent_dynamics", "lld_skip")}
+_ADDED_SINCE = {
+    ModelConfig: ("e2c", "image_dynamics", "latent_dynamics", "lld_skip"),
+    TrainConfig: ("augment_world",),
+}
 
 
 def _moved_in(cls: type, d: dict[str, Any]) -> dict[str, Any]:

@@ -142,3 +142,13 @@ def test_training_windows_copy_training_episodes_only(sim_data: RopeData) -> Non
 def test_augment_world_is_validated() -> None:
     with pytest.raises(ValueError, match="augment_world"):
         TrainConfig(augment_world=-1)
+
+
+def test_configs_saved_before_augment_world_load_without_it() -> None:
+    from ropedyn.config import RunConfig, get_preset
+
+    saved = get_preset("default").to_dict()
+    del saved["train"]["augment_world"]  # as runs trained before it was added wrote it
+    config = RunConfig.from_dict(saved)
+    assert config.train.augment_world == 0
+    assert config == get_preset("default")
