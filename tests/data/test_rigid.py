@@ -152,3 +152,13 @@ def test_configs_saved_before_augment_world_load_without_it() -> None:
     config = RunConfig.from_dict(saved)
     assert config.train.augment_world == 0
     assert config == get_preset("default")
+
+
+def test_train_flag_sets_augment_world() -> None:
+    from ropedyn.cli import build_parser
+    from ropedyn.commands.train import config_from_args
+
+    argv = ["train", "--data", "x.h5", "--out", "r", "--augment-world", "4"]
+    assert config_from_args(build_parser("train").parse_args(argv)).train.augment_world == 4
+    argv = ["train", "--data", "x.h5", "--out", "r"]
+    assert config_from_args(build_parser("train").parse_args(argv)).train.augment_world == 0

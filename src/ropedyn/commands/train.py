@@ -53,6 +53,7 @@ OVERRIDES = {
     "init_autoencoder": "train.init_autoencoder",
     "augment_shift": "train.augment_shift",
     "augment_vflip": "train.augment_vflip",
+    "augment_world": "train.augment_world",
     "w_action": "model_config.w_action",
     "w_dyn": "model_config.w_dyn",
     "w_pred": "model_config.w_pred",
@@ -98,6 +99,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--augment", action=argparse.BooleanOptionalAction, help="shift/flip training windows")
     add("--augment-shift", type=int, help="largest translation in pixels (0: none)")
     add("--augment-vflip", action=argparse.BooleanOptionalAction, help="vertical flips too")
+    add(
+        "--augment-world",
+        type=int,
+        metavar="N",
+        help="N rigid copies of each training episode, turned and moved on the table (0: none)",
+    )
     options.add_seed(parser, default=None)
     options.add_device(parser)
     options.add_threads(parser)

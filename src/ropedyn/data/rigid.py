@@ -20,6 +20,7 @@ carry and imported reference data does not.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -219,17 +220,6 @@ def with_rigid_copies(
 
     The training split's data under `train.augment_world`: the copies are made from these
     episodes only, so none of them shows a validation or test episode."""
-    base = select_episodes(data, episodes)
-    base = RopeData(
-        masks=base.masks,
-        actions=base.actions,
-        valid=base.valid,
-        episode_starts=base.episode_starts,
-        centrelines=base.centrelines,
-        source=base.source,
-        seed=base.seed,
-        settings=base.settings,
-        camera=base.camera,
-    )
+    base = dataclasses.replace(select_episodes(data, episodes), sim_states=None)
     made = rigid_copies(data, copies, seed, episodes)
     return (base if made.data is None else RopeData.concat([base, made.data])), made
