@@ -16,13 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from ropedyn.atomic import write_text_atomic
+from ropedyn.atomic import write_json_atomic
 from ropedyn.config import get_preset
 from ropedyn.machine import machine_info
 
@@ -142,9 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     result = run_candidate(args.train, args.test, args.candidate, args.budget_s, args.seed)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out, json.dumps(result, indent=2) + "\n")
+    write_json_atomic(args.out, result)
     return 0
 
 

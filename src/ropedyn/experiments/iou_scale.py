@@ -15,14 +15,12 @@ one, and the share of true pixels within one pixel of a predicted one.
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from ropedyn.atomic import write_text_atomic
+from ropedyn.atomic import write_json_atomic
 from ropedyn.machine import machine_info
 
 SHIFTS_MM = (0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0)
@@ -117,9 +115,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{result['run']} reconstruction: IoU {r['iou']:.3f}  Chamfer {r['chamfer_px']:.3f} px"
             f"  within 1 px {r['precision_1px']:.3f} / {r['recall_1px']:.3f}"
         )
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out, json.dumps(result, indent=2) + "\n")
+    write_json_atomic(args.out, result)
     return 0
 
 
