@@ -210,3 +210,24 @@ def test_a_partial_report_leaves_unfinished_runs_out_and_trains_nothing(done, tm
     assert "**Partial report**: 2 runs had not finished training" in report
     assert "| `e2c` |" not in report and "| `e2c++` |" in report
     assert [r["run"] for r in tree["ablations"]["latent_action"]] == ["lld"]
+
+
+def test_stage_time_survives_a_killed_call(tmp_path) -> None:
+    import time
+
+    from ropedyn.experiments.reproduce import Stages
+
+    path = tmp_path / "stages.json"
+    first = Stages(path, log=lambda m: None)
+    first.start(2, "train", "jobs")
+    time.sleep(0.05)
+    first.progress()  # as after a job event; then the call is killed: no finish
+    written = json.loads(path.read_text())["train"]
+    assert written["seconds"] >= 0.05 and "done" not in written
+    second = Stages(path, log=lambda m: None)  # the rerun resumes the stage
+    second.start(2, "train", "jobs")
+    time.sleep(0.02)
+    second.finish("train")
+    total = json.loads(path.read_text())["train"]
+    assert total["done"] is True
+    assert total["seconds"] >= written["seconds"] + 0.02  # both calls' time, not only the last

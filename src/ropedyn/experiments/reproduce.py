@@ -158,24 +158,38 @@ def ablation_runs(scale: Scale) -> dict[str, dict[int, str]]:
 
 
 class Stages:
-    """DIR/stages.json: per stage its wall seconds over all calls and whether it is done."""
+    """DIR/stages.json: per stage its wall seconds over all calls and whether it is done.
+
+    A running stage's time is written at each `progress()` too (the train stage calls it as each
+    job starts or ends), so a call that is killed loses only the time since the last one."""
 
     def __init__(self, path: Path, log: Callable[[str], None], record: bool = True) -> None:
         self.path, self.log, self.record = path, log, record
         self.data: dict[str, Any] = json.loads(path.read_text()) if path.is_file() else {}
         self._clock = 0.0
+        self._before = 0.0  # the running stage's seconds from earlier calls
+        self._running: str | None = None
 
     def start(self, index: int, name: str, what: str) -> None:
         self.log(f"[{index}/5] {name}: {what}")
         self._clock = time.perf_counter()
+        self._before = float(self.data.get(name, {}).get("seconds", 0.0))
+        self._running = name
 
-    def finish(self, name: str) -> None:
-        entry = self.data.setdefault(name, {"seconds": 0.0})
-        entry["seconds"] += time.perf_counter() - self._clock
-        entry["done"] = True
+    def progress(self) -> None:
+        """Write the running stage's seconds so far."""
+        if self._running is None:
+            return
+        entry = self.data.setdefault(self._running, {"seconds": 0.0})
+        entry["seconds"] = self._before + time.perf_counter() - self._clock
         if self.record:
             write_text_atomic(self.path, json.dumps(self.data, indent=2) + "\n")
-        self.log(f"      {name}: done ({entry['seconds']:.0f} s over all calls)")
+
+    def finish(self, name: str) -> None:
+        self.data.setdefault(name, {"seconds": 0.0})["done"] = True
+        self.progress()
+        self._running = None
+        self.log(f"      {name}: done ({self.data[name]['seconds']:.0f} s over all calls)")
 
 
 def run_reproduce(
@@ -261,7 +275,12 @@ def _stages(
         trained, done = _partial_training(jobs, out / "runs", log)
     else:
         stages.start(2, "train", f"{len(jobs)} runs, {workers} at a time -> {out / 'runs'}")
-        results = run_jobs(jobs, workers, ray_address, log=lambda m: log(f"      {m}"))
+
+        def job_log(message: str) -> None:
+            log(f"      {message}")
+            stages.progress()  # a killed call keeps the training time up to its last job event
+
+        results = run_jobs(jobs, workers, ray_address, log=job_log)
         trained = {j.name: asdict(results[j.name]) for j in jobs}
         write_text_atomic(out / "runs" / "jobs.json", json.dumps(trained, indent=2) + "\n")
         done = list(trained)
