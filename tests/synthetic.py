@@ -149,9 +149,7 @@ def make_camera_data(n_episodes: int = 10, steps: int = 12, seed: int = 0) -> Ro
     are redrawn), with centrelines (F, 20, 3), the camera and settings["sim"]."""
     config = SimConfig()
     camera = Camera.from_config(config)
-    raster = MaskRasteriser(
-        camera, config.rope_radius, config.mask_halfwidth, config.supersample, 0.3
-    )
+    raster = MaskRasteriser.from_config(camera, config)
     rng = np.random.default_rng(seed)
     masks, lines, actions, valid, starts = [], [], [], [], []
     for _ in range(n_episodes):

@@ -58,9 +58,7 @@ def test_copies_are_rigid_motions_drawn_as_the_simulator_draws(sim_data: RopeDat
     # The masks are the simulator's rasteriser on the moved centrelines, inside its view margin.
     sim = SimConfig.from_dict(sim_data.settings["sim"])
     camera = Camera.from_dict(sim_data.camera)
-    raster = MaskRasteriser(
-        camera, sim.rope_radius, sim.mask_halfwidth, sim.supersample, sim.coverage_threshold
-    )
+    raster = MaskRasteriser.from_config(camera, sim)
     for i in range(0, copies.data.n_frames, 7):
         assert np.array_equal(copies.data.masks[i], raster.rasterise(copies.data.centrelines[i]))
     px = camera.project(copies.data.centrelines.astype(np.float64))

@@ -20,9 +20,7 @@ from ropedyn.sim.raster import MaskRasteriser
 CONFIG = SimConfig()
 CAMERA = Camera.from_config(CONFIG)
 HEIGHT = CONFIG.rope_radius
-RASTER = MaskRasteriser(
-    CAMERA, HEIGHT, CONFIG.mask_halfwidth, CONFIG.supersample, CONFIG.coverage_threshold
-)
+RASTER = MaskRasteriser.from_config(CAMERA, CONFIG)
 
 
 def rope(wave: float = 0.04, phase: float = 0.0, shift: tuple[float, float] = (0, 0)):

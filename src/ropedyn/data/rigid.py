@@ -46,10 +46,6 @@ class RigidCopies:
     made: int
     """Copies made; wanted - made did not fit in the view after max_tries draws."""
 
-    @property
-    def frames(self) -> int:
-        return 0 if self.data is None else self.data.n_frames
-
 
 def _check_episodes(data: RopeData, episodes: np.ndarray) -> None:
     bad = episodes[(episodes < 0) | (episodes >= data.n_episodes)]
@@ -157,7 +153,7 @@ def rigid_copies(
 
     if isinstance(copies, bool) or not isinstance(copies, int) or copies < 0:
         raise ValueError(f"copies must be an integer >= 0, got {copies!r}")
-    sim = _sim_settings(data)
+    sim = _sim_settings(data)  # the file's own settings, read field by field as the file has them
     camera = Camera.from_dict(data.camera)
     height = float(sim["rope_radius"])
     margin = float(sim["view_margin_px"])

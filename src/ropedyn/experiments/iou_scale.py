@@ -58,9 +58,7 @@ def iou_scale(data_path: str, run: str | None = None, every: int = 2) -> dict[st
         raise SystemExit(f"{data_path} has no centrelines: it needs a simulated file")
     sim = SimConfig.from_dict(data.settings["sim"])
     camera = Camera.from_dict(data.camera)
-    raster = MaskRasteriser(
-        camera, sim.rope_radius, sim.mask_halfwidth, sim.supersample, sim.coverage_threshold
-    )
+    raster = MaskRasteriser.from_config(camera, sim)
     frames = np.arange(0, data.n_frames, every)
     truth = data.masks[frames]
     rows = []

@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ropedyn.atomic import write_text_atomic
+from ropedyn.atomic import write_json_atomic, write_text_atomic
 
 STATE_SIZES = (10, 20, 50, 80, 160)
 """The paper's latent state sizes p (SPEC 3: below 50 fails, 300+ adds cost without gain)."""
@@ -183,7 +183,7 @@ class Stages:
         entry = self.data.setdefault(self._running, {"seconds": 0.0})
         entry["seconds"] = self._before + time.perf_counter() - self._clock
         if self.record:
-            write_text_atomic(self.path, json.dumps(self.data, indent=2) + "\n")
+            write_json_atomic(self.path, self.data)
 
     def finish(self, name: str) -> None:
         self.data.setdefault(name, {"seconds": 0.0})["done"] = True

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ropedyn.camera import Camera
+from ropedyn.sim.config import SimConfig
 from ropedyn.sim.geometry import point_segment_distance
 
 
@@ -33,6 +34,18 @@ class MaskRasteriser:
         rows = (np.arange(camera.height)[:, None] + offsets[None]).reshape(-1)  # H*s
         grid = np.stack(np.meshgrid(cols, rows, indexing="xy"), axis=-1)  # (H*s) x (W*s) x 2
         self._plane = camera.backproject(grid, plane_height)[..., :2]  # table points of sub-pixels
+
+    @classmethod
+    def from_config(cls, camera: Camera, config: SimConfig) -> MaskRasteriser:
+        """The simulator's rasteriser for `config`: the rope's axis plane, drawn half width,
+        supersampling and coverage threshold."""
+        return cls(
+            camera,
+            config.rope_radius,
+            config.mask_halfwidth,
+            config.supersample,
+            config.coverage_threshold,
+        )
 
     def rasterise(self, centreline: np.ndarray) -> np.ndarray:
         """Centreline vertices (V, 3) in metres -> mask (50, 50) uint8 in {0, 1}."""

@@ -49,9 +49,7 @@ class RopeSim:
         self.weld_ids = np.array([self.model.equality(f"grasp{i}").id for i in range(c.n_segments)])
         self.gripper_mocap = int(self.model.body("gripper").mocapid[0])
         self.camera = Camera.from_config(c)
-        self.rasteriser = MaskRasteriser(
-            self.camera, c.rope_radius, c.mask_halfwidth, c.supersample, c.coverage_threshold
-        )
+        self.rasteriser = MaskRasteriser.from_config(self.camera, c)
         self.state_size = mujoco.mj_stateSize(self.model, STATE_SPEC)
         mujoco.mj_forward(self.model, self.data)
 
