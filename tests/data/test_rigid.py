@@ -160,3 +160,10 @@ def test_train_flag_sets_augment_world() -> None:
     assert config_from_args(build_parser("train").parse_args(argv)).train.augment_world == 4
     argv = ["train", "--data", "x.h5", "--out", "r"]
     assert config_from_args(build_parser("train").parse_args(argv)).train.augment_world == 0
+
+
+def test_augment_world_on_a_file_split_by_frames_is_refused(sim_data: RopeData) -> None:
+    few = select_episodes(sim_data, np.arange(3))  # too few episodes to split by episode
+    with pytest.raises(ValueError, match="split by frames"):
+        training_windows(few, TrainConfig(augment_world=1), k=1)
+    training_windows(few, TrainConfig(), k=1)  # without copies the same file trains
