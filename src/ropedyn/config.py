@@ -456,8 +456,11 @@ def get_preset(name: str) -> RunConfig:
             pred_rollout="latent",
         )
         train = TrainConfig(
-            epochs_autoencoder=45,
-            epochs_dynamics=30,
+            # with 4 rigid copies an epoch is five passes over the file's training episodes:
+            # 14 + 16 epochs, measured on three seeds (docs/models.md, "The default with rigid
+            # copies"); 45 + 30 epochs without copies gave held-out recon IoU 0.555
+            epochs_autoencoder=14,
+            epochs_dynamics=16,
             epochs_joint=50,
             patience=4,
             min_delta=1e-3,
@@ -469,6 +472,7 @@ def get_preset(name: str) -> RunConfig:
             window=3,
             augment_shift=0,
             augment_vflip=False,
+            augment_world=4,
         )
         return RunConfig(preset="default", model_config=model, train=train)
     if name == "tiny":

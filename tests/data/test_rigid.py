@@ -18,6 +18,7 @@ from ropedyn.config import TrainConfig
 from ropedyn.data.format import DatasetError, RopeData, load_dataset
 from ropedyn.data.rigid import RigidMotion, rigid_copies, select_episodes, with_rigid_copies
 from ropedyn.data.windows import split_frames
+from ropedyn.errors import Note
 from ropedyn.sim.collect import collect
 from ropedyn.sim.config import SimConfig
 from ropedyn.sim.raster import MaskRasteriser
@@ -145,25 +146,40 @@ def test_augment_world_is_validated() -> None:
 def test_configs_saved_before_augment_world_load_without_it() -> None:
     from ropedyn.config import RunConfig, get_preset
 
-    saved = get_preset("default").to_dict()
+    default = get_preset("default")
+    assert default.train.augment_world > 0  # the preset trains on copies now
+    saved = default.to_dict()
     del saved["train"]["augment_world"]  # as runs trained before it was added wrote it
     config = RunConfig.from_dict(saved)
-    assert config.train.augment_world == 0
-    assert config == get_preset("default")
+    assert config.train.augment_world == 0  # they were trained without copies
+    assert config == dataclasses.replace(
+        default, train=dataclasses.replace(default.train, augment_world=0)
+    )
 
 
 def test_train_flag_sets_augment_world() -> None:
     from ropedyn.cli import build_parser
     from ropedyn.commands.train import config_from_args
+    from ropedyn.config import get_preset
 
-    argv = ["train", "--data", "x.h5", "--out", "r", "--augment-world", "4"]
-    assert config_from_args(build_parser("train").parse_args(argv)).train.augment_world == 4
-    argv = ["train", "--data", "x.h5", "--out", "r"]
-    assert config_from_args(build_parser("train").parse_args(argv)).train.augment_world == 0
+    def augment_world(*flags: str) -> int:
+        argv = ["train", "--data", "x.h5", "--out", "r", *flags]
+        return config_from_args(build_parser("train").parse_args(argv)).train.augment_world
+
+    assert augment_world("--augment-world", "7") == 7
+    assert augment_world("--augment-world", "0") == 0
+    assert augment_world() == get_preset("default").train.augment_world
+    assert augment_world("--preset", "tiny") == 0
 
 
-def test_augment_world_on_a_file_split_by_frames_is_refused(sim_data: RopeData) -> None:
+def test_files_that_cannot_be_copied_train_on_their_own_frames_with_a_note(
+    sim_data: RopeData,
+) -> None:
     few = select_episodes(sim_data, np.arange(3))  # too few episodes to split by episode
-    with pytest.raises(ValueError, match="split by frames"):
-        training_windows(few, TrainConfig(augment_world=1), k=1)
-    training_windows(few, TrainConfig(), k=1)  # without copies the same file trains
+    bare = dataclasses.replace(sim_data, centrelines=None)  # as an imported file is
+    for data, why in ((few, "split by frames"), (bare, "no centrelines")):
+        plain_train, plain_val = training_windows(data, TrainConfig(augment=False), k=1)
+        with pytest.warns(Note, match=f"augment_world 2: no rigid copies.*{why}"):
+            train, val = training_windows(data, TrainConfig(augment=False, augment_world=2), k=1)
+        assert train.data is data and np.array_equal(train.starts, plain_train.starts)
+        assert np.array_equal(val.starts, plain_val.starts)

@@ -231,3 +231,16 @@ def test_stage_time_survives_a_killed_call(tmp_path) -> None:
     total = json.loads(path.read_text())["train"]
     assert total["done"] is True
     assert total["seconds"] >= written["seconds"] + 0.02  # both calls' time, not only the last
+
+
+def test_a_scale_sets_rigid_copies_of_every_job_or_leaves_the_presets() -> None:
+    from ropedyn.config import get_preset
+
+    full = training_jobs(SCALES["full"], "x.h5", "runs")
+    small = training_jobs(SCALES["small"], "x.h5", "runs")
+    preset = get_preset("default").train.augment_world
+    assert preset > 0
+    assert {job.config["train"]["augment_world"] for job in full} == {preset}
+    assert {job.config["train"]["augment_world"] for job in small} == {0}
+    with pytest.raises(ValueError, match="augment_world"):
+        replace(SCALES["small"], augment_world=-1)

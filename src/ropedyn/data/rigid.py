@@ -80,7 +80,10 @@ def select_episodes(data: RopeData, episodes: np.ndarray) -> RopeData:
     )
 
 
-def _sim_settings(data: RopeData) -> dict:
+def missing_for_copies(data: RopeData) -> str | None:
+    """Why `data` cannot be copied ("this 'reference' dataset has no centrelines, camera"), or
+    None: copies need the centrelines, the camera and the simulator settings of a simulated file.
+    """
     sim = data.settings.get("sim") if isinstance(data.settings, dict) else None
     missing = [
         what
@@ -91,13 +94,18 @@ def _sim_settings(data: RopeData) -> dict:
         )
         if absent
     ]
-    if missing:
+    return f"this {data.source!r} dataset has no {', '.join(missing)}" if missing else None
+
+
+def _sim_settings(data: RopeData) -> dict:
+    missing = missing_for_copies(data)
+    if missing is not None:
         raise DatasetError(
             f"rigid copies need the rope's centrelines, the camera and the simulator settings of a "
-            f"simulated file; this {data.source!r} dataset has no {', '.join(missing)} "
-            "(an imported reference dataset cannot be re-drawn: turn train.augment_world off)"
+            f"simulated file; {missing} (an imported reference dataset cannot be re-drawn: turn "
+            "train.augment_world off)"
         )
-    return sim
+    return data.settings["sim"]
 
 
 @dataclass(frozen=True)

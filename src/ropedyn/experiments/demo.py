@@ -173,7 +173,9 @@ def _train(settings: DemoSettings, out: Path, train_h5: Path, log) -> dict[str, 
     runs = {}
     for model in settings.models:
         run_dir = out / "runs" / model
-        overrides = {"model": model, "train.seed": settings.seed}
+        # no rigid copies: they would make each epoch five passes over the file, and this
+        # demo is the short from-scratch check (about 2.5 minutes), not the preset's result
+        overrides = {"model": model, "train.seed": settings.seed, "train.augment_world": 0}
         for stage in ("autoencoder", "dynamics", "joint"):
             overrides[f"train.epochs_{stage}"] = settings.epochs
         config = get_preset("default").with_overrides(overrides)

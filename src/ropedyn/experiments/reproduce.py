@@ -52,6 +52,8 @@ class Scale:
     """Maximum epochs per stage ('autoencoder', 'dynamics', 'joint'); absent: the preset's."""
     e2c_epochs: int = 40
     """Epochs of E2C and E2C++ (trained jointly, as in their paper)."""
+    augment_world: int | None = None
+    """Rigid copies per training episode (`train.augment_world`); None: the preset's."""
     state_sizes: tuple[int, ...] = STATE_SIZES
     action_sizes: tuple[int, ...] = ACTION_SIZES
     plan_trials: int = 100
@@ -68,6 +70,8 @@ class Scale:
         for name in ("transitions", "test_transitions", "plan_trials", "e2c_epochs"):
             if getattr(self, name) < 1:
                 raise ValueError(f"scale {self.name}: {name} must be at least 1")
+        if self.augment_world is not None and self.augment_world < 0:
+            raise ValueError(f"scale {self.name}: augment_world must be at least 0")
         if self.test_transitions < 11:
             raise ValueError(f"scale {self.name}: ten-step windows need 11+ held-out frames")
 
@@ -83,6 +87,7 @@ SCALES = {
         400,
         epochs={"autoencoder": 30, "dynamics": 20, "joint": 30},
         e2c_epochs=30,
+        augment_world=0,  # its 40 minutes were measured without copies (5 times the windows)
         plan_trials=30,
         goal_trials=8,
     ),
@@ -118,6 +123,8 @@ def training_jobs(scale: Scale, data: str | Path, runs: str | Path) -> list:
     base = get_preset(scale.preset)
     budget = {f"train.epochs_{stage}": n for stage, n in scale.epochs.items()}
     common = {**budget, "train.seed": scale.seed, "train.progress": False}
+    if scale.augment_world is not None:
+        common["train.augment_world"] = scale.augment_world
     p, q = base.model_config.latent_state, base.model_config.latent_action
     lr_dyn = base.train.lr_dynamics or base.train.lr
 

@@ -317,12 +317,15 @@ def training_windows(
 
     With `train.augment_world` N > 0 the training windows come from the train split's episodes
     and N rigid copies of each (`ropedyn.data.rigid`); validation stays the file's own episodes.
+    A file that cannot be copied (an imported one, without centrelines; one split by frames)
+    trains on its own training frames, with a `Note` that says why.
 
     k: transitions per window; None takes `train.window`."""
     k = train.window if k is None else k
     train_data, split = data, "train"
-    if train.augment_world:  # the train split's episodes and their copies, nothing else
-        train_data, split = _with_rigid_copies(data, train), "all"
+    copied = _with_rigid_copies(data, train) if train.augment_world else None
+    if copied is not None:  # the train split's episodes and their copies, nothing else
+        train_data, split = copied, "all"
     train_set = RopeWindows(
         train_data,
         k=k,
@@ -335,15 +338,25 @@ def training_windows(
     return train_set, RopeWindows(data, k=k, split="val", augment=False, seed=train.seed)
 
 
-def _with_rigid_copies(data: RopeData, train: TrainConfig) -> RopeData:
-    from ropedyn.data.rigid import with_rigid_copies
+def _with_rigid_copies(data: RopeData, train: TrainConfig) -> RopeData | None:
+    """The train split's episodes and their copies; None, with a Note, where there can be none."""
+    from ropedyn.data.rigid import missing_for_copies, with_rigid_copies
 
     split = split_frames(data)
-    if split.by != "episodes":
-        raise ValueError(
-            f"train.augment_world copies whole training episodes, but this file is split by "
-            f"frames ({split.describe('train')}); simulate more episodes or set augment_world 0"
+    why = missing_for_copies(data)
+    if why is None and split.by != "episodes":
+        why = (
+            f"copies are made of whole training episodes and this file is split by frames "
+            f"({split.describe('train')}): simulate more episodes"
         )
+    if why is not None:
+        warnings.warn(
+            f"train.augment_world {train.augment_world}: no rigid copies, since {why}; training "
+            "on the file's own training frames (set augment_world 0 to silence this)",
+            Note,
+            stacklevel=4,
+        )
+        return None
     return with_rigid_copies(data, split.episodes["train"], train.augment_world, train.seed)[0]
 
 
