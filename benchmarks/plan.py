@@ -19,7 +19,6 @@ under 0.1 s per converged step on the CPU.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
@@ -28,6 +27,7 @@ import numpy as np
 import torch
 
 from machine import machine_info  # benchmarks/machine.py, beside this script
+from ropedyn.atomic import write_json_atomic
 from ropedyn.planning import COSTS, CEMConfig, RopePlanner
 from ropedyn.planning.rope_cost import DEFAULT_COST
 
@@ -179,7 +179,7 @@ def main() -> None:
         "target_met": target,
         "machine": machine_info(torch=torch.__version__, torch_threads=torch.get_num_threads()),
     }
-    out.write_text(json.dumps(report, indent=2) + "\n")
+    write_json_atomic(out, report)
     print(f"wrote {out}")
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -29,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from machine import machine_info  # benchmarks/machine.py, beside this script
+from ropedyn.atomic import write_json_atomic
 
 RESULTS = Path(__file__).parent / "results" / "scale.json"
 BACKENDS = ("pool", "ray")
@@ -134,7 +134,7 @@ def main() -> None:
         f"load average {info['load_average_at_start']}"
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json_atomic(args.out, result)
     print(f"wrote {args.out}")
 
 

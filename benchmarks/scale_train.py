@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import os
 import statistics
 import subprocess
@@ -32,6 +31,7 @@ import time
 from pathlib import Path
 
 from machine import machine_info  # benchmarks/machine.py, beside this script
+from ropedyn.atomic import write_json_atomic
 from threads import synthetic_file  # benchmarks/threads.py: the synthetic ropes
 
 RESULTS = Path(__file__).parent / "results" / "scale_train.json"
@@ -124,7 +124,7 @@ def main() -> None:
     results["machine"]["load_average_at_end"] = [round(v, 2) for v in os.getloadavg()]
     print_training(results["training"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json_atomic(args.out, results)
     print(f"wrote {args.out}")
 
 

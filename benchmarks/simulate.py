@@ -16,7 +16,6 @@ Measure on a quiet machine: other load on the cores slows the parallel run first
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from machine import machine_info  # benchmarks/machine.py, beside this script
+from ropedyn.atomic import write_json_atomic
 
 RESULTS = Path(__file__).parent / "results" / "simulate.json"
 TARGET_TRANSITIONS = 20_000
@@ -146,7 +146,7 @@ def main() -> None:
         },
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json_atomic(args.out, result)
     print(f"wrote {args.out}")
 
 

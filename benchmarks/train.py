@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 
 from machine import machine_info  # benchmarks/machine.py, beside this script
+from ropedyn.atomic import write_json_atomic
 from ropedyn.config import get_preset
 from ropedyn.models import build_model
 
@@ -175,7 +176,7 @@ def main() -> None:
         for run_dir in args.from_runs:
             runs[run_dir.name] = {**from_run(run_dir), "recorded_on": machine()}
             print(json.dumps(runs[run_dir.name]["stages"], indent=2))
-        args.out.write_text(json.dumps(results, indent=2) + "\n")
+        write_json_atomic(args.out, results)
         print(f"wrote {args.out}")
         return
     torch.set_num_threads(args.threads)
@@ -199,7 +200,7 @@ def main() -> None:
         results["convergence"] = convergence(args.data, args.threads, args.run_dir)
         print(json.dumps(results["convergence"], indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json_atomic(args.out, results)
     print(f"wrote {args.out}")
 
 

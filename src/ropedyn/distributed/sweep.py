@@ -21,7 +21,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from ropedyn.atomic import write_text_atomic
+from ropedyn.atomic import write_json_atomic, write_text_atomic
 from ropedyn.config import RunConfig
 from ropedyn.distributed.jobs import JobsFailed, TrainJob, run_jobs
 
@@ -99,7 +99,7 @@ def run_sweep(
             }
         )
     summary = {"grid": grid, "runs": rows}
-    write_text_atomic(out / "sweep.json", json.dumps(summary, indent=2) + "\n")
+    write_json_atomic(out / "sweep.json", summary)
     write_text_atomic(out / "sweep.md", table(summary))
     if failure is not None:
         raise failure

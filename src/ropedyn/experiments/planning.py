@@ -24,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-from ropedyn.atomic import write_text_atomic
+from ropedyn.atomic import write_json_atomic, write_text_atomic
 from ropedyn.machine import machine_info
 from ropedyn.planning import report
 from ropedyn.planning.cem import CEMConfig
@@ -121,7 +121,7 @@ def plan_each(
         "seconds": time.perf_counter() - start,
         "machine": machine_info(),
     }
-    write_text_atomic(refs_path, json.dumps(refs, indent=2) + "\n")
+    write_json_atomic(refs_path, refs)
     summaries = {}
     for label, (run_dir, changes) in candidates.items():
         path = out / f"{label}.json"
@@ -143,7 +143,7 @@ def plan_each(
         combo.runs[label] = run_model(combo, data, model, loop)
         entry = report.run_summary(combo, label, run_dir, config)
         entry.update(seconds=time.perf_counter() - t0, machine=machine_info(), **changes)
-        write_text_atomic(path, json.dumps(entry, indent=2) + "\n")
+        write_json_atomic(path, entry)
         summaries[label] = entry
         log(f"plan {label}: {entry['seconds']:.0f} s")
     return refs, summaries

@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ropedyn.atomic import write_json_atomic, write_text_atomic
+from ropedyn.atomic import write_json_atomic
 
 STATE_SIZES = (10, 20, 50, 80, 160)
 """The paper's latent state sizes p (SPEC 3: below 50 fails, 300+ adds cost without gain)."""
@@ -289,7 +289,7 @@ def _stages(
 
         results = run_jobs(jobs, workers, ray_address, log=job_log)
         trained = {j.name: asdict(results[j.name]) for j in jobs}
-        write_text_atomic(out / "runs" / "jobs.json", json.dumps(trained, indent=2) + "\n")
+        write_json_atomic(out / "runs" / "jobs.json", trained)
         done = list(trained)
     stages.finish("train")
 
@@ -333,7 +333,7 @@ def _check_same_scale(out: Path, scale: Scale) -> None:
                 f"use another folder for scale {scale.name!r}"
             )
         return
-    write_text_atomic(path, json.dumps(mine, indent=2) + "\n")
+    write_json_atomic(path, mine)
 
 
 def _simulate(path: Path, n: int, seed: int, workers: int, ray_address, log) -> None:

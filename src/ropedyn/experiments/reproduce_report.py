@@ -21,7 +21,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ropedyn.atomic import write_text_atomic
+from ropedyn.atomic import write_json_atomic, write_text_atomic
 from ropedyn.evaluation.tables import fixed, markdown_steps
 
 CLAIMS = (
@@ -303,7 +303,7 @@ def write(
         "data": evaluation["image"]["data"],
         "missing_runs": list(missing or []),
     }
-    write_text_atomic(out / "results.json", json.dumps(tree, indent=2) + "\n")
+    write_json_atomic(out / "results.json", tree)
     rows = [
         {"run": name, "mode": mode, "step": i + 1, "iou": iou, "chamfer_px": p["chamfer_px"][i]}
         for mode, runs in pred.items()

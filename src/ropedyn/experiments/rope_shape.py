@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ropedyn.atomic import write_json_atomic
 from ropedyn.machine import machine_info
 
 SETTINGS = (
@@ -124,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": machine_info(),
         "settings": [{k: v for k, v in r.items() if not k.startswith("_")} for r in results],
     }
-    (out / "rope_shape.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json_atomic(out / "rope_shape.json", summary)
     return 0
 
 

@@ -8,14 +8,13 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ropedyn.atomic import write_text_atomic
+from ropedyn.atomic import write_json_atomic, write_text_atomic
 from ropedyn.evaluation.metrics import summarise
 from ropedyn.planning.closed_loop import normalised_scores
 from ropedyn.planning.goals import summarise_episodes
@@ -169,7 +168,7 @@ def write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def write_json(path: Path, report: dict) -> None:
-    write_text_atomic(path, json.dumps(report, indent=2) + "\n")
+    write_json_atomic(path, report)
 
 
 # -- printed table ---------------------------------------------------------------------------

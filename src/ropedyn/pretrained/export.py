@@ -18,7 +18,7 @@ import subprocess
 from pathlib import Path
 
 from ropedyn import pretrained
-from ropedyn.atomic import atomic_path, write_text_atomic
+from ropedyn.atomic import atomic_path, write_json_atomic
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         "exported": datetime.date.today().isoformat(),
         "note": args.note,
     }
-    write_text_atomic(manifest_path, json.dumps(manifest, indent=2) + "\n")
+    write_json_atomic(manifest_path, manifest)
     print(f"wrote {file} ({file.stat().st_size} bytes) and its entry in {manifest_path}")
     return 0
 

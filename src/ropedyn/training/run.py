@@ -35,7 +35,7 @@ from typing import Any
 
 import torch
 
-from ropedyn.atomic import remove_stale_temps, write_text_atomic
+from ropedyn.atomic import remove_stale_temps, write_json_atomic
 from ropedyn.config import RunConfig, TrainConfig, config_differences
 from ropedyn.data.format import DatasetError, RopeData, load_dataset
 from ropedyn.data.windows import RopeWindows, split_frames
@@ -197,7 +197,7 @@ def _build_trainer(
                 path = run_dir / name
                 shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
         run_config = {**config.to_dict(), **data_file}
-        write_text_atomic(run_dir / "config.json", json.dumps(run_config, indent=2) + "\n")
+        write_json_atomic(run_dir / "config.json", run_config)
     trainer = Trainer(model, config, train_set, val_set, device=device, run_dir=run_dir)
     if resume is not None:
         trainer.load_state_dict(resume)  # load_state_dict moves tensors to the model's device
