@@ -57,12 +57,22 @@ def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_ru
         assert 0 <= rec["iou"] <= 1 and rec["chamfer_px"] >= 0 and rec["bce"] > 0
         assert result["latent_units"]["total"] == 16  # the tiny preset's p
         assert 0 <= result["latent_units"]["live"] <= 16
+        # window by window against copy: the mean difference is the difference of the means
+        paired = result["vs_copy"]["iou"]
+        copy_mean = metrics["baselines"]["copy"]["iou"]["mean"]
+        assert paired["n"] == [5] * 10
+        means = zip(paired["diff"], result["iou"]["mean"], copy_mean, strict=True)
+        for diff, mine, theirs in means:
+            assert diff == pytest.approx(mine - theirs, abs=1e-6)
+        assert all(se >= 0 for se in paired["se"])
+        assert all(f in (0, 0.2, 0.4, 0.6, 0.8, 1) for f in paired["better_fraction"])
     # the copy baseline: a run's keys and per-step fields, no autoencoder
     copy = metrics["baselines"]["copy"]
     assert list(copy) == list(metrics["runs"]["ours"])
     for name in METRICS:
         assert set(copy[name]) == set(metrics["runs"]["ours"][name])
     assert copy["reconstruction"] is None and copy["latent_units"] is None
+    assert copy["vs_copy"] is None
     assert copy["model"] == "copy" and copy["empty"] == [0] * 10
     data = load_dataset(camera_rope_file)
     starts = np.asarray(metrics["data"]["window_starts"])
@@ -77,6 +87,7 @@ def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_ru
     for name in ("ours", "global", "copy"):
         assert re.search(rf"^{name} +\d", printed, re.MULTILINE), printed
     assert "autoencoder reconstruction" in printed and "live units" in printed
+    assert re.search(r"^ours +1 +[-+]\d\.\d{3} \+- \d\.\d{3}", printed, re.MULTILINE), printed
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     # (2 runs + copy) x (6 metrics + empty_fraction) x 10 steps
     assert len(rows) == 3 * 7 * 10 and set(rows[0]) == {"run", "step", "metric", "mean", "std"}
@@ -247,3 +258,30 @@ def test_evaluation_is_a_function_and_matches_the_command(
     assert written["evaluation"]["comparison_windows"] == got["evaluation"]["comparison_windows"]
     with pytest.raises(ValueError, match="name of a baseline"):
         evaluate_runs({"copy": (model, config, tiny_runs[0])}, data, windows, settings)
+
+
+def test_paired_difference_with_copy_by_hand() -> None:
+    from ropedyn.evaluation.protocol import paired_difference
+
+    run = {
+        "iou": torch.tensor([[0.5, 0.2], [0.3, 0.2], [0.4, 0.1]]),
+        "chamfer_px": torch.tensor([[1.0, float("nan")], [2.0, 3.0], [0.5, 4.0]]),
+    }
+    copy = {
+        "iou": torch.tensor([[0.4, 0.2], [0.4, 0.1], [0.1, 0.1]]),
+        "chamfer_px": torch.tensor([[2.0, 1.0], [1.0, 1.0], [1.0, 1.0]]),
+    }
+    got = paired_difference(run, copy)
+    iou = got["iou"]
+    assert iou["diff"][0] == pytest.approx((0.1 - 0.1 + 0.3) / 3)
+    d = np.array([0.1, -0.1, 0.3])
+    assert iou["se"][0] == pytest.approx(d.std(ddof=1) / math.sqrt(3))
+    assert iou["better_fraction"] == pytest.approx([2 / 3, 1 / 3])  # a tie is not better
+    assert iou["n"] == [3, 3]
+    chamfer = got["chamfer_px"]  # lower is better; the NaN window is left out of step 2
+    assert chamfer["n"] == [3, 2]
+    assert chamfer["diff"] == pytest.approx([(-1.0 + 1.0 - 0.5) / 3, (2.0 + 3.0) / 2])
+    assert chamfer["better_fraction"] == pytest.approx([2 / 3, 0.0])
+    one = paired_difference({"iou": run["iou"][:1]}, {"iou": copy["iou"][:1]})["iou"]
+    assert one == {"diff": [None, None], "se": [None, None], "better_fraction": [None, None],
+                   "n": [1, 1]}  # fmt: skip

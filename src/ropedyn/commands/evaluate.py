@@ -73,7 +73,7 @@ def run_names(runs: list[str], names: list[str] | None) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     from ropedyn.data.format import load_dataset
     from ropedyn.evaluation import protocol
-    from ropedyn.evaluation.tables import reconstruction_table, step_tables
+    from ropedyn.evaluation.tables import copy_table, reconstruction_table, step_tables
     from ropedyn.training.run import resolve_device
 
     out = Path(args.out)
@@ -110,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
     metrics = result.metrics
     print()
     print(step_tables(protocol.clean(metrics)))
+    print()
+    print(copy_table(protocol.clean(metrics)))
     print()
     print(reconstruction_table(protocol.clean(metrics)))
     print()

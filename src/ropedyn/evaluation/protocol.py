@@ -56,6 +56,42 @@ def summarise_steps(scores: dict[str, torch.Tensor]) -> dict[str, Any]:
     return out
 
 
+PAIRED = {"iou": "higher", "chamfer_px": "lower"}
+"""The metrics compared window by window with `copy` (`paired_difference`), and which way is
+better."""
+
+
+def paired_difference(
+    scores: dict[str, torch.Tensor], reference: dict[str, torch.Tensor]
+) -> dict[str, dict[str, list]]:
+    """A run's scores minus a reference's (`copy`) on the same windows, per PAIRED metric.
+
+    metric -> {"diff": [k] mean of run - reference, "se": [k] its standard error over the
+    windows (the paired one: std of the differences / sqrt n), "better_fraction": [k] the
+    fraction of windows where the run is strictly better, "n": [k] windows where both are
+    finite}. Null where fewer than two windows are finite."""
+    out: dict[str, dict[str, list]] = {}
+    for metric, better in PAIRED.items():
+        if metric not in scores or metric not in reference:
+            continue
+        diff = (scores[metric] - reference[metric]).double()  # N x k
+        entry: dict[str, list] = {"diff": [], "se": [], "better_fraction": [], "n": []}
+        for column in diff.T:
+            d = column[torch.isfinite(column)]
+            n = int(d.numel())
+            entry["n"].append(n)
+            if n < 2:
+                for key in ("diff", "se", "better_fraction"):
+                    entry[key].append(None)
+                continue
+            wins = (d > 0) if better == "higher" else (d < 0)
+            entry["diff"].append(float(d.mean()))
+            entry["se"].append(float(d.std(unbiased=True) / math.sqrt(n)))
+            entry["better_fraction"].append(float(wins.double().mean()))
+        out[metric] = entry
+    return out
+
+
 def baseline_entry(name: str, steps: list[int], scores: dict[str, torch.Tensor]) -> dict:
     """A baseline's metrics.json entry: a run's keys, null where a run has a trained model."""
     return {
@@ -65,6 +101,7 @@ def baseline_entry(name: str, steps: list[int], scores: dict[str, torch.Tensor])
         **summarise_steps(scores),
         "reconstruction": None,
         "latent_units": None,
+        "vs_copy": None,
     }
 
 
@@ -157,10 +194,12 @@ def model_entry(
     camera: Any,
     height: float,
     keep: np.ndarray,
+    copy_scores: dict[str, torch.Tensor] | None = None,
 ) -> tuple[dict[str, Any], np.ndarray]:
     """One model's metrics.json entry (steps, per-step metrics, reconstruction, latent units;
-    no run_dir or model name) over windows[indices], and its predictions of the windows at
-    positions `keep` of `indices`: C x k x 50 x 50."""
+    with copy_scores, `copy`'s per-window scores on the same windows, also "vs_copy", the
+    `paired_difference`; no run_dir or model name) over windows[indices], and its predictions
+    of the windows at positions `keep` of `indices`: C x k x 50 x 50."""
     from ropedyn.evaluation.reconstruction import reconstruction_summary
     from ropedyn.evaluation.rollouts import evaluate_windows
 
@@ -172,6 +211,8 @@ def model_entry(
         **summarise_steps(scores),
         **reconstruction_summary(model, windows, indices, batch_size),
     }
+    if copy_scores is not None:
+        entry["vs_copy"] = paired_difference(scores, copy_scores)
     return entry, pred[:, :, 0].numpy()
 
 
@@ -183,20 +224,22 @@ def baseline_entries(
     camera: Any,
     height: float,
     keep: np.ndarray,
-) -> tuple[dict[str, Any], list[np.ndarray]]:
-    """Every baseline's entry (`baseline_entry`) and predictions, as `model_entry` gives them."""
+) -> tuple[dict[str, Any], list[np.ndarray], dict[str, dict[str, torch.Tensor]]]:
+    """Every baseline's entry (`baseline_entry`) and predictions, as `model_entry` gives them,
+    and each one's per-window scores (name -> metric -> N x k)."""
     from ropedyn.evaluation.baselines import BASELINES
     from ropedyn.evaluation.rollouts import evaluate_windows
 
     steps = list(range(1, windows.k + 1))
-    entries, kept = {}, []
+    entries, kept, raw = {}, [], {}
     for name, baseline in BASELINES.items():
         scores, pred = evaluate_windows(
             baseline(), windows, indices, mode, batch_size, camera, height, keep=keep
         )
         entries[name] = baseline_entry(name, steps, scores)
         kept.append(pred[:, :, 0].numpy())
-    return entries, kept
+        raw[name] = scores
+    return entries, kept, raw
 
 
 def write_comparison(
@@ -288,15 +331,16 @@ def evaluate_runs(
     cases = select_windows(len(indices), N_CASES)  # positions into indices
     camera, height, centreline = centreline_setup(data)
     how = (settings.mode, settings.batch_size, camera, height, cases)
+    # the baselines first: every run is then compared with `copy` window by window
+    baselines, kept_baselines, raw = baseline_entries(windows, indices, *how)
     results: dict[str, Any] = {}
     kept = []
     for name, (model, config, run_dir) in runs.items():
-        entry, pred = model_entry(model, windows, indices, *how)
+        entry, pred = model_entry(model, windows, indices, *how, copy_scores=raw["copy"])
         results[name] = {"run_dir": str(run_dir), "model": config.model, **entry}
         kept.append(pred)
         if progress is not None:
             progress(name, entry)
-    baselines, kept_baselines = baseline_entries(windows, indices, *how)
     metrics = {
         "runs": results,
         "baselines": baselines,

@@ -106,3 +106,25 @@ def reconstruction_table(metrics: dict[str, Any]) -> str:
         table.append([name, *scores, live])
     header = ["name", "iou", "chamfer_px", "bce", "frames", "live units"]
     return "autoencoder reconstruction of the true frames\n" + format_table(header, table)
+
+
+def copy_table(metrics: dict[str, Any]) -> str:
+    """Each run against `copy` window by window at the first and the last step: the mean
+    difference (run - copy), its paired standard error, and the fraction of windows where the
+    run is better, for IoU (higher is better) and Chamfer px (lower is better)."""
+    table = []
+    for name, entry in metrics["runs"].items():
+        paired = entry.get("vs_copy") or {}
+        steps = entry["steps"]
+        for i in sorted({0, len(steps) - 1}):
+            row: list[Any] = [name, steps[i]]
+            for metric in ("iou", "chamfer_px"):
+                e = paired.get(metric)
+                if e is None or e["diff"][i] is None:
+                    row += ["-", None]
+                    continue
+                row += [f"{e['diff'][i]:+.3f} +- {e['se'][i]:.3f}", e["better_fraction"][i]]
+            table.append(row)
+    header = ["name", "step", "iou - copy", "better", "chamfer_px - copy", "better"]
+    title = "against copy, window by window (difference +- paired standard error; better: "
+    return title + "fraction of windows)\n" + format_table(header, table)
