@@ -25,9 +25,11 @@ from ropedyn.atomic import write_json_atomic
 from ropedyn.config import get_preset
 from ropedyn.machine import machine_info
 
+_PLAIN = {"train.augment_world": 0}  # the study's candidates predate the preset's copies
 CANDIDATES: dict[str, dict[str, Any]] = {
     # the default preset's narrow widths, as they were: ReLU latent, shifts and both flips
     "narrow-relu-paperaug": {
+        **_PLAIN,
         "model_config.encoder_channels": [8, 16, 32, 32, 32],
         "model_config.decoder_channels": [32, 32, 16, 16, 8],
         "model_config.latent_activation": "relu",
@@ -35,15 +37,17 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "train.augment_vflip": True,
     },
     "narrow": {
+        **_PLAIN,
         "model_config.encoder_channels": [8, 16, 32, 32, 32],
         "model_config.decoder_channels": [32, 32, 16, 16, 8],
     },
-    "mid": {},  # the default preset's widths since this study
+    "mid": _PLAIN,  # the default preset's widths since this study
     "paper-widths": {
+        **_PLAIN,
         "model_config.encoder_channels": [32, 64, 128, 128, 128],
         "model_config.decoder_channels": [128, 128, 128, 64, 32],
     },
-    "mid-noaug": {"train.augment": False},
+    "mid-noaug": {**_PLAIN, "train.augment": False},
     # the default plus rigid copies of each training episode (ropedyn.data.rigid)
     "mid-world4": {"train.augment_world": 4},
     "mid-world8": {"train.augment_world": 8},
