@@ -32,8 +32,9 @@ from ropedyn.training.run import load_run, train
 @pytest.fixture(scope="module")
 def rope_files(tmp_path_factory):
     folder = tmp_path_factory.mktemp("ropes")
-    train_file = collect(folder / "train.h5", 500, seed=0, workers=1, progress=False)
-    test_file = collect(folder / "test.h5", 150, seed=1, workers=1, progress=False)
+    # two workers make the same bytes as one (tests/sim/test_collect.py), in half the time
+    train_file = collect(folder / "train.h5", 500, seed=0, workers=2, progress=False)
+    test_file = collect(folder / "test.h5", 150, seed=1, workers=2, progress=False)
     return train_file, test_file
 
 
