@@ -199,8 +199,7 @@ def main() -> None:
     if args.data is not None:
         results["convergence"] = convergence(args.data, args.threads, args.run_dir)
         print(json.dumps(results["convergence"], indent=2))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(args.out, results)
+    write_json_atomic(args.out, results)  # makes the folder too
     print(f"wrote {args.out}")
 
 

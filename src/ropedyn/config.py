@@ -457,8 +457,8 @@ def get_preset(name: str) -> RunConfig:
         )
         train = TrainConfig(
             # with 4 rigid copies an epoch is five passes over the file's training episodes:
-            # 14 + 16 epochs, measured on three seeds (docs/models.md, "The default with rigid
-            # copies"); 45 + 30 epochs without copies gave held-out recon IoU 0.555
+            # 14 + 16 epochs, measured on two seeds (docs/models.md, "The default with rigid
+            # copies, and a second seed"); 45 + 30 epochs without copies gave recon IoU 0.555
             epochs_autoencoder=14,
             epochs_dynamics=16,
             epochs_joint=50,
