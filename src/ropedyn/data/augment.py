@@ -97,13 +97,16 @@ def augment_batch(
     max_shift: int = 10,
     hflip: bool = True,
     vflip: bool = True,
-) -> tuple[np.ndarray, np.ndarray]:
+    with_flips: bool = False,
+) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One random transform per window, applied to all its frames and actions.
 
     masks: (B, k + 1, H, W) 0/1; actions: (B, k, 4) canonical. The shift is drawn uniformly
     from the allowed range on each axis (`allowed_shifts`; none when max_shift is 0), then a
     horizontal flip (when `hflip`) and a vertical flip (when `vflip`), each with probability
-    0.5. Returns new arrays of the input dtypes.
+    0.5. Returns new arrays of the input dtypes; with `with_flips`, also (B,) bool arrays of the
+    windows mirrored in x, and of the windows whose transform is at most that mirror (no shift,
+    no vertical flip): their frames are stored frames, or stored frames mirrored, exactly.
 
     Under an oblique camera only the horizontal flip is exact (the camera is tilted about the
     image's x axis, so mirroring x is a symmetry of the scene); a vertical flip or a shift in y
@@ -126,6 +129,9 @@ def augment_batch(
     u = translate(actions, dx[:, None], dy[:, None])
     u = np.where(hflip[:, None, None], flip_horizontal(u), u)
     u = np.where(vflip[:, None, None], flip_vertical(u), u)
+    if with_flips:
+        plain = (np.asarray(dx) == 0) & (np.asarray(dy) == 0) & ~vflip
+        return out, u.astype(actions.dtype), hflip, np.broadcast_to(plain, (b,)).copy()
     return out, u.astype(actions.dtype)
 
 

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from ropedyn.data.augment import augment_batch, augment_window
+from ropedyn.data.augment import augment_batch, augment_window, flip_masks_horizontal
 from ropedyn.data.format import RopeData
 
 SPLITS = ("train", "val", "test", "all")
@@ -217,6 +217,39 @@ class RopeWindows(Dataset):
         Skips DataLoader overhead in training loops. Augmented (one transform per window,
         drawn from `rng`) only when the dataset has augment=True and `rng` is given.
         """
+        masks, actions, _ = self.keyed_batch(indices, rng)
+        return masks, actions
+
+    @property
+    def n_keys(self) -> int:
+        """The number of distinct frame keys (`keyed_batch`): each frame, plain and mirrored."""
+        return 2 * self.data.n_frames
+
+    def frame_keys(self) -> np.ndarray:
+        """Every key (`keyed_batch`) this dataset's batches can carry, sorted (K,) int64: its
+        windows' frames, and their mirrors when it augments with horizontal flips."""
+        frames = np.unique(self.starts[:, None] + self._offsets)
+        if self.augment and self.hflip:
+            return np.sort(np.concatenate([2 * frames, 2 * frames + 1]))
+        return 2 * frames
+
+    def keyed_masks(self, keys: np.ndarray) -> torch.Tensor:
+        """The masks (K, 1, 50, 50) float32 of keys (K,) (none -1): stored frames, mirrored
+        for odd keys."""
+        keys = np.asarray(keys, dtype=np.int64)
+        if keys.size and (keys.min() < 0 or keys.max() >= self.n_keys):
+            raise ValueError(f"keys must lie in [0, {self.n_keys}), got {keys.min()}..{keys.max()}")
+        masks = self.data.masks[keys // 2]
+        masks = np.where((keys % 2 == 1)[:, None, None], flip_masks_horizontal(masks), masks)
+        return torch.from_numpy(np.ascontiguousarray(masks, dtype=np.float32)).unsqueeze(1)
+
+    def keyed_batch(
+        self, indices: np.ndarray, rng: np.random.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+        """`batch`, drawing the same transforms from `rng`, and each mask's key (B, k + 1) int64:
+        2 f for stored frame f, 2 f + 1 for it mirrored in x, -1 for a mask that is neither
+        (shifted or flipped vertically). Equal keys are equal masks, so what a fixed function
+        computes from a mask can be kept by key (`ropedyn.training.latents`)."""
         indices = np.asarray(indices, dtype=np.int64)
         n = len(self.starts)
         if indices.size and (indices.min() < -n or indices.max() >= n):
@@ -224,11 +257,14 @@ class RopeWindows(Dataset):
         frames = self.starts[indices][:, None] + self._offsets  # (B, k + 1)
         masks = self.data.masks[frames]  # (B, k + 1, 50, 50)
         actions = self.data.actions[frames[:, :-1]]  # (B, k, 4)
+        keys = 2 * frames
         if self.augment and rng is not None:
-            masks, actions = augment_batch(
-                masks, actions, rng, self.max_shift, self.hflip, self.vflip
+            masks, actions, mirrored, plain = augment_batch(
+                masks, actions, rng, self.max_shift, self.hflip, self.vflip, with_flips=True
             )
-        return _to_tensors(masks, actions)
+            keys = np.where(plain[:, None], keys + mirrored[:, None], -1)
+        masks, actions = _to_tensors(masks, actions)
+        return masks, actions, keys
 
 
 def _to_tensors(masks: np.ndarray, actions: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:

@@ -44,6 +44,8 @@ class LatentDynamicsModel(nn.Module):
 
     supports_latent_rollout = True
     """True when `_transition` needs no image, so latent rollouts never decode."""
+    accepts_cached_latents = True
+    """Whether `loss` takes `latents` in the dynamics stage (a deterministic frozen encoder)."""
     has_action_autoencoder = True
     AUTOENCODER_PARTS = ("state_encoder", "state_decoder", "action_encoder", "action_decoder")
     DYNAMICS_PARTS = ("dynamics",)
@@ -210,18 +212,35 @@ class LatentDynamicsModel(nn.Module):
 
     # -- training -------------------------------------------------------------------------
     def loss(
-        self, masks: torch.Tensor, actions: torch.Tensor, stage: str = "joint"
+        self,
+        masks: torch.Tensor,
+        actions: torch.Tensor,
+        stage: str = "joint",
+        latents: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Loss terms (SPEC 1) of windows: masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
 
         'autoencoder': state and action terms of each window's x(0) and u(0); 'dynamics': dyn
         and pred terms along the window (ModelConfig.pred_rollout), with the autoencoders run
         without a graph (frozen);
-        'joint': all four. Returns the terms (summed over the batch) and their weighted 'total'."""
+        'joint': all four. Returns the terms (summed over the batch) and their weighted 'total'.
+
+        latents: the dynamics stage only, the frozen encoder's states of `masks`, B x (k+1) x p,
+        as `ropedyn.training.latents.LatentCache` keeps them; they replace encoding the masks."""
         if stage not in STAGES:
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
         masks, actions = check_windows(masks, actions)
         b, k1 = masks.shape[:2]
+        if latents is not None:
+            if stage != "dynamics":
+                raise ValueError(
+                    f"latents are for the dynamics stage (a frozen encoder), not {stage!r}"
+                )
+            if tuple(latents.shape) != (b, k1, self.latent_state):
+                raise ValueError(
+                    f"latents must have shape {(b, k1, self.latent_state)} for these windows, "
+                    f"got {tuple(latents.shape)}"
+                )
         k, cfg = k1 - 1, self.config
         u = actions.reshape(b * k, ACTION_DIM)
         u_in = self.action_input(u)
@@ -235,7 +254,10 @@ class LatentDynamicsModel(nn.Module):
             a = self._encode_action(u_in)
         else:
             with torch.set_grad_enabled(stage == "joint" and torch.is_grad_enabled()):
-                g_all = self._encode(masks.reshape(b * k1, *MASK_SHAPE)).view(b, k1, -1)
+                if latents is None:
+                    g_all = self._encode(masks.reshape(b * k1, *MASK_SHAPE)).view(b, k1, -1)
+                else:
+                    g_all = latents.detach()
                 a = self._encode_action(u_in)
             g_now = g_all[:, :k].reshape(b * k, -1)
         if stage in ("autoencoder", "joint"):

@@ -156,6 +156,7 @@ class E2CModel(LatentDynamicsModel):
 
     has_action_autoencoder = False
     supports_latent_rollout = True
+    accepts_cached_latents = False  # a sampling encoder: no latent is fixed
     AUTOENCODER_PARTS = ("state_encoder", "state_decoder")
     DYNAMICS_PARTS = ("dynamics",)
 

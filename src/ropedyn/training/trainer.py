@@ -40,6 +40,7 @@ from ropedyn.config import RunConfig, TrainConfig
 from ropedyn.distributed import torch_ddp
 from ropedyn.models import LatentDynamicsModel
 from ropedyn.training.checkpoint import save_checkpoint
+from ropedyn.training.latents import LatentCache
 from ropedyn.training.metrics import MetricsLog
 
 
@@ -56,9 +57,15 @@ class LossForward(torch.nn.Module):
         self.model = model
 
     def forward(
-        self, masks: torch.Tensor, actions: torch.Tensor, stage: str
+        self,
+        masks: torch.Tensor,
+        actions: torch.Tensor,
+        stage: str,
+        latents: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
-        return self.model.loss(masks, actions, stage)
+        if latents is None:  # models that take no cached latents keep their own signature
+            return self.model.loss(masks, actions, stage)
+        return self.model.loss(masks, actions, stage, latents=latents)
 
 
 def shard(n: int, rank: int, world: int) -> slice:
@@ -92,8 +99,13 @@ class Trainer:
         val_set: Any,
         device: torch.device | str = "cpu",
         run_dir: str | Path | None = None,
+        cache_latents: bool = True,
     ) -> None:
         self.model, self.config, self.cfg = model, config, config.train
+        # the dynamics stage keeps the frozen encoder's latents by frame (training.latents);
+        # False encodes every batch again, as before (the same run up to float rounding)
+        self.cache_latents = cache_latents
+        self.caches: dict[str, LatentCache] = {}
         self.train_set, self.val_set = train_set, val_set
         self.device = torch.device(device)
         self.run_dir = None if run_dir is None else Path(run_dir)
@@ -189,6 +201,7 @@ class Trainer:
         for p in self.model.parameters():  # frozen parts get no weight gradients at all
             p.requires_grad_(id(p) in trainable)
         self.optimizer = torch.optim.Adam(params, lr=self.stage_lr(stage))
+        self.caches = {}  # a new stage may have changed the encoder
         if self.world > 1:
             # DDP registers the parameters that require grad when it is built: a new stage,
             # which changes them, needs a new wrapper. The old one goes first (its hooks too).
@@ -212,7 +225,7 @@ class Trainer:
         self.stage_index += 1
         self.epoch, self.bad_epochs, self.best_epoch, self.stopped_early = 0, 0, 0, False
         self.best_val, self.best_state, self.optimizer = float("inf"), None, None
-        self.best_terms, self.ddp = {}, None
+        self.best_terms, self.ddp, self.caches = {}, None, {}
         self._save("last.pt", self.state_dict())
 
     def _epoch(self) -> None:
@@ -277,14 +290,19 @@ class Trainer:
         sums: dict[str, torch.Tensor] = {}
         show = self.cfg.progress and train and sys.stderr.isatty() and self.rank == 0
         bar = tqdm(total=n, desc=desc, unit="win", leave=False, disable=not show)
+        cache = self._latent_cache(dataset, stage, "train" if train else "val")
         with torch.set_grad_enabled(train):
             for i in range(0, n, bs):
                 indices = order[i : i + bs]
-                masks, actions, weight = self._local_batch(dataset, indices, train)
+                masks, actions, keys, weight = self._local_batch(dataset, indices, train, cache)
+                masks, actions = masks.to(self.device), actions.to(self.device)
+                latents = None if cache is None else cache.encode(self.model, masks, keys)
                 if train and self.ddp is not None:
-                    terms = self.ddp(masks.to(self.device), actions.to(self.device), stage)
+                    terms = self.ddp(masks, actions, stage, latents)
+                elif latents is None:
+                    terms = self.model.loss(masks, actions, stage)
                 else:
-                    terms = self.model.loss(masks.to(self.device), actions.to(self.device), stage)
+                    terms = self.model.loss(masks, actions, stage, latents=latents)
                 if weight != 1:
                     terms = {k: v * weight for k, v in terms.items()}
                 if self.world > 1 and "dyn" in terms:
@@ -323,10 +341,29 @@ class Trainer:
         offset = self.model.config.w_dyn * (share - local.detach())
         return {**terms, "dyn": share, "total": terms["total"] + offset}
 
+    def _latent_cache(self, dataset: Any, stage: str, name: str) -> LatentCache | None:
+        """The stage's cache of latents for `dataset` (made and filled at first use, so its
+        time counts in the epoch's), where one is valid:
+        the dynamics stage (the encoder frozen) of a model that takes cached latents, over a
+        dataset that keys its masks (`RopeWindows.keyed_batch`); else None."""
+        usable = (
+            self.cache_latents
+            and stage == "dynamics"
+            and self.model.accepts_cached_latents
+            and hasattr(dataset, "keyed_batch")
+        )
+        if not usable:
+            return None
+        if name not in self.caches:
+            self.caches[name] = LatentCache(dataset.n_keys)
+            self.caches[name].fill(self.model, dataset, self.device)
+        return self.caches[name]
+
     def _local_batch(
-        self, dataset: Any, indices: np.ndarray, train: bool
-    ) -> tuple[torch.Tensor, torch.Tensor, float]:
-        """This rank's windows of the global batch `indices`, and the weight of their loss.
+        self, dataset: Any, indices: np.ndarray, train: bool, cache: LatentCache | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray | None, float]:
+        """This rank's windows of the global batch `indices`, their mask keys (with a cache,
+        else None) and the weight of their loss.
 
         A training batch is built whole on every rank, then sliced: augmentation draws from
         the shared generator in window order, so every rank consumes it alike and the
@@ -335,18 +372,25 @@ class Trainer:
         A rank whose slice is empty (a last batch smaller than the world) runs one window
         with weight 0, as the models refuse empty batches and DDP needs every rank's
         backward."""
+        rng = self.rng if train else None
+
+        def fetch(chosen: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, np.ndarray | None]:
+            if cache is None:
+                return (*dataset.batch(chosen, rng), None)
+            return dataset.keyed_batch(chosen, rng)
+
         if self.world == 1:
-            masks, actions = dataset.batch(indices, self.rng if train else None)
-            return masks, actions, 1.0
+            return (*fetch(indices), 1.0)
         part = shard(len(indices), self.rank, self.world)
         empty = part.start == part.stop
         if train:
-            masks, actions = dataset.batch(indices, self.rng)
+            masks, actions, keys = fetch(indices)
             part = slice(0, 1) if empty else part
             masks, actions = masks[part], actions[part]
+            keys = None if keys is None else keys[part]
         else:
-            masks, actions = dataset.batch(indices[:1] if empty else indices[part], None)
-        return masks, actions, 0.0 if empty else 1.0
+            masks, actions, keys = fetch(indices[:1] if empty else indices[part])
+        return masks, actions, keys, 0.0 if empty else 1.0
 
     def _save(self, name: str, payload: dict[str, Any]) -> None:
         if self.run_dir is not None:
