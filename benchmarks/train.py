@@ -4,7 +4,8 @@
     python benchmarks/train.py --data rope20k.h5    # also: full default training, wall time
 
 Throughput: a few timed optimiser steps per stage on a fixed random batch (batch 32 unless
---batch), after one warm-up step. Convergence: `ropedyn.training.train` with the default
+--batch), after one warm-up step; "dynamics-cached" is the dynamics stage as the trainer runs
+it, the frozen encoder's latents looked up rather than computed. Convergence: `ropedyn.training.train` with the default
 preset on --data, run to its early stop, with the validation losses it reached. Results go
 to benchmarks/results/train.json (merged: a throughput run keeps earlier convergence figures)
 with the machine they were measured on.
@@ -48,8 +49,12 @@ def random_batch(b: int, device: torch.device) -> tuple[torch.Tensor, torch.Tens
     return masks.to(device), u.to(device)
 
 
-def throughput(preset: str, stage: str, b: int, steps: int, device: torch.device) -> dict:
-    """Samples per second of optimiser steps of one stage (lld model)."""
+def throughput(
+    preset: str, stage: str, b: int, steps: int, device: torch.device, cached: bool = False
+) -> dict:
+    """Samples per second of optimiser steps of one stage (lld model). `cached`: the dynamics
+    stage as the trainer runs it, with the frozen encoder's latents looked up, not computed
+    (ropedyn.training.latents)."""
     torch.manual_seed(0)
     model = build_model("lld", get_preset(preset).model_config).to(device)
     params = model.trainable_parameters(stage)
@@ -58,9 +63,14 @@ def throughput(preset: str, stage: str, b: int, steps: int, device: torch.device
         p.requires_grad_(id(p) in ids)
     opt = torch.optim.Adam(params, lr=1e-3)
     masks, u = random_batch(b, device)
+    latents = None
+    if cached:
+        with torch.no_grad():
+            latents = model.encode(masks.flatten(0, 1)).view(b, masks.shape[1], -1)
 
     def step() -> None:
-        loss = model.loss(masks, u, stage)["total"]
+        extra = {} if latents is None else {"latents": latents}
+        loss = model.loss(masks, u, stage, **extra)["total"]
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -186,12 +196,13 @@ def main() -> None:
     results["machine"] = machine()
     speed = results.setdefault("throughput", {})
     for preset in args.presets:
-        for stage in ("autoencoder", "dynamics"):
+        for name in ("autoencoder", "dynamics", "dynamics-cached"):
+            stage, cached = name.removesuffix("-cached"), name.endswith("-cached")
             steps = 2 if (preset, stage) == ("paper", "dynamics") else args.steps
-            row = throughput(preset, stage, args.batch, steps, device)
+            row = throughput(preset, stage, args.batch, steps, device, cached)
             where = args.device if args.device == "cuda" else f"cpu-{args.threads}-threads"
-            speed.setdefault(where, {}).setdefault(preset, {})[stage] = row
-            print(f"{preset:8s} {stage:12s} {row['samples_per_s']:9.1f} samples/s "
+            speed.setdefault(where, {}).setdefault(preset, {})[name] = row
+            print(f"{preset:8s} {name:15s} {row['samples_per_s']:9.1f} samples/s "
                   f"({row['seconds_per_step']:.3f} s/step)", flush=True)  # fmt: skip
     rollouts = results.setdefault("latent_rollouts", {})
     rollouts[f"default/cpu-{args.threads}-threads"] = latent_rollouts("default")

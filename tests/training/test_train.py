@@ -73,7 +73,11 @@ def test_joint_order_and_early_stopping(tmp_path, rope_file, tiny_config) -> Non
     )
     history = train(patient, rope_file, tmp_path / "patient")
     ae = [r for r in history if r["stage"] == "autoencoder"]
-    assert len(ae) < 50 and ae[-1]["best"] == 0
+    assert len(ae) < 50
+    lowest = float("inf")  # "best" marks each new lowest validation total: its weights are kept
+    for r in ae:
+        assert r["best"] == int(r["val_total"] < lowest)
+        lowest = min(lowest, r["val_total"])
     assert [r["stage"] for r in history[len(ae) :]] == ["dynamics", "dynamics"]
 
 
@@ -110,6 +114,43 @@ def test_stage_goes_on_while_any_term_improves(rope_file, tiny_config) -> None:
     assert trainer._improved({"total": 12.0, "state": 4.0, "action": 0.018})
     assert not trainer._improved({"total": 11.0, "state": 4.0, "action": 0.015})
     assert trainer.best_terms == {"total": 10.0, "state": 4.0, "action": 0.010}
+
+
+def test_weights_of_the_lowest_validation_total_go_forward(
+    rope_file, tiny_config, monkeypatch
+) -> None:
+    """An epoch that betters only a minor term keeps the stage going, but does not replace
+    the weights of the epoch with the lowest validation total."""
+    from ropedyn.data import RopeWindows, load_dataset
+    from ropedyn.models import build_model
+    from ropedyn.training.trainer import Trainer
+
+    config = tiny_config.with_overrides({"train.epochs_autoencoder": 3, "train.patience": 1})
+    windows = RopeWindows(load_dataset(rope_file), k=1, split="train")
+    torch.manual_seed(0)
+    trainer = Trainer(build_model("lld", config.model_config), config, windows, windows)
+    scripted = iter(
+        [
+            {"total": 10.0, "state": 9.0, "action": 0.010},
+            {"total": 8.0, "state": 7.0, "action": 0.010},
+            {"total": 12.0, "state": 11.0, "action": 0.001},  # better action, worse state
+        ]
+    )
+    real_pass, encoders = trainer._pass, []
+
+    def scripted_pass(dataset, stage, train, desc=""):
+        if train or stage != "autoencoder":
+            return real_pass(dataset, stage, train, desc)
+        encoders.append({k: v.clone() for k, v in trainer.model.state_encoder.state_dict().items()})
+        return next(scripted)
+
+    monkeypatch.setattr(trainer, "_pass", scripted_pass)
+    trainer.fit()
+    ae = [r for r in trainer.history if r["stage"] == "autoencoder"]
+    assert [r["best"] for r in ae] == [1, 1, 0] and len(ae) == 3  # epoch 3 kept it going
+    kept = trainer.model.state_encoder.state_dict()
+    assert all(torch.equal(kept[k], encoders[1][k]) for k in kept)  # epoch 2's weights
+    assert not all(torch.equal(kept[k], encoders[2][k]) for k in kept)
 
 
 def test_init_autoencoder_shares_one_trained_autoencoder(tmp_path, rope_file, tiny_config) -> None:

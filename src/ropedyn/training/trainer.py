@@ -5,9 +5,12 @@ losses), keeps its best validation weights, freezes them and runs the "dynamics"
 (dynamics and prediction losses). Joint training runs one "joint" stage with all four losses.
 A stage ends after its maximum epochs or `patience` epochs without validation improvement, where
 an epoch improves when any of the stage's loss terms improves on its best validation value by
-the relative `min_delta`; the weights of the last such epoch go forward. (Watching the weighted
-total alone let the action term, weighted 450 and noisy around its plateau, end the autoencoder
-stage while the state loss was still falling.)
+the relative `min_delta`. (Watching the weighted total alone let the action term, weighted 450
+and noisy around its plateau, end the autoencoder stage while the state loss was still
+falling.) The weights that go forward, and checkpoints/best.pt, are those of the epoch with the
+lowest validation total of the stage, the loss it minimises. (Taking the last improving epoch
+instead once kept an autoencoder whose last epoch had bettered only the action term, by
+0.0003, while its state loss rose from 43.2 to 54.5: held-out reconstruction IoU 0.566.)
 
 All randomness of a run after initialisation (shuffling, augmentation) comes from one
 np.random.Generator whose state is checkpointed every epoch, so an interrupted run continues
@@ -244,24 +247,27 @@ class Trainer:
         improved = self._improved(val)
         self.epoch += 1
         if improved:
-            self.best_val, self.bad_epochs, self.best_epoch = val["total"], 0, self.epoch
-            self.best_state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+            self.bad_epochs = 0
         else:
             self.bad_epochs += 1
             self.stopped_early = 0 < self.cfg.patience <= self.bad_epochs
+        best = val["total"] < self.best_val  # these weights go forward (module docstring)
+        if best:
+            self.best_val, self.best_epoch = val["total"], self.epoch
+            self.best_state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
         row = {
             "global_epoch": len(self.history) + 1,
             "stage": stage,
             "epoch": self.epoch,
             **{f"train_{k}": v for k, v in train.items()},
             **{f"val_{k}": v for k, v in val.items()},
-            "best": int(improved),
+            "best": int(best),
             "lr": self.stage_lr(stage),
             "seconds": round(seconds, 3),
             "samples_per_s": round(len(self.train_set) / seconds, 1),
         }
         self.history.append(row)
-        if improved:
+        if best:
             extra = {"stage": stage, "epoch": self.epoch, "val": val}
             self._save(
                 "best.pt", {"config": self.config.to_dict(), "model": self.best_state, **extra}
