@@ -5,8 +5,9 @@
 
 Throughput: a few timed optimiser steps per stage on a fixed random batch (batch 32 unless
 --batch), after one warm-up step; "dynamics-cached" is the dynamics stage as the trainer runs
-it, the frozen encoder's latents looked up rather than computed. Convergence: `ropedyn.training.train` with the default
-preset on --data, run to its early stop, with the validation losses it reached. Results go
+it, the frozen encoder's latents looked up rather than computed. Convergence:
+`ropedyn.training.train` with the default preset on --data, run to its early stop, with the
+validation losses it reached. Results go
 to benchmarks/results/train.json (merged: a throughput run keeps earlier convergence figures)
 with the machine they were measured on.
 """

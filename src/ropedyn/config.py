@@ -21,6 +21,7 @@ PRED_ROLLOUTS = ("one-step", "latent")
 DYNAMICS_KINDS = ("image", "latent")
 ORDERS = ("two-stage", "joint")
 DEVICES = ("auto", "cpu", "cuda")
+LR_SCHEDULES = ("constant", "cosine")
 DEFAULT_THREADS = 1
 """torch CPU threads of `train`, `evaluate` and `predict` unless told otherwise (`plan` has its
 own default of 1): OpenMP threads that spin while another process holds a core fall off a
@@ -245,6 +246,11 @@ class TrainConfig:
     """Adam learning rate (SPEC 3: 1e-3)."""
     lr_dynamics: float = 0.0
     """Adam learning rate of the two-stage dynamics stage; 0: `lr` (the paper uses one)."""
+    lr_schedule: str = "constant"
+    """'constant' (the paper's) or 'cosine': each stage's rate falls from its starting value
+    along a half cosine to `lr_final` times it at the stage's maximum epochs, set per epoch."""
+    lr_final: float = 0.05
+    """Last rate of a 'cosine' schedule as a fraction of the stage's starting rate."""
     window: int = 1
     """Transitions per training sample; each is a one-step prediction from the true mask."""
     augment: bool = True
@@ -280,6 +286,7 @@ class TrainConfig:
         owner = "train"
         _choice(owner, self, "order", ORDERS)
         _choice(owner, self, "device", DEVICES)
+        _choice(owner, self, "lr_schedule", LR_SCHEDULES)
         _positive(owner, self, ("batch_size", "lr", "window"))
         for name in (
             "epochs_autoencoder",
@@ -297,6 +304,8 @@ class TrainConfig:
         if not 0.0 <= self.min_delta < 1.0:
             _fail(owner, "min_delta", self.min_delta, "must lie in [0, 1)")
         _non_negative(owner, self, ("lr_dynamics",))
+        if not 0.0 < self.lr_final <= 1.0:
+            _fail(owner, "lr_final", self.lr_final, "must lie in (0, 1]")
         if not isinstance(self.init_autoencoder, str):
             _fail(owner, "init_autoencoder", self.init_autoencoder, "must be a path string")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
@@ -397,7 +406,7 @@ MOVED = {
 # values every earlier run used (E2C's settings were fixed class attributes until then).
 _ADDED_SINCE = {
     ModelConfig: ("e2c", "image_dynamics", "latent_dynamics", "lld_skip"),
-    TrainConfig: ("augment_world",),
+    TrainConfig: ("augment_world", "lr_schedule", "lr_final"),
 }
 
 

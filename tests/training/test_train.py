@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ropedyn.cli import main
-from ropedyn.config import PRESET_NAMES, TrainConfig, get_preset
+from ropedyn.config import PRESET_NAMES, RunConfig, TrainConfig, get_preset
 from ropedyn.training import CheckpointError, load_run, read_run_config, train
 
 
@@ -192,6 +192,35 @@ def test_dynamics_stage_has_its_own_learning_rate(tmp_path, rope_file, tiny_conf
     config = tiny_config.with_overrides({"train.lr_dynamics": 1e-4})
     history = train(config, rope_file, tmp_path / "run")
     assert [r["lr"] for r in history] == [1e-3, 1e-3, 1e-4, 1e-4]
+
+
+def test_cosine_schedule_sets_each_epochs_rate_and_resumes(
+    tmp_path, rope_file, tiny_config
+) -> None:
+    config = tiny_config.with_overrides(
+        {
+            "train.epochs_autoencoder": 3,
+            "train.lr_dynamics": 1e-4,
+            "train.lr_schedule": "cosine",
+            "train.lr_final": 0.1,
+        }
+    )
+    history = train(config, rope_file, tmp_path / "full")
+    lrs = [r["lr"] for r in history]
+    # 3 autoencoder epochs: 1, the middle of the half cosine (0.55), the floor; 2 dynamics
+    assert lrs == pytest.approx([1e-3, 5.5e-4, 1e-4, 1e-4, 1e-5])
+    cut = tmp_path / "cut"
+    train(config, rope_file, cut, max_epochs_this_call=2)
+    assert [r["lr"] for r in train(config, rope_file, cut)] == lrs  # the rates do not restart
+    full, resumed = weights(tmp_path / "full"), weights(cut)
+    assert all(torch.equal(full[k], resumed[k]) for k in full)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        TrainConfig(lr_schedule="step")
+    with pytest.raises(ValueError, match="lr_final"):
+        TrainConfig(lr_final=0.0)
+    saved = config.to_dict()
+    del saved["train"]["lr_schedule"], saved["train"]["lr_final"]  # a run from before them
+    assert RunConfig.from_dict(saved).train.lr_schedule == "constant"  # what it trained with
 
 
 def test_train_defaults_to_one_thread(tmp_path, rope_file) -> None:

@@ -20,6 +20,7 @@ from ropedyn.config import (
     ACTION_LOSS_UNITS,
     IMAGE_LOSSES,
     LATENT_ACTIVATIONS,
+    LR_SCHEDULES,
     ORDERS,
     PRED_ROLLOUTS,
     PRESET_NAMES,
@@ -38,6 +39,7 @@ OVERRIDES = {
     "batch_size": "train.batch_size",
     "lr": "train.lr",
     "lr_dynamics": "train.lr_dynamics",
+    "lr_schedule": "train.lr_schedule",
     "augment": "train.augment",
     "seed": "train.seed",
     "device": "train.device",
@@ -83,6 +85,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--batch-size", type=int)
     add("--lr", type=float, help="Adam learning rate")
     add("--lr-dynamics", type=float, help="learning rate of the dynamics stage (0: --lr)")
+    add("--lr-schedule", choices=LR_SCHEDULES, help="per stage: constant or cosine decay")
     add("--w-action", type=float, help="lambda_1, weight of the action loss (paper: 450)")
     add("--w-dyn", type=float, help="lambda_2, weight of the dynamics loss (paper: 900)")
     add("--w-pred", type=float, help="lambda_3, weight of the prediction loss (paper: 10)")

@@ -222,6 +222,17 @@ class Trainer:
             return self.cfg.lr_dynamics
         return self.cfg.lr
 
+    def epoch_lr(self, stage: str, epoch: int, max_epochs: int) -> float:
+        """The rate of 0-based `epoch` of a stage: its `stage_lr`, or with `lr_schedule =
+        "cosine"` that times a half cosine from 1 at the first epoch to `lr_final` at the last.
+        A function of the epoch alone, so a resumed run sets the rates an unbroken one did."""
+        lr = self.stage_lr(stage)
+        if self.cfg.lr_schedule == "constant" or max_epochs <= 1:
+            return lr
+        final = self.cfg.lr_final
+        progress = min(epoch, max_epochs - 1) / (max_epochs - 1)
+        return lr * (final + (1.0 - final) * 0.5 * (1.0 + math.cos(math.pi * progress)))
+
     def _finish_stage(self) -> None:
         if self.best_state is not None:  # the stage's best validation weights go forward
             self.model.load_state_dict(self.best_state)
@@ -234,6 +245,9 @@ class Trainer:
     def _epoch(self) -> None:
         stage, max_epochs = self.stages[self.stage_index]
         start = time.perf_counter()
+        lr = self.epoch_lr(stage, self.epoch, max_epochs)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
         self.train_set.set_epoch(len(self.history))
         train = self._pass(
             self.train_set, stage, train=True, desc=f"{stage} {self.epoch + 1}/{max_epochs}"
@@ -262,7 +276,7 @@ class Trainer:
             **{f"train_{k}": v for k, v in train.items()},
             **{f"val_{k}": v for k, v in val.items()},
             "best": int(best),
-            "lr": self.stage_lr(stage),
+            "lr": lr,
             "seconds": round(seconds, 3),
             "samples_per_s": round(len(self.train_set) / seconds, 1),
         }
