@@ -251,6 +251,8 @@ class TrainConfig:
     along a half cosine to `lr_final` times it at the stage's maximum epochs, set per epoch."""
     lr_final: float = 0.05
     """Last rate of a 'cosine' schedule as a fraction of the stage's starting rate."""
+    lr_schedule_dynamics: str = ""
+    """The schedule of the two-stage dynamics stage; "": `lr_schedule`."""
     window: int = 1
     """Transitions per training sample; each is a one-step prediction from the true mask."""
     augment: bool = True
@@ -287,6 +289,7 @@ class TrainConfig:
         _choice(owner, self, "order", ORDERS)
         _choice(owner, self, "device", DEVICES)
         _choice(owner, self, "lr_schedule", LR_SCHEDULES)
+        _choice(owner, self, "lr_schedule_dynamics", ("", *LR_SCHEDULES))
         _positive(owner, self, ("batch_size", "lr", "window"))
         for name in (
             "epochs_autoencoder",
@@ -406,7 +409,7 @@ MOVED = {
 # values every earlier run used (E2C's settings were fixed class attributes until then).
 _ADDED_SINCE = {
     ModelConfig: ("e2c", "image_dynamics", "latent_dynamics", "lld_skip"),
-    TrainConfig: ("augment_world", "lr_schedule", "lr_final"),
+    TrainConfig: ("augment_world", "lr_schedule", "lr_final", "lr_schedule_dynamics"),
 }
 
 

@@ -214,12 +214,18 @@ def test_cosine_schedule_sets_each_epochs_rate_and_resumes(
     assert [r["lr"] for r in train(config, rope_file, cut)] == lrs  # the rates do not restart
     full, resumed = weights(tmp_path / "full"), weights(cut)
     assert all(torch.equal(full[k], resumed[k]) for k in full)
+    own = config.with_overrides({"train.lr_schedule_dynamics": "constant"})
+    lrs = [r["lr"] for r in train(own, rope_file, tmp_path / "own")]
+    assert lrs == pytest.approx([1e-3, 5.5e-4, 1e-4, 1e-4, 1e-4])  # the dynamics stage's own
     with pytest.raises(ValueError, match="lr_schedule"):
         TrainConfig(lr_schedule="step")
+    with pytest.raises(ValueError, match="lr_schedule_dynamics"):
+        TrainConfig(lr_schedule_dynamics="cos")
     with pytest.raises(ValueError, match="lr_final"):
         TrainConfig(lr_final=0.0)
     saved = config.to_dict()
-    del saved["train"]["lr_schedule"], saved["train"]["lr_final"]  # a run from before them
+    for key in ("lr_schedule", "lr_final", "lr_schedule_dynamics"):
+        del saved["train"][key]  # as a run from before them wrote its config
     assert RunConfig.from_dict(saved).train.lr_schedule == "constant"  # what it trained with
 
 

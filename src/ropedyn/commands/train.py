@@ -40,6 +40,7 @@ OVERRIDES = {
     "lr": "train.lr",
     "lr_dynamics": "train.lr_dynamics",
     "lr_schedule": "train.lr_schedule",
+    "lr_schedule_dynamics": "train.lr_schedule_dynamics",
     "augment": "train.augment",
     "seed": "train.seed",
     "device": "train.device",
@@ -86,6 +87,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--lr", type=float, help="Adam learning rate")
     add("--lr-dynamics", type=float, help="learning rate of the dynamics stage (0: --lr)")
     add("--lr-schedule", choices=LR_SCHEDULES, help="per stage: constant or cosine decay")
+    add(
+        "--lr-schedule-dynamics",
+        choices=LR_SCHEDULES,
+        help="the dynamics stage's schedule (default: --lr-schedule)",
+    )
     add("--w-action", type=float, help="lambda_1, weight of the action loss (paper: 450)")
     add("--w-dyn", type=float, help="lambda_2, weight of the dynamics loss (paper: 900)")
     add("--w-pred", type=float, help="lambda_3, weight of the prediction loss (paper: 10)")

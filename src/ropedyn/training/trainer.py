@@ -223,11 +223,15 @@ class Trainer:
         return self.cfg.lr
 
     def epoch_lr(self, stage: str, epoch: int, max_epochs: int) -> float:
-        """The rate of 0-based `epoch` of a stage: its `stage_lr`, or with `lr_schedule =
-        "cosine"` that times a half cosine from 1 at the first epoch to `lr_final` at the last.
-        A function of the epoch alone, so a resumed run sets the rates an unbroken one did."""
+        """The rate of 0-based `epoch` of a stage: its `stage_lr`, or under a "cosine"
+        schedule (`lr_schedule`; `lr_schedule_dynamics` for the dynamics stage when set) that
+        times a half cosine from 1 at the first epoch to `lr_final` at the last. A function of
+        the epoch alone, so a resumed run sets the rates an unbroken one did."""
         lr = self.stage_lr(stage)
-        if self.cfg.lr_schedule == "constant" or max_epochs <= 1:
+        schedule = self.cfg.lr_schedule
+        if stage == "dynamics" and self.cfg.lr_schedule_dynamics:
+            schedule = self.cfg.lr_schedule_dynamics
+        if schedule == "constant" or max_epochs <= 1:
             return lr
         final = self.cfg.lr_final
         progress = min(epoch, max_epochs - 1) / (max_epochs - 1)
