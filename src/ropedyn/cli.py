@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "model-summary": ("ropedyn.commands.model_summary", "parameter counts and FLOPs of a model"),
     "train": ("ropedyn.commands.train", "train a model on a dataset"),
     "predict": ("ropedyn.commands.predict", "draw one multi-step rollout beside the truth"),
+    "calibrate": ("ropedyn.commands.calibrate", "choose a run's mask threshold on validation data"),
     "evaluate": ("ropedyn.commands.evaluate", "multi-step prediction metrics of trained runs"),
     "plan": ("ropedyn.commands.plan", "CEM planning trials (paper Table I, closed loop)"),
     "demo": ("ropedyn.commands.demo", "a small end-to-end run on built-in defaults"),

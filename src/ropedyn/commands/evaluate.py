@@ -21,7 +21,10 @@ Metrics (docs/evaluation.md): iou, chamfer_px (pixels), mse and bce (per-pixel m
 the data has centrelines and a camera, centreline_m (metres, `ropedyn.evaluation.centreline`):
 its mean and std leave out empty predictions, which are counted per step in
 "empty_predictions"; centreline_m_all charges them `empty_centreline_penalty_m` instead. Every
-entry counts empty predictions (no pixel above 0.5) per step. A run's entry also has its
+entry counts empty predictions (no pixel above the threshold) per step. A run's predictions
+are binarised above its own threshold, chosen on validation data by `ropedyn calibrate` and
+kept in RUN/calibration.json (0.5 where there is none; --threshold sets one for every run),
+recorded in its entry as "threshold": {"value", "source"}. A run's entry also has its
 autoencoder's reconstruction of the evaluated windows' true frames and its live latent units
 (`ropedyn.evaluation.reconstruction`); a baseline has none (null). --max-windows N keeps N
 windows evenly spaced over the split (in order).
@@ -52,6 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_checkpoint(parser)
     options.add_device(parser)
     add("--batch-size", type=int, default=256, help="windows per batch (default: 256)")
+    add(
+        "--threshold",
+        type=float,
+        help="binarise every run's predictions above this (default: each run's calibration.json"
+        " from `ropedyn calibrate`, else 0.5)",
+    )
     options.add_threads(parser)
 
 
@@ -73,6 +82,7 @@ def run_names(runs: list[str], names: list[str] | None) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     from ropedyn.data.format import load_dataset
     from ropedyn.evaluation import protocol
+    from ropedyn.evaluation.calibration import CalibrationError, check_threshold, read_threshold
     from ropedyn.evaluation.tables import copy_table, reconstruction_table, step_tables
     from ropedyn.training.run import resolve_device
 
@@ -89,6 +99,17 @@ def run(args: argparse.Namespace) -> int:
     windows = options.open_windows(data, args.steps, args.split, args.data)
     if args.max_windows is not None and args.max_windows < 1:
         raise CommandError(f"--max-windows must be at least 1, got {args.max_windows}")
+    threshold = None
+    if args.threshold is not None:
+        try:
+            threshold = check_threshold(args.threshold, "--threshold")
+        except CalibrationError as err:
+            raise CommandError(str(err)) from None
+    for r in args.runs:  # a broken calibration file fails before any work
+        try:
+            read_threshold(r)
+        except CalibrationError as err:
+            raise CommandError(str(err)) from None
     settings = protocol.EvaluationSettings(
         steps=args.steps,
         split=args.split,
@@ -96,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint=args.checkpoint,
         max_windows=args.max_windows,
         batch_size=args.batch_size,
+        threshold=threshold,
     )
     runs = {}
     for run_dir, name in zip(args.runs, names, strict=True):

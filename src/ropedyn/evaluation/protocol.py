@@ -97,6 +97,8 @@ def baseline_entry(name: str, steps: list[int], scores: dict[str, torch.Tensor])
     return {
         "run_dir": None,
         "model": name,
+        # binary predictions: every threshold in (0, 1) draws the same masks
+        "threshold": {"value": 0.5, "source": "binary"},
         "steps": steps,
         **summarise_steps(scores),
         "reconstruction": None,
@@ -195,21 +197,23 @@ def model_entry(
     height: float,
     keep: np.ndarray,
     copy_scores: dict[str, torch.Tensor] | None = None,
+    threshold: float = 0.5,
 ) -> tuple[dict[str, Any], np.ndarray]:
     """One model's metrics.json entry (steps, per-step metrics, reconstruction, latent units;
     with copy_scores, `copy`'s per-window scores on the same windows, also "vs_copy", the
     `paired_difference`; no run_dir or model name) over windows[indices], and its predictions
-    of the windows at positions `keep` of `indices`: C x k x 50 x 50."""
+    of the windows at positions `keep` of `indices`: C x k x 50 x 50. Its predicted and
+    reconstructed pixels are rope above `threshold`."""
     from ropedyn.evaluation.reconstruction import reconstruction_summary
     from ropedyn.evaluation.rollouts import evaluate_windows
 
     scores, pred = evaluate_windows(
-        model, windows, indices, mode, batch_size, camera, height, keep=keep
+        model, windows, indices, mode, batch_size, camera, height, keep=keep, threshold=threshold
     )
     entry = {
         "steps": list(range(1, windows.k + 1)),
         **summarise_steps(scores),
-        **reconstruction_summary(model, windows, indices, batch_size),
+        **reconstruction_summary(model, windows, indices, batch_size, threshold),
     }
     if copy_scores is not None:
         entry["vs_copy"] = paired_difference(scores, copy_scores)
@@ -280,6 +284,8 @@ class EvaluationSettings:
     checkpoint: str = "best"
     max_windows: int | None = None
     batch_size: int = 256
+    threshold: float | None = None
+    """Binarise every run at this; None: each run's own (`calibration.read_threshold`)."""
 
 
 @dataclass
@@ -323,6 +329,7 @@ def evaluate_runs(
     `RopeWindows` of settings.steps transitions. progress(name, entry) is called after each run.
     """
     from ropedyn.evaluation.baselines import BASELINES
+    from ropedyn.evaluation.calibration import read_threshold
 
     taken = sorted(set(runs) & set(BASELINES))
     if taken:
@@ -336,8 +343,19 @@ def evaluate_runs(
     results: dict[str, Any] = {}
     kept = []
     for name, (model, config, run_dir) in runs.items():
-        entry, pred = model_entry(model, windows, indices, *how, copy_scores=raw["copy"])
-        results[name] = {"run_dir": str(run_dir), "model": config.model, **entry}
+        if settings.threshold is not None:
+            threshold, source = settings.threshold, "--threshold"
+        else:
+            threshold, source = read_threshold(run_dir)
+        entry, pred = model_entry(
+            model, windows, indices, *how, copy_scores=raw["copy"], threshold=threshold
+        )
+        results[name] = {
+            "run_dir": str(run_dir),
+            "model": config.model,
+            "threshold": {"value": threshold, "source": source},
+            **entry,
+        }
         kept.append(pred)
         if progress is not None:
             progress(name, entry)

@@ -35,9 +35,13 @@ def window_frames(windows: RopeWindows, indices: np.ndarray) -> np.ndarray:
 
 
 def reconstruct(
-    model: LatentDynamicsModel, masks: torch.Tensor, batch_size: int = 256
+    model: LatentDynamicsModel,
+    masks: torch.Tensor,
+    batch_size: int = 256,
+    threshold: float = 0.5,
 ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
-    """Per-frame scores of decode(encode(x)) against x, and the latent states encode(x).
+    """Per-frame scores of decode(encode(x)) against x, and the latent states encode(x); a
+    reconstructed pixel is rope above `threshold` (the run's, `ropedyn.evaluation.calibration`).
 
     masks: N x 1 x 50 x 50 true (binary) masks, of any dtype (each chunk of batch_size frames
     is made float and moved to the model's device on its own, so uint8 masks stay small).
@@ -63,8 +67,8 @@ def reconstruct(
                 )
             recon = model.decode(g).cpu()
             x = x.cpu()
-            parts["iou"].append(iou(recon, x))
-            parts["chamfer_px"].append(chamfer_px(recon, x))
+            parts["iou"].append(iou(recon, x, threshold))
+            parts["chamfer_px"].append(chamfer_px(recon, x, threshold))
             parts["bce"].append(pixel_bce(recon, x))
             latents.append(g.float().cpu())
     scores = {name: torch.cat(v) if v else torch.zeros(0) for name, v in parts.items()}
@@ -86,6 +90,7 @@ def reconstruction_summary(
     windows: RopeWindows,
     indices: np.ndarray,
     batch_size: int = 256,
+    threshold: float = 0.5,
 ) -> dict[str, dict[str, float | int]]:
     """The run entry's "reconstruction" and "latent_units" of the windows `indices`.
 
@@ -96,7 +101,7 @@ def reconstruction_summary(
     if len(frames) == 0:
         raise ValueError("reconstruction needs at least one window, got no indices")
     masks = torch.from_numpy(np.ascontiguousarray(windows.data.masks[frames]))[:, None]
-    scores, latents = reconstruct(model, masks, batch_size)
+    scores, latents = reconstruct(model, masks, batch_size, threshold)
     summary: dict[str, float | int] = {
         name: float(scores[name].double().mean()) for name in RECONSTRUCTION_METRICS
     }

@@ -99,8 +99,10 @@ def step_metrics(
     centrelines: np.ndarray | None = None,
     camera: Camera | None = None,
     height: float = 0.006,
+    threshold: float = 0.5,
 ) -> dict[str, torch.Tensor]:
-    """Per-window, per-step metrics of predictions against the true masks x(1..k).
+    """Per-window, per-step metrics of predictions against the true masks x(1..k); a predicted
+    pixel is rope above `threshold` (`ropedyn.evaluation.calibration`).
 
     pred, truth: B x k x 1 x 50 x 50 (truth binary). centrelines: B x k x V x 3 true centrelines
     of x(1..k), metres (with camera, adds 'centreline_m', NaN for empty predictions, and
@@ -114,14 +116,14 @@ def step_metrics(
     b, k = pred.shape[:2]
     p, t = pred.reshape(b * k, *pred.shape[2:]), truth.reshape(b * k, *truth.shape[2:])
     scores = {
-        "iou": iou(p, t),
-        "chamfer_px": chamfer_px(p, t),
+        "iou": iou(p, t, threshold),
+        "chamfer_px": chamfer_px(p, t, threshold),
         "mse": pixel_mse(p, t),
         "bce": pixel_bce(p, t),
     }
     if centrelines is not None and camera is not None:
         lines = np.asarray(centrelines).reshape(b * k, *np.shape(centrelines)[2:])
-        line_error = centreline_error_m(p, lines, camera, height)
+        line_error = centreline_error_m(p, lines, camera, height, threshold)
         penalty = empty_centreline_penalty_m(camera, height)
         scores["centreline_m"] = line_error
         scores["centreline_m_all"] = torch.nan_to_num(line_error, nan=penalty)
@@ -137,14 +139,15 @@ def evaluate_windows(
     camera: Camera | None = None,
     height: float = 0.006,
     keep: np.ndarray | None = None,
+    threshold: float = 0.5,
 ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """Metrics of k-step rollouts of windows `indices` (N,), k = windows.k, chunk by chunk.
 
     Only one chunk of predictions is held at a time. camera: add 'centreline_m' and
     'centreline_m_all' (needs windows.data.centrelines). keep: positions into `indices` whose
-    predictions to return. Returns (name -> N x k tensors as in `step_metrics`, plus 'empty':
-    1.0 where the prediction has no pixel above 0.5, else 0.0; kept predictions len(keep) x k x
-    1 x 50 x 50)."""
+    predictions to return; threshold: as in `step_metrics`. Returns (name -> N x k tensors as
+    in `step_metrics`, plus 'empty': 1.0 where the prediction has no pixel above threshold,
+    else 0.0; kept predictions len(keep) x k x 1 x 50 x 50)."""
     indices = np.asarray(indices, dtype=np.int64)
     keep = np.asarray([] if keep is None else keep, dtype=np.int64)
     lines_all = windows.data.centrelines if camera is not None else None
@@ -158,8 +161,9 @@ def evaluate_windows(
         lines = None
         if lines_all is not None:
             lines = lines_all[windows.starts[chunk][:, None] + steps]  # B x k x V x 3
-        scores = step_metrics(pred, masks[:, 1:], lines, camera, height)
-        scores["empty"] = empty_masks(pred.flatten(0, 1)).view(pred.shape[:2]).to(pred.dtype)
+        scores = step_metrics(pred, masks[:, 1:], lines, camera, height, threshold)
+        empty = empty_masks(pred.flatten(0, 1), threshold)
+        scores["empty"] = empty.view(pred.shape[:2]).to(pred.dtype)
         for name, value in scores.items():
             parts.setdefault(name, []).append(value)
         here = (keep >= lo) & (keep < lo + len(chunk))

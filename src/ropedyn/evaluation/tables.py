@@ -97,14 +97,16 @@ def step_tables(metrics: dict[str, Any]) -> str:
 
 
 def reconstruction_table(metrics: dict[str, Any]) -> str:
-    """Each run's decode(encode(x)) scores over the true frames, and its live latent units."""
+    """Each run's decode(encode(x)) scores over the true frames, its live latent units, and the
+    threshold its masks were drawn at (`ropedyn.evaluation.calibration`)."""
     table = []
     for name, entry in metrics["runs"].items():
         rec, units = entry.get("reconstruction") or {}, entry.get("latent_units") or {}
         live = f"{units['live']}/{units['total']}" if units else None
         scores = [rec.get(m) for m in ("iou", "chamfer_px", "bce", "n_frames")]
-        table.append([name, *scores, live])
-    header = ["name", "iou", "chamfer_px", "bce", "frames", "live units"]
+        threshold = (entry.get("threshold") or {}).get("value")
+        table.append([name, *scores, live, threshold])
+    header = ["name", "iou", "chamfer_px", "bce", "frames", "live units", "threshold"]
     return "autoencoder reconstruction of the true frames\n" + format_table(header, table)
 
 

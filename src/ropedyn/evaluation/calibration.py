@@ -1,0 +1,98 @@
+"""The probability above which a run's predicted pixels count as rope, chosen on validation data.
+
+A model predicts per-pixel probabilities; IoU, Chamfer distance, the centreline error and the
+count of empty predictions need a mask, and take the pixels above a threshold. 0.5 is the
+natural choice for a calibrated model, but a rope one to two pixels wide, trained with summed
+BCE, is drawn under-confident: most of its true pixels sit below 0.5 one step ahead
+(docs/models.md, "Where the rope's pixels are cut"). `calibrate_threshold` picks, from a fixed
+grid, the threshold that gives the highest mean one-step IoU on windows of the *training*
+file's validation split, never on the held-out file; `ropedyn calibrate RUN` writes it to
+RUN/calibration.json, and `ropedyn evaluate` then binarises that run's predictions (and its
+reconstructions) there. A run without the file is binarised at 0.5, as before.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ropedyn.atomic import write_json_atomic
+from ropedyn.evaluation.metrics import iou
+
+DEFAULT_THRESHOLD = 0.5
+GRID = tuple(round(0.1 + 0.05 * i, 2) for i in range(13))  # 0.10, 0.15, ..., 0.70
+FILE = "calibration.json"
+
+
+class CalibrationError(ValueError):
+    """A calibration file that is unreadable or holds no valid threshold."""
+
+
+def check_threshold(value: Any, where: str) -> float:
+    """`value` as a float in (0, 1); a CalibrationError naming `where` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CalibrationError(f"{where}: the threshold must be a number, got {value!r}")
+    if not (math.isfinite(value) and 0.0 < value < 1.0):
+        raise CalibrationError(f"{where}: the threshold must lie in (0, 1), got {value!r}")
+    return float(value)
+
+
+def calibrate_threshold(
+    model: Any, windows: Any, grid: tuple[float, ...] = GRID, batch_size: int = 256
+) -> dict[str, Any]:
+    """The grid threshold of highest mean one-step IoU over every window of `windows` (the first
+    transition of each), with the IoU of every grid value; ties go to the value nearest 0.5."""
+    from ropedyn.evaluation.rollouts import predict_windows
+
+    if len(windows) == 0:
+        raise ValueError("calibration needs at least one window, got none")
+    grid = tuple(check_threshold(t, "grid") for t in grid)
+    totals = torch.zeros(len(grid), dtype=torch.float64)
+    for lo in range(0, len(windows), batch_size):
+        masks, actions = windows.batch(np.arange(lo, min(lo + batch_size, len(windows))))
+        pred = predict_windows(model, masks[:, :2], actions[:, :1], "latent", batch_size)[:, 0]
+        for i, t in enumerate(grid):
+            totals[i] += iou(pred, masks[:, 1], t).double().sum()
+    means = (totals / len(windows)).tolist()
+    best = max(range(len(grid)), key=lambda i: (round(means[i], 12), -abs(grid[i] - 0.5)))
+    return {
+        "threshold": grid[best],
+        "grid": list(grid),
+        "iou_step1": means,
+        "iou_step1_at_0.5": float(iou_at(means, grid, DEFAULT_THRESHOLD)),
+        "n_windows": int(len(windows)),
+    }
+
+
+def iou_at(means: list[float], grid: tuple[float, ...], t: float) -> float:
+    """The mean IoU of grid value t (NaN where t is not on the grid)."""
+    return means[grid.index(t)] if t in grid else math.nan
+
+
+def read_threshold(run: str | Path) -> tuple[float, str]:
+    """(threshold, where it came from) for a run folder: its calibration.json's, else 0.5
+    ("default"); a shipped-weights spec or a checkpoint file has no folder and gets 0.5."""
+    path = Path(run) / FILE
+    if not Path(run).is_dir() or not path.exists():
+        return DEFAULT_THRESHOLD, "default"
+    import json
+
+    try:
+        payload = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CalibrationError(f"{path}: not a readable calibration file ({err})") from None
+    if not isinstance(payload, dict) or "threshold" not in payload:
+        raise CalibrationError(f"{path}: no 'threshold' in it; run `ropedyn calibrate` again")
+    return check_threshold(payload["threshold"], str(path)), str(path)
+
+
+def write_calibration(run_dir: str | Path, result: dict[str, Any]) -> Path:
+    """RUN/calibration.json, written atomically."""
+    check_threshold(result.get("threshold"), "calibration")
+    path = Path(run_dir) / FILE
+    write_json_atomic(path, result)
+    return path
