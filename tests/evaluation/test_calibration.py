@@ -112,3 +112,15 @@ def test_threshold_flag_overrides_and_is_checked(
 def test_calibrate_needs_a_run_and_data(tmp_path, capsys) -> None:
     assert main(["calibrate", "--run", str(tmp_path / "none")]) == 2
     assert "no such run folder" in capsys.readouterr().err
+
+
+def test_train_chooses_the_threshold_when_it_finishes(tmp_path, camera_rope_file, capsys) -> None:
+    args = ["train", "--data", str(camera_rope_file), "--preset", "tiny", "--device", "cpu"]
+    cut = tmp_path / "cut"
+    assert main([*args, "--out", str(cut), "--epochs", "1", "--max-epochs-this-call", "1"]) == 0
+    assert not (cut / FILE).exists()  # unfinished: nothing to calibrate yet
+    assert main([*args, "--out", str(cut), "--epochs", "1"]) == 0  # resumed to the end
+    assert "mask threshold" in capsys.readouterr().out
+    saved = json.loads((cut / FILE).read_text())
+    assert saved["data"] == str(camera_rope_file) and saved["split"] == "val"
+    assert read_threshold(cut) == (saved["threshold"], str(cut / FILE))

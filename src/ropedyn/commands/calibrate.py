@@ -45,7 +45,7 @@ def training_file(run: Path) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ropedyn.data.format import load_dataset
-    from ropedyn.evaluation.calibration import calibrate_threshold, write_calibration
+    from ropedyn.evaluation.calibration import FILE, calibrate_run, summary
     from ropedyn.training.run import resolve_device
 
     run_dir = Path(args.run)
@@ -55,14 +55,7 @@ def run(args: argparse.Namespace) -> int:
     options.set_threads(args.threads)
     device = resolve_device(args.device)
     data_path = args.data or training_file(run_dir)
-    windows = options.open_windows(load_dataset(data_path), 1, args.split, data_path)
-    model, _ = options.load_checked_run(run_dir, args.checkpoint, device)
-    result = calibrate_threshold(model, windows)
-    result.update({"data": str(data_path), "split": args.split, "checkpoint": args.checkpoint})
-    path = write_calibration(run_dir, result)
-    print(
-        f"{run_dir}: threshold {result['threshold']:.2f} (one-step IoU "
-        f"{max(result['iou_step1']):.3f} on {result['n_windows']} {args.split} windows of "
-        f"{data_path}; {result['iou_step1_at_0.5']:.3f} at 0.5); wrote {path}"
-    )
+    options.open_windows(load_dataset(data_path), 1, args.split, data_path)  # errors first
+    result = calibrate_run(run_dir, data_path, args.split, args.checkpoint, device)
+    print(f"{run_dir}: {summary(result)}; wrote {run_dir / FILE}")
     return 0

@@ -13,6 +13,7 @@ needed (docs/scale-out.md):
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from ropedyn.commands import options
@@ -168,4 +169,20 @@ def run(args: argparse.Namespace) -> int:
         )
         print(f"{stage}: {len(rows)} epochs, best epoch {best['epoch']}: val {terms}")
     print(f"run folder: {args.out} (checkpoints/best.pt, metrics.csv)")
+    if args.max_epochs_this_call is None:  # trained to the end: choose its mask threshold
+        calibrate_finished_run(args.out, args.data, config.train.device)
     return 0
+
+
+def calibrate_finished_run(run_dir: str, data: str, device: str) -> None:
+    """RUN/calibration.json from the training file's validation split (`ropedyn calibrate`),
+    or a note saying why not (a file too small to have one)."""
+    from ropedyn.evaluation.calibration import FILE, calibrate_run, summary
+    from ropedyn.training.run import resolve_device
+
+    try:
+        result = calibrate_run(run_dir, data, "val", "best", resolve_device(device))
+    except ValueError as err:
+        print(f"note: no mask threshold chosen ({err}); evaluate will use 0.5")
+        return
+    print(f"mask {summary(result)}: {Path(run_dir) / FILE}")

@@ -90,6 +90,36 @@ def read_threshold(run: str | Path) -> tuple[float, str]:
     return check_threshold(payload["threshold"], str(path)), str(path)
 
 
+def calibrate_run(
+    run_dir: str | Path,
+    data_path: str | Path,
+    split: str = "val",
+    checkpoint: str = "best",
+    device: str = "cpu",
+) -> dict[str, Any]:
+    """Choose a run folder's threshold on `split` of `data_path` and write RUN/calibration.json;
+    returns what was written. A ValueError when the split has no one-step window."""
+    from ropedyn.data.format import load_dataset
+    from ropedyn.data.windows import RopeWindows
+    from ropedyn.training.run import load_run
+
+    windows = RopeWindows(load_dataset(data_path), 1, split, augment=False)
+    model, _ = load_run(run_dir, checkpoint, device)
+    result = calibrate_threshold(model, windows)
+    result.update({"data": str(data_path), "split": split, "checkpoint": checkpoint})
+    write_calibration(run_dir, result)
+    return result
+
+
+def summary(result: dict[str, Any]) -> str:
+    """One line: the threshold and the one-step IoUs behind it."""
+    return (
+        f"threshold {result['threshold']:.2f} (one-step IoU {max(result['iou_step1']):.3f} on "
+        f"{result['n_windows']} {result['split']} windows of {result['data']}; "
+        f"{result['iou_step1_at_0.5']:.3f} at 0.5)"
+    )
+
+
 def write_calibration(run_dir: str | Path, result: dict[str, Any]) -> Path:
     """RUN/calibration.json, written atomically."""
     check_threshold(result.get("threshold"), "calibration")
