@@ -78,10 +78,10 @@ def test_two_processes_follow_one(tmp_path, rope_file, tiny_config, two_process_
     config = tiny_config.with_overrides({"train.batch_size": 37})
     train(config, rope_file, tmp_path / "one")
     assert_same_curve(tmp_path / "one", two_process_run)
-    # one run folder, written once: rank 0's
+    # one run folder, written once: rank 0's (the mask threshold too, once training is done)
     assert read_run_config(two_process_run) == config
     assert sorted(p.name for p in two_process_run.iterdir()) == [
-        "checkpoints", "config.json", "metrics.csv"
+        "calibration.json", "checkpoints", "config.json", "metrics.csv"
     ]  # fmt: skip
     assert sorted(p.name for p in (two_process_run / "checkpoints").iterdir()) == [
         "best.pt", "last.pt"

@@ -2,8 +2,9 @@
 
 A model predicts per-pixel probabilities; IoU, Chamfer distance, the centreline error and the
 count of empty predictions need a mask, and take the pixels above a threshold. 0.5 is the
-natural choice for a calibrated model, but a rope one to two pixels wide, trained with summed
-BCE, is drawn under-confident: most of its true pixels sit below 0.5 one step ahead
+natural choice for a calibrated model, but where a rope one to two pixels wide may have moved
+a model trained with summed BCE spreads its probability over several pixels, each below 0.5:
+the default's one-step predictions put 54% of the true rope pixels below 0.5
 (docs/models.md, "Where the rope's pixels are cut"). `calibrate_threshold` picks, from a fixed
 grid, the threshold that gives the highest mean one-step IoU on windows of the *training*
 file's validation split, never on the held-out file; `ropedyn calibrate RUN` writes it to
