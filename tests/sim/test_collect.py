@@ -287,8 +287,11 @@ def test_ctrl_c_is_a_message_and_the_shards_stay(tmp_path: Path) -> None:
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) exits 130 quietly."""
     out = tmp_path / "interrupted.h5"
     parts = shard_dir(out)
+    # ten times the file: on an idle machine the last episodes of the small one could finish
+    # between the first shard and the signal, and the run then ended with 0
+    more = ["--transitions", str(10 * TRANSITIONS)]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out)],
+        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out, *more)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         start_new_session=True,
