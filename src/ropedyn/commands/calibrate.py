@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     options.set_threads(args.threads)
     device = resolve_device(args.device)
     data_path = args.data or training_file(run_dir)
-    options.open_windows(load_dataset(data_path), 1, args.split, data_path)  # errors first
-    result = calibrate_run(run_dir, data_path, args.split, args.checkpoint, device)
+    windows = options.open_windows(load_dataset(data_path), 1, args.split, data_path)
+    result = calibrate_run(run_dir, data_path, args.split, args.checkpoint, device, windows)
     print(f"{run_dir}: {summary(result)}; wrote {run_dir / FILE}")
     return 0

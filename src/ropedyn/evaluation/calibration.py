@@ -14,6 +14,7 @@ reconstructions) there. A run without the file is binarised at 0.5, as before.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -80,8 +81,6 @@ def read_threshold(run: str | Path) -> tuple[float, str]:
     path = Path(run) / FILE
     if not Path(run).is_dir() or not path.exists():
         return DEFAULT_THRESHOLD, "default"
-    import json
-
     try:
         payload = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
@@ -97,14 +96,17 @@ def calibrate_run(
     split: str = "val",
     checkpoint: str = "best",
     device: str = "cpu",
+    windows: Any = None,
 ) -> dict[str, Any]:
     """Choose a run folder's threshold on `split` of `data_path` and write RUN/calibration.json;
-    returns what was written. A ValueError when the split has no one-step window."""
+    returns what was written. `windows`: that split's one-step `RopeWindows`, when the caller
+    has opened them already. A ValueError when the split has no one-step window."""
     from ropedyn.data.format import load_dataset
     from ropedyn.data.windows import RopeWindows
     from ropedyn.training.run import load_run
 
-    windows = RopeWindows(load_dataset(data_path), 1, split, augment=False)
+    if windows is None:
+        windows = RopeWindows(load_dataset(data_path), 1, split, augment=False)
     model, _ = load_run(run_dir, checkpoint, device)
     result = calibrate_threshold(model, windows)
     result.update({"data": str(data_path), "split": split, "checkpoint": checkpoint})
