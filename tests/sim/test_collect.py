@@ -283,23 +283,24 @@ def test_workers_stop_when_the_parent_is_killed(tmp_path: Path) -> None:
         proc.wait()
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="in the full suite the run sometimes exits 0 before the signal lands (passes alone); "
-    "under investigation",
-)
+def _sigint_as_a_terminal_leaves_it() -> None:
+    """In the child before exec: SIGINT back to its default action. A command started with
+    `&` by a shell without job control (a CI script, `nohup ... &`) inherits SIGINT ignored,
+    and Python then installs no KeyboardInterrupt handler, so the run would simply go on."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_is_a_message_and_the_shards_stay(tmp_path: Path) -> None:
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) exits 130 quietly."""
     out = tmp_path / "interrupted.h5"
     parts = shard_dir(out)
-    # ten times the file: on an idle machine the last episodes of the small one could finish
-    # between the first shard and the signal, and the run then ended with 0
-    more = ["--transitions", str(10 * TRANSITIONS)]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out, *more)],
+        # ten times the file, so that no run can end between the first shard and the signal
+        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out, "--transitions", "300")],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         start_new_session=True,
+        preexec_fn=_sigint_as_a_terminal_leaves_it,
     )
     try:
         wait_for_a_shard(proc, parts)
