@@ -163,6 +163,14 @@ class ModelConfig:
     """Widths of the state encoder's five 3x3 convs (SPEC 3); the pooling pattern is fixed."""
     decoder_channels: tuple[int, ...] = (128, 128, 128, 64, 32)
     """State decoder: channels of the reshaped 3x3 map, then of four transposed convs (SPEC 3)."""
+    encoder_coords: bool = False
+    """Give the state encoder two more input planes, each pixel's column and row scaled to
+    [-1, 1] ("CoordConv", Liu et al. 2018; ours). Max-pooling keeps how strongly a feature
+    fires, not where inside its window: with the coordinates as inputs, where the rope lies
+    can travel through the pools as a value."""
+    decoder_refine: int = 0
+    """0: the decoder's last transposed conv draws the mask (SPEC 3). n > 0: it outputs n
+    channels instead, and a ReLU and one 3x3 conv at 50 x 50 draw the mask from them (ours)."""
     action_hidden: int = 80
     """Hidden width of the action encoder and decoder MLPs (SPEC 3: FC 4->80->80, 80->80->4)."""
     dynamics: str = "image"
@@ -210,6 +218,11 @@ class ModelConfig:
     def __post_init__(self) -> None:
         owner = "model_config"
         _positive(owner, self, ("latent_state", "latent_action", "action_hidden", "head_hidden"))
+        if not isinstance(self.encoder_coords, bool):
+            _fail(owner, "encoder_coords", self.encoder_coords, "must be true or false")
+        if isinstance(self.decoder_refine, bool) or not isinstance(self.decoder_refine, int):
+            _fail(owner, "decoder_refine", self.decoder_refine, "must be an integer")
+        _non_negative(owner, self, ("decoder_refine",))
         for name, n in (("encoder_channels", 5), ("decoder_channels", 5)):
             value = tuple(getattr(self, name))
             if len(value) != n or not all(isinstance(c, int) and c > 0 for c in value):
@@ -408,7 +421,14 @@ MOVED = {
 # Keys a saved config may lack because they were added later; they take their defaults, the
 # values every earlier run used (E2C's settings were fixed class attributes until then).
 _ADDED_SINCE = {
-    ModelConfig: ("e2c", "image_dynamics", "latent_dynamics", "lld_skip"),
+    ModelConfig: (
+        "e2c",
+        "image_dynamics",
+        "latent_dynamics",
+        "lld_skip",
+        "encoder_coords",
+        "decoder_refine",
+    ),
     TrainConfig: ("augment_world", "lr_schedule", "lr_final", "lr_schedule_dynamics"),
 }
 

@@ -585,3 +585,56 @@ def test_untrained_refiner_copies_the_previous_mask() -> None:
         pred = model.rollout(x, u, "image")
     assert torch.equal(pred[:, 0] > 0.5, x > 0.5)
     assert torch.equal(pred[:, 1] > 0.5, x > 0.5)
+
+
+def test_coordinate_planes_give_each_pixel_its_column_and_row() -> None:
+    from ropedyn.models.networks import CoordinatePlanes
+
+    x = random_masks(2)
+    out = CoordinatePlanes()(x)
+    assert out.shape == (2, 3, 50, 50) and torch.equal(out[:, :1], x)
+    ramp = torch.linspace(-1.0, 1.0, 50)
+    assert torch.equal(out[1, 1, 7], ramp) and torch.equal(out[1, 2, :, 7], ramp)  # x; y
+
+
+def test_encoder_coords_and_decoder_refine_change_only_what_they_name() -> None:
+    base = replace(TINY, latent_activation="none")
+    plain = seeded("lld", base)
+    coords = seeded("lld", replace(base, encoder_coords=True))
+    refine = seeded("lld", replace(base, decoder_refine=4))
+    # the coordinate planes are no parameters: the same state keys, a wider first conv
+    assert plain.state_dict().keys() == coords.state_dict().keys()
+    assert coords.state_encoder.convs[0].weight.shape[1] == 3
+    assert plain.state_encoder.convs[0].weight.shape[1] == 1
+    # refine: the last transposed conv draws 4 channels, one 3x3 conv draws the logits
+    last = refine.state_decoder.tconvs[-1]
+    assert isinstance(last, torch.nn.Conv2d) and last.in_channels == 4 and last.out_channels == 1
+    x = random_masks(3)
+    for model in (plain, coords, refine):
+        assert model.decode_logits(model.encode(x)).shape == (3, 1, 50, 50)
+    # with the coordinates, a feature's value can carry the rope's column: the same lone pixel
+    # one column over then encodes differently
+    a, b = torch.zeros(1, 1, 50, 50), torch.zeros(1, 1, 50, 50)
+    a[..., 20, 20], b[..., 20, 21] = 1.0, 1.0
+    with torch.no_grad():
+        coords.state_encoder.convs[0].weight.zero_()
+        coords.state_encoder.convs[0].weight[:, 1, 1, 1] = 1.0  # each conv reads x's column
+        coords.state_encoder.convs[0].bias.fill_(-1.0)  # so off the rope nothing passes
+        coords.state_encoder.convs[0].weight[:, 0, 1, 1] = 2.0
+        ga, gb = coords.encode(a), coords.encode(b)
+    assert not torch.allclose(ga, gb)
+
+
+def test_old_model_configs_read_without_the_new_fields() -> None:
+    from dataclasses import asdict
+
+    from ropedyn.config import RunConfig
+
+    d = asdict(get_preset("default"))
+    for name in ("encoder_coords", "decoder_refine"):
+        del d["model_config"][name]
+    assert RunConfig.from_dict(d) == get_preset("default")
+    with pytest.raises(ValueError, match="decoder_refine"):
+        replace(TINY, decoder_refine=-1)
+    with pytest.raises(ValueError, match="encoder_coords"):
+        replace(TINY, encoder_coords="yes")

@@ -10,7 +10,9 @@ import torch
 
 from ropedyn.cli import main
 from ropedyn.config import PRESET_NAMES, RunConfig, TrainConfig, get_preset
+from ropedyn.models import build_model
 from ropedyn.training import CheckpointError, load_run, read_run_config, train
+from ropedyn.training.run import init_autoencoder
 
 
 def weights(run_dir, which="last"):
@@ -186,6 +188,26 @@ def test_init_autoencoder_refuses_other_networks(tmp_path, rope_file, tiny_confi
     )
     with pytest.raises(ValueError, match="state_encoder does not fit"):
         train(e2c, rope_file, tmp_path / "e2c")
+
+
+def test_e2c_starts_from_another_models_linear_autoencoder(
+    tmp_path, rope_file, tiny_config
+) -> None:
+    linear = tiny_config.with_overrides({"model_config.latent_activation": "none"})
+    train(linear, rope_file, tmp_path / "ae")
+    donor = load_run(tmp_path / "ae", "best")[0]
+    config = linear.with_overrides(
+        {"model": "e2c", "train.order": "joint", "train.init_autoencoder": str(tmp_path / "ae")}
+    )
+    e2c = build_model("e2c", config.model_config)
+    init_autoencoder(e2c, config, tmp_path / "ae")
+    x = (torch.rand(5, 1, 50, 50) > 0.9).float()
+    mean, logvar = e2c.posterior(x)
+    torch.testing.assert_close(mean, donor.encode(x))  # its mean is the donor's latent
+    assert torch.equal(logvar, torch.zeros_like(logvar))  # unit variance on every frame
+    torch.testing.assert_close(e2c.decode(mean), donor.decode(mean))
+    history = train(config, rope_file, tmp_path / "e2c")  # and E2C's own training goes on
+    assert [r["stage"] for r in history] == ["joint"] * 2
 
 
 def test_dynamics_stage_has_its_own_learning_rate(tmp_path, rope_file, tiny_config) -> None:

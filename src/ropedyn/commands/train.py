@@ -53,6 +53,8 @@ OVERRIDES = {
     "pred_rollout": "model_config.pred_rollout",
     "theta_as_trig": "model_config.theta_as_trig",
     "action_loss_units": "model_config.action_loss_units",
+    "encoder_coords": "model_config.encoder_coords",
+    "decoder_refine": "model_config.decoder_refine",
     "window": "train.window",
     "init_autoencoder": "train.init_autoencoder",
     "augment_shift": "train.augment_shift",
@@ -104,6 +106,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--pred-rollout", choices=PRED_ROLLOUTS, help="dynamics stage: one-step or latent rollout")
     add("--theta-as-trig", action=argparse.BooleanOptionalAction, help="theta as (cos, sin)")
     add("--action-loss-units", choices=ACTION_LOSS_UNITS, help="units of the action loss")
+    add(
+        "--encoder-coords",
+        action=argparse.BooleanOptionalAction,
+        help="state encoder also sees each pixel's column and row",
+    )
+    add(
+        "--decoder-refine",
+        type=int,
+        metavar="N",
+        help="decoder ends in N channels and a 3x3 conv at 50 x 50 (0: the paper's)",
+    )
     add("--window", type=int, help="transitions per training window (k)")
     add("--init-autoencoder", metavar="RUN", help="start from RUN's autoencoders, skip their stage")
     add("--augment", action=argparse.BooleanOptionalAction, help="shift/flip training windows")

@@ -51,6 +51,14 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # the default plus rigid copies of each training episode (ropedyn.data.rigid)
     "mid-world4": {"train.augment_world": 4},
     "mid-world8": {"train.augment_world": 8},
+    # where the rope lies, through the pools: coordinate planes into the encoder; and a decoder
+    # that draws the mask with one more conv at full resolution
+    "mid-world4-coords": {"train.augment_world": 4, "model_config.encoder_coords": True},
+    "mid-world4-coords-refine": {
+        "train.augment_world": 4,
+        "model_config.encoder_coords": True,
+        "model_config.decoder_refine": 16,
+    },
 }
 
 

@@ -37,8 +37,11 @@ from ropedyn.models.losses import image_loss
 from ropedyn.models.networks import (
     NHWC,
     STATE_POOLS,
+    CoordinatePlanes,
     StateDecoder,
+    StateEncoder,
     action_input_dim,
+    conv_features,
     conv_stack,
     mlp,
 )
@@ -54,15 +57,34 @@ class GaussianStateEncoder(nn.Module):
     The conv stack of our StateEncoder (SPEC 3, widths from the preset), then FC -> 2p with no
     ReLU: a Gaussian's mean must be free to go negative (our g ends in ReLU)."""
 
-    def __init__(self, channels: tuple[int, ...], latent: int) -> None:
+    def __init__(self, channels: tuple[int, ...], latent: int, coords: bool = False) -> None:
         super().__init__()
-        self.convs, side = conv_stack(channels, STATE_POOLS)
+        self.coords = CoordinatePlanes() if coords else None
+        self.convs, side = conv_stack(channels, STATE_POOLS, 3 if coords else 1)
         self.convs.to(memory_format=NHWC)
         self.fc = nn.Linear(channels[-1] * side * side, 2 * latent)  # paper: 1152 -> 160
 
+    @torch.no_grad()
+    def init_from_point_encoder(self, encoder: nn.Module) -> None:
+        """Start from a trained StateEncoder (a linear latent): its convs, its FC as the mean,
+        and log sigma^2 = 0 on every frame (a unit variance: small beside the spread of a
+        trained linear latent, docs/models.md), so that E2C and the other models can start
+        from one autoencoder. Raises ValueError when the encoder is not the same network."""
+        if not isinstance(encoder, StateEncoder) or encoder.activation != "none":
+            raise ValueError("E2C's encoder starts only from a state encoder with a linear latent")
+        if (encoder.coords is None) != (self.coords is None):
+            raise ValueError("encoder_coords differs between the two encoders")
+        self.convs.load_state_dict(encoder.convs.state_dict())
+        p = encoder.fc.out_features
+        if self.fc.out_features != 2 * p or self.fc.in_features != encoder.fc.in_features:
+            raise ValueError(f"latent sizes differ: {self.fc.out_features // 2} here, {p} there")
+        self.fc.weight[:p] = encoder.fc.weight
+        self.fc.bias[:p] = encoder.fc.bias
+        self.fc.weight[p:] = 0.0
+        self.fc.bias[p:] = 0.0
+
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.convs(x.contiguous(memory_format=NHWC)).flatten(1)
-        mean, raw = self.fc(h).chunk(2, dim=1)
+        mean, raw = self.fc(conv_features(self.convs, self.coords, x)).chunk(2, dim=1)
         # tanh rather than a clamp: bounded, yet never a dead gradient
         return mean, LOGVAR_BOUND * torch.tanh(raw / LOGVAR_BOUND)
 
@@ -169,8 +191,8 @@ class E2CModel(LatentDynamicsModel):
         self.plus_plus = plus_plus
         # E2C feeds the action itself (as the networks see it, 4 or 5 numbers) into B u
         self.latent_action = action_input_dim(config.theta_as_trig)
-        self.state_encoder = GaussianStateEncoder(config.encoder_channels, p)
-        self.state_decoder = StateDecoder(config.decoder_channels, p)
+        self.state_encoder = GaussianStateEncoder(config.encoder_channels, p, config.encoder_coords)
+        self.state_decoder = StateDecoder(config.decoder_channels, p, config.decoder_refine)
         e2c = config.e2c
         self.transition_hidden = e2c.transition_hidden
         self.w_kl_prior, self.w_kl_trans, self.cov_jitter = (

@@ -42,8 +42,10 @@ class LocallyLinearModel(LatentDynamicsModel):
                 f"dynamics={self.dynamics_kind!r}: must be one of {', '.join(DYNAMICS)}"
             )
         p = config.latent_state
-        self.state_encoder = StateEncoder(config.encoder_channels, p, config.latent_activation)
-        self.state_decoder = StateDecoder(config.decoder_channels, p)
+        self.state_encoder = StateEncoder(
+            config.encoder_channels, p, config.latent_activation, config.encoder_coords
+        )
+        self.state_decoder = StateDecoder(config.decoder_channels, p, config.decoder_refine)
         self.has_action_autoencoder = action_autoencoder
         if action_autoencoder:
             q = config.latent_action

@@ -27,13 +27,15 @@ DYNAMICS_POOLS = ((3, 1, 0), (3, 1, 0), (3, 2, 0), (3, 2, 0), (3, 2, 0), None, (
 DECODER_TCONVS = ((3, 2, 1), (3, 2, 1), (3, 2, 2), (3, 2, 2), (2, 2, 2))
 
 
-def conv_stack(channels: tuple[int, ...], pools: tuple) -> tuple[nn.Sequential, int]:
-    """3x3 convs (stride 1, padding 1) from one input channel, each with ReLU and max-pool.
+def conv_stack(
+    channels: tuple[int, ...], pools: tuple, in_channels: int = 1
+) -> tuple[nn.Sequential, int]:
+    """3x3 convs (stride 1, padding 1) from in_channels planes, each with ReLU and max-pool.
 
     Returns the stack and its output's side length for a 50x50 input.
     """
     layers: list[nn.Module] = []
-    side, c_in = IMAGE_SIZE, 1
+    side, c_in = IMAGE_SIZE, in_channels
     for c_out, pool in zip(channels, pools, strict=True):
         layers.append(nn.Conv2d(c_in, c_out, 3, 1, 1))
         if pool is not None:
@@ -52,41 +54,79 @@ def action_input_dim(theta_as_trig: bool) -> int:
     return ACTION_DIM + 1 if theta_as_trig else ACTION_DIM
 
 
+class CoordinatePlanes(nn.Module):
+    """Masks B x 1 x 50 x 50 -> B x 3 x 50 x 50: the mask, then each pixel's column and row
+    scaled to [-1, 1] (ModelConfig.encoder_coords)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        ramp = torch.linspace(-1.0, 1.0, IMAGE_SIZE)
+        planes = torch.stack([ramp.expand(IMAGE_SIZE, -1), ramp[:, None].expand(-1, IMAGE_SIZE)])
+        self.register_buffer("planes", planes[None], persistent=False)  # 1 x 2 x 50 x 50
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        planes = self.planes.to(x.dtype).expand(x.shape[0], -1, -1, -1)
+        return torch.cat([x, planes], dim=1)
+
+
 class StateEncoder(nn.Module):
     """phi_e: mask B x 1 x 50 x 50 -> latent state g, B x p.
 
-    activation 'relu' (the paper's: g >= 0) or 'none' (a linear latent)."""
+    activation 'relu' (the paper's: g >= 0) or 'none' (a linear latent); coords: the
+    convs also see CoordinatePlanes."""
 
-    def __init__(self, channels: tuple[int, ...], latent: int, activation: str = "relu") -> None:
+    def __init__(
+        self,
+        channels: tuple[int, ...],
+        latent: int,
+        activation: str = "relu",
+        coords: bool = False,
+    ) -> None:
         super().__init__()
         if activation not in ("relu", "none"):
             raise ValueError(f"activation={activation!r}: must be 'relu' or 'none'")
         self.activation = activation
-        self.convs, side = conv_stack(channels, STATE_POOLS)
+        self.coords = CoordinatePlanes() if coords else None  # no parameters: same state keys
+        self.convs, side = conv_stack(channels, STATE_POOLS, 3 if coords else 1)
         self.convs.to(memory_format=NHWC)
-        # flatten follows the logical (c, h, w) order whatever the memory layout, so the 1152
-        # features are ordered as in the paper's NCHW network.
         self.fc = nn.Linear(channels[-1] * side * side, latent)  # paper: 1152 -> 80
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        g = self.fc(self.convs(x.contiguous(memory_format=NHWC)).flatten(1))
+        g = self.fc(conv_features(self.convs, self.coords, x))
         return torch.relu(g) if self.activation == "relu" else g
+
+
+def conv_features(
+    convs: nn.Module, coords: CoordinatePlanes | None, x: torch.Tensor
+) -> torch.Tensor:
+    """convs applied to masks x (with their CoordinatePlanes when given), flattened, B x F.
+
+    flatten follows the logical (c, h, w) order whatever the memory layout, so the features
+    are ordered as in the paper's NCHW network."""
+    if coords is not None:
+        x = coords(x)
+    return convs(x.contiguous(memory_format=NHWC)).flatten(1)
 
 
 class StateDecoder(nn.Module):
     """phi_d: latent g, B x p -> logits B x 1 x 50 x 50 (the paper's Sigmoid is applied by the
-    model, so that the loss can use the numerically stable BCE on logits)."""
+    model, so that the loss can use the numerically stable BCE on logits).
 
-    def __init__(self, channels: tuple[int, ...], latent: int) -> None:
+    refine > 0: the last transposed conv outputs `refine` channels, and ReLU and a 3x3 conv
+    (padding 1) at 50 x 50 draw the logits from them (ModelConfig.decoder_refine)."""
+
+    def __init__(self, channels: tuple[int, ...], latent: int, refine: int = 0) -> None:
         super().__init__()
         self.c0 = channels[0]
         self.fc = nn.Linear(latent, self.c0 * 3 * 3)  # paper: 80 -> 1152, reshape 128 x 3 x 3
         layers: list[nn.Module] = []
-        outs = (*channels[1:], 1)
+        outs = (*channels[1:], refine or 1)
         for i, (c_out, (k, s, p)) in enumerate(zip(outs, DECODER_TCONVS, strict=True)):
             layers.append(nn.ConvTranspose2d(channels[i], c_out, k, s, p))
             if i < len(outs) - 1:
                 layers.append(nn.ReLU())
+        if refine:
+            layers += [nn.ReLU(), nn.Conv2d(refine, 1, 3, 1, 1)]
         self.tconvs = nn.Sequential(*layers).to(memory_format=NHWC)
 
     def forward(self, g: torch.Tensor) -> torch.Tensor:

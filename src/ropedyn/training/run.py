@@ -366,6 +366,8 @@ AUTOENCODER_FIELDS = (
     "latent_activation",
     "encoder_channels",
     "decoder_channels",
+    "encoder_coords",
+    "decoder_refine",
     "action_hidden",
     "normalize_action_input",
     "theta_as_trig",
@@ -400,8 +402,13 @@ def init_autoencoder(model: LatentDynamicsModel, config: RunConfig, source: str 
         )
     for name in parts:
         try:
-            mine[name].load_state_dict(theirs[name].state_dict())
-        except RuntimeError as err:
+            if hasattr(mine[name], "init_from_point_encoder") and type(mine[name]) is not type(
+                theirs[name]
+            ):  # E2C's Gaussian encoder from another model's state encoder
+                mine[name].init_from_point_encoder(theirs[name])
+            else:
+                mine[name].load_state_dict(theirs[name].state_dict())
+        except (RuntimeError, ValueError) as err:
             raise ValueError(f"init_autoencoder {path}: {name} does not fit: {err}") from None
 
 
