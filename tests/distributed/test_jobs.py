@@ -40,6 +40,8 @@ def test_jobs_run_after_what_they_need_and_rerun_keeps_them(tiny_h5, tmp_path):
     assert results["ae"].stages == {"autoencoder": 1}
     assert results["dyn"].stages == {"dynamics": 1}
     assert results["dyn"].epochs_now == 1 and results["dyn"].train_seconds > 0
+    for job in (ae, dyn):  # each run ends with its mask threshold, as `ropedyn train` does
+        assert (tmp_path / job.name / "calibration.json").is_file()
     again = run_jobs([ae, dyn], workers=1, log=lines.append)
     assert again["dyn"].epochs_now == 0 and again["dyn"].epochs == 1
     assert "train dyn: finished before, kept [2/2 done]" in lines

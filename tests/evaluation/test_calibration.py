@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 
@@ -124,3 +125,32 @@ def test_train_chooses_the_threshold_when_it_finishes(tmp_path, camera_rope_file
     saved = json.loads((cut / FILE).read_text())
     assert saved["data"] == str(camera_rope_file) and saved["split"] == "val"
     assert read_threshold(cut) == (saved["threshold"], str(cut / FILE))
+
+
+def test_calibrate_after_training_keeps_a_newer_file_and_redoes_an_older(
+    tmp_path, camera_rope_file
+) -> None:
+    from ropedyn.config import get_preset
+    from ropedyn.evaluation.calibration import calibrate_after_training
+    from ropedyn.training import train
+
+    config = get_preset("tiny").with_overrides({"train.device": "cpu", "train.num_threads": 1})
+    run = tmp_path / "run"
+    train(config, camera_rope_file, run)
+    first = calibrate_after_training(run, camera_rope_file)
+    assert first is not None and json.loads((run / FILE).read_text()) == first
+    # newer than best.pt: kept as it is, even when it says something else
+    (run / FILE).write_text(json.dumps({**first, "threshold": 0.65}))
+    assert calibrate_after_training(run, camera_rope_file)["threshold"] == 0.65
+    best = run / "checkpoints" / "best.pt"
+
+    def later(path, than):  # explicit times: a file system's clock may tick coarsely
+        t = than.stat().st_mtime_ns + 10**9
+        os.utime(path, ns=(t, t))
+
+    later(best, run / FILE)  # a new best after it: chosen again
+    assert calibrate_after_training(run, camera_rope_file) == first
+    (run / FILE).write_text(json.dumps({"threshold": 7}))
+    later(run / FILE, best)
+    with pytest.raises(CalibrationError, match="must lie in"):
+        calibrate_after_training(run, camera_rope_file)

@@ -73,13 +73,17 @@ class JobsFailed(CommandError):
 def run_train_job(job: TrainJob) -> JobResult:
     """Train (or resume, or keep) one job's run; the same call in every backend."""
     from ropedyn.config import RunConfig
+    from ropedyn.evaluation.calibration import calibrate_after_training
     from ropedyn.training.metrics import epoch_summary
-    from ropedyn.training.run import train
+    from ropedyn.training.run import resolve_device, train
 
     start = time.perf_counter()
     run_dir = Path(job.run_dir)
     before, _, _ = epoch_summary(run_dir)
-    train(RunConfig.from_dict(job.config), job.data, run_dir)
+    config = RunConfig.from_dict(job.config)
+    train(config, job.data, run_dir)
+    # as `ropedyn train` does: the run's mask threshold, from its file's validation split
+    calibrate_after_training(run_dir, job.data, resolve_device(config.train.device))
     evaluation = _evaluate(job.name, run_dir, job.evaluate_on) if job.evaluate_on else None
     epochs, seconds, stages = epoch_summary(run_dir)
     wall = time.perf_counter() - start

@@ -114,6 +114,27 @@ def calibrate_run(
     return result
 
 
+def calibrate_after_training(
+    run_dir: str | Path, data_path: str | Path, device: str = "cpu"
+) -> dict[str, Any] | None:
+    """What every way of training does when a run finishes: calibrate it on its training
+    file's validation split (`calibrate_run`). Kept as it is when RUN/calibration.json is
+    newer than checkpoints/best.pt, as a resumed run that was already finished is; None when
+    the file has no validation window (a file too small to split)."""
+    run_dir = Path(run_dir)
+    path, best = run_dir / FILE, run_dir / "checkpoints" / "best.pt"
+    if path.is_file() and best.is_file() and path.stat().st_mtime_ns >= best.stat().st_mtime_ns:
+        payload = json.loads(path.read_text())
+        check_threshold(payload.get("threshold"), str(path))
+        return payload
+    try:
+        return calibrate_run(run_dir, data_path, "val", "best", device)
+    except ValueError as err:
+        if isinstance(err, CalibrationError):
+            raise
+        return None
+
+
 def summary(result: dict[str, Any]) -> str:
     """One line: the threshold and the one-step IoUs behind it."""
     return (

@@ -168,6 +168,7 @@ def _simulate(settings: DemoSettings, train_h5: Path | None, test_h5: Path, log)
 
 def _train(settings: DemoSettings, out: Path, train_h5: Path, log) -> dict[str, tuple]:
     from ropedyn.config import get_preset
+    from ropedyn.evaluation.calibration import calibrate_after_training
     from ropedyn.training.run import load_run, train
 
     runs = {}
@@ -183,6 +184,7 @@ def _train(settings: DemoSettings, out: Path, train_h5: Path, log) -> dict[str, 
             f"train: {model}, preset default, at most {settings.epochs} epochs a stage -> {run_dir}"
         )
         train(config, train_h5, run_dir)  # resumes an interrupted run, keeps a finished one
+        calibrate_after_training(run_dir, train_h5)  # its mask threshold, as `ropedyn train`
         model_, config_ = load_run(run_dir, "best", "cpu")
         runs[model] = (model_, config_, run_dir)
     return runs
