@@ -48,6 +48,27 @@ def test_a_changed_file_is_refused(tmp_path, monkeypatch) -> None:
         pretrained.load("default")
 
 
+def test_shipped_weights_carry_their_mask_threshold(tmp_path, monkeypatch) -> None:
+    from ropedyn.evaluation.calibration import CalibrationError, read_threshold
+
+    chosen = pretrained.entry("default")["calibration"]
+    assert chosen["split"] == "val" and chosen["iou_step1"] > chosen["iou_step1_at_0.5"]
+    assert read_threshold("pretrained:default") == (
+        chosen["threshold"],
+        "pretrained:default (manifest)",
+    )
+    folder = tmp_path / "pretrained"
+    shutil.copytree(pretrained._folder(), folder)
+    monkeypatch.setattr(pretrained, "_folder", lambda: folder)
+    manifest = json.loads((folder / pretrained.MANIFEST).read_text())
+    del manifest["weights"]["default"]["calibration"]  # exported from a run without one
+    manifest["weights"]["global"]["calibration"]["threshold"] = 1.5
+    (folder / pretrained.MANIFEST).write_text(json.dumps(manifest))
+    assert read_threshold("pretrained:default") == (0.5, "default")
+    with pytest.raises(CalibrationError, match=r"pretrained:global \(manifest\).*\(0, 1\)"):
+        read_threshold("pretrained:global")
+
+
 @pytest.fixture(scope="module")
 def held_out(tmp_path_factory):
     """A small held-out file simulated now, with a seed no shipped run was trained on."""
@@ -66,6 +87,8 @@ def test_shipped_default_beats_copy_on_fresh_held_out_data(held_out, tmp_path) -
     metrics = json.loads((tmp_path / "e" / "metrics.json").read_text())
     ours, copy = metrics["runs"]["pretrained:default"], metrics["baselines"]["copy"]
     assert metrics["data"]["n_windows"] >= 40
+    threshold = pretrained.entry("default")["calibration"]["threshold"]
+    assert ours["threshold"] == {"value": threshold, "source": "pretrained:default (manifest)"}
     for step in (0, 2):
         assert ours["chamfer_px"]["mean"][step] < copy["chamfer_px"]["mean"][step]
         assert ours["centreline_m_all"]["mean"][step] < copy["centreline_m_all"]["mean"][step]

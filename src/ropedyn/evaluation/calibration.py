@@ -77,7 +77,16 @@ def iou_at(means: list[float], grid: tuple[float, ...], t: float) -> float:
 
 def read_threshold(run: str | Path) -> tuple[float, str]:
     """(threshold, where it came from) for a run folder: its calibration.json's, else 0.5
-    ("default"); a shipped-weights spec or a checkpoint file has no folder and gets 0.5."""
+    ("default"); shipped weights ('pretrained:NAME') their manifest entry's, else 0.5; a
+    checkpoint file has no folder and gets 0.5."""
+    from ropedyn import pretrained
+
+    if pretrained.is_pretrained(run):
+        name = str(run)[len(pretrained.PREFIX) :]
+        chosen = pretrained.entry(name).get("calibration")
+        if chosen is None:
+            return DEFAULT_THRESHOLD, "default"
+        return check_threshold(chosen.get("threshold"), f"{run} (manifest)"), f"{run} (manifest)"
     path = Path(run) / FILE
     if not Path(run).is_dir() or not path.exists():
         return DEFAULT_THRESHOLD, "default"

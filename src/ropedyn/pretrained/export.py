@@ -6,7 +6,8 @@
 The weights go to src/ropedyn/pretrained/NAME.safetensors (tensors only) and manifest.json
 gets NAME's entry: the file's sha256 and size, the run's config, the commands that made it,
 the training data's settings (transitions, seed, simulator data version, MuJoCo) and sha256,
-and the code version (ropedyn's version and the git commit the export ran at).
+and the code version (ropedyn's version and the git commit the export ran at), and the run's
+mask threshold (RUN/calibration.json, `ropedyn calibrate`) where it has one.
 """
 
 from __future__ import annotations
@@ -70,6 +71,18 @@ def main(argv: list[str] | None = None) -> int:
         "exported": datetime.date.today().isoformat(),
         "note": args.note,
     }
+    calibration = Path(args.run) / "calibration.json"  # its mask threshold travels with it
+    if calibration.is_file():
+        from ropedyn.evaluation.calibration import read_threshold
+
+        chosen = json.loads(calibration.read_text())
+        manifest["weights"][args.name]["calibration"] = {
+            "threshold": read_threshold(args.run)[0],
+            "split": chosen.get("split"),
+            "data": Path(str(chosen.get("data", ""))).name,
+            "iou_step1": max(chosen.get("iou_step1", [float("nan")])),
+            "iou_step1_at_0.5": chosen.get("iou_step1_at_0.5"),
+        }
     write_json_atomic(manifest_path, manifest)
     print(f"wrote {file} ({file.stat().st_size} bytes) and its entry in {manifest_path}")
     return 0
