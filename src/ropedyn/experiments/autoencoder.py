@@ -54,11 +54,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # where the rope lies, through the pools: coordinate planes into the encoder; and a decoder
     # that draws the mask with one more conv at full resolution
     "mid-world4-coords": {"train.augment_world": 4, "model_config.encoder_coords": True},
-    "mid-world4-coords-refine": {
-        "train.augment_world": 4,
-        "model_config.encoder_coords": True,
-        "model_config.decoder_refine": 16,
-    },
+    "mid-world4-refine": {"train.augment_world": 4, "model_config.decoder_refine": 16},
 }
 
 
