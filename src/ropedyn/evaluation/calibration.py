@@ -90,13 +90,21 @@ def read_threshold(run: str | Path) -> tuple[float, str]:
     path = Path(run) / FILE
     if not Path(run).is_dir() or not path.exists():
         return DEFAULT_THRESHOLD, "default"
+    return read_calibration(path)["threshold"], str(path)
+
+
+def read_calibration(path: str | Path) -> dict[str, Any]:
+    """A calibration.json's contents, its threshold checked; a CalibrationError naming the
+    file when it is unreadable or holds no valid threshold."""
+    path = Path(path)
     try:
         payload = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise CalibrationError(f"{path}: not a readable calibration file ({err})") from None
     if not isinstance(payload, dict) or "threshold" not in payload:
         raise CalibrationError(f"{path}: no 'threshold' in it; run `ropedyn calibrate` again")
-    return check_threshold(payload["threshold"], str(path)), str(path)
+    payload["threshold"] = check_threshold(payload["threshold"], str(path))
+    return payload
 
 
 def calibrate_run(
@@ -133,9 +141,7 @@ def calibrate_after_training(
     run_dir = Path(run_dir)
     path, best = run_dir / FILE, run_dir / "checkpoints" / "best.pt"
     if path.is_file() and best.is_file() and path.stat().st_mtime_ns >= best.stat().st_mtime_ns:
-        payload = json.loads(path.read_text())
-        check_threshold(payload.get("threshold"), str(path))
-        return payload
+        return read_calibration(path)
     try:
         return calibrate_run(run_dir, data_path, "val", "best", device)
     except ValueError as err:

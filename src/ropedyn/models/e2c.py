@@ -74,10 +74,10 @@ class GaussianStateEncoder(nn.Module):
             raise ValueError("E2C's encoder starts only from a state encoder with a linear latent")
         if (encoder.coords is None) != (self.coords is None):
             raise ValueError("encoder_coords differs between the two encoders")
-        self.convs.load_state_dict(encoder.convs.state_dict())
         p = encoder.fc.out_features
         if self.fc.out_features != 2 * p or self.fc.in_features != encoder.fc.in_features:
             raise ValueError(f"latent sizes differ: {self.fc.out_features // 2} here, {p} there")
+        self.convs.load_state_dict(encoder.convs.state_dict())  # checked first: all or nothing
         self.fc.weight[:p] = encoder.fc.weight
         self.fc.bias[:p] = encoder.fc.bias
         self.fc.weight[p:] = 0.0

@@ -71,13 +71,13 @@ def main(argv: list[str] | None = None) -> int:
         "exported": datetime.date.today().isoformat(),
         "note": args.note,
     }
-    calibration = Path(args.run) / "calibration.json"  # its mask threshold travels with it
-    if calibration.is_file():
-        from ropedyn.evaluation.calibration import read_threshold
+    from ropedyn.evaluation.calibration import FILE, read_calibration
 
-        chosen = json.loads(calibration.read_text())
+    calibration = Path(args.run) / FILE  # its mask threshold travels with it
+    if calibration.is_file():
+        chosen = read_calibration(calibration)
         manifest["weights"][args.name]["calibration"] = {
-            "threshold": read_threshold(args.run)[0],
+            "threshold": chosen["threshold"],
             "split": chosen.get("split"),
             "data": Path(str(chosen.get("data", ""))).name,
             "iou_step1": max(chosen.get("iou_step1", [float("nan")])),
