@@ -248,6 +248,12 @@ class TrainConfig:
     """Maximum epochs of the dynamics stage (SPEC 3: 500)."""
     epochs_joint: int = 500
     """Maximum epochs of joint training (ablation; the paper gives no number, ours)."""
+    epochs_finetune: int = 0
+    """Two-stage order only: epochs of a third stage that trains every part jointly (all four
+    losses) from the two stages' result, so that the decoder learns to draw the predicted
+    states and the encoder to make them predictable (ours; docs/models.md). 0: none."""
+    lr_finetune: float = 0.0
+    """Adam learning rate of the fine-tuning stage; 0: `lr_dynamics` (or `lr` when that is 0)."""
     patience: int = 0
     """Stop a stage after this many epochs without validation improvement; 0 runs every epoch
     (the reference schedule). The best validation weights are kept either way."""
@@ -308,6 +314,7 @@ class TrainConfig:
             "epochs_autoencoder",
             "epochs_dynamics",
             "epochs_joint",
+            "epochs_finetune",
             "patience",
             "augment_shift",
             "augment_world",
@@ -319,7 +326,7 @@ class TrainConfig:
             _fail(owner, "num_threads", self.num_threads, "must be an integer >= 0")
         if not 0.0 <= self.min_delta < 1.0:
             _fail(owner, "min_delta", self.min_delta, "must lie in [0, 1)")
-        _non_negative(owner, self, ("lr_dynamics",))
+        _non_negative(owner, self, ("lr_dynamics", "lr_finetune"))
         if not 0.0 < self.lr_final <= 1.0:
             _fail(owner, "lr_final", self.lr_final, "must lie in (0, 1]")
         if not isinstance(self.init_autoencoder, str):
@@ -429,7 +436,14 @@ _ADDED_SINCE = {
         "encoder_coords",
         "decoder_refine",
     ),
-    TrainConfig: ("augment_world", "lr_schedule", "lr_final", "lr_schedule_dynamics"),
+    TrainConfig: (
+        "augment_world",
+        "lr_schedule",
+        "lr_final",
+        "lr_schedule_dynamics",
+        "epochs_finetune",
+        "lr_finetune",
+    ),
 }
 
 

@@ -259,3 +259,42 @@ def test_train_defaults_to_one_thread(tmp_path, rope_file) -> None:
     assert main([*argv, "--epochs", "1", "--device", "cpu"]) == 0
     assert torch.get_num_threads() == 1
     assert read_run_config(tmp_path / "run").train.num_threads == 1
+
+
+def test_finetune_stage_trains_every_part_from_the_two_stages(
+    tmp_path, rope_file, tiny_config
+) -> None:
+    two = tiny_config.with_overrides({"train.lr_dynamics": 1e-4})
+    two_history = train(two, rope_file, tmp_path / "two")
+    config = two.with_overrides({"train.epochs_finetune": 2, "train.lr_finetune": 5e-5})
+    history = train(config, rope_file, tmp_path / "ft")
+    assert [r["stage"] for r in history] == ["autoencoder"] * 2 + ["dynamics"] * 2 + ["joint"] * 2
+    assert [r["lr"] for r in history] == [1e-3, 1e-3, 1e-4, 1e-4, 5e-5, 5e-5]
+    joint = history[-1]
+    assert all(joint[f"val_{t}"] is not None for t in ("state", "action", "dyn", "pred"))
+    # the first two stages are the two-stage run's; the third moves the encoder and decoder too
+    assert [r["val_total"] for r in history[:4]] == [r["val_total"] for r in two_history]
+    before, after = weights(tmp_path / "two", "best"), weights(tmp_path / "ft", "best")
+    for part in ("state_encoder.", "state_decoder.", "dynamics."):
+        assert any(not torch.equal(before[k], after[k]) for k in before if k.startswith(part))
+    # resumed inside the fine-tuning stage: the same weights as the unbroken run
+    cut = tmp_path / "cut"
+    train(config, rope_file, cut, max_epochs_this_call=5)
+    assert len(train(config, rope_file, cut)) == 6
+    unbroken, resumed = weights(tmp_path / "ft"), weights(cut)
+    assert all(torch.equal(unbroken[k], resumed[k]) for k in unbroken)
+    # without lr_finetune the stage takes the dynamics stage's rate; `joint` order ignores it
+    plain = two.with_overrides({"train.epochs_finetune": 1})
+    assert train(plain, rope_file, tmp_path / "plain")[-1]["lr"] == 1e-4
+    joint_order = tiny_config.with_overrides(
+        {"train.order": "joint", "train.epochs_finetune": 3, "model": "global"}
+    )
+    assert [r["stage"] for r in train(joint_order, rope_file, tmp_path / "j")] == ["joint"] * 2
+    with pytest.raises(ValueError, match="epochs_finetune"):
+        TrainConfig(epochs_finetune=-1)
+    with pytest.raises(ValueError, match="lr_finetune"):
+        TrainConfig(lr_finetune=-1e-3)
+    saved = config.to_dict()
+    for key in ("epochs_finetune", "lr_finetune"):
+        del saved["train"][key]  # as a run from before them wrote its config
+    assert RunConfig.from_dict(saved).train.epochs_finetune == 0

@@ -36,6 +36,8 @@ OVERRIDES = {
     "epochs_autoencoder": "train.epochs_autoencoder",
     "epochs_dynamics": "train.epochs_dynamics",
     "epochs_joint": "train.epochs_joint",
+    "epochs_finetune": "train.epochs_finetune",
+    "lr_finetune": "train.lr_finetune",
     "patience": "train.patience",
     "batch_size": "train.batch_size",
     "lr": "train.lr",
@@ -85,10 +87,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--epochs-autoencoder", type=int, help="maximum epochs of the autoencoder stage")
     add("--epochs-dynamics", type=int, help="maximum epochs of the dynamics stage")
     add("--epochs-joint", type=int, help="maximum epochs of joint training")
+    add(
+        "--epochs-finetune",
+        type=int,
+        help="two-stage: epochs of joint fine-tuning after the dynamics stage (0: none)",
+    )
     add("--patience", type=int, help="epochs without improvement before a stage stops (0: off)")
     add("--batch-size", type=int)
     add("--lr", type=float, help="Adam learning rate")
     add("--lr-dynamics", type=float, help="learning rate of the dynamics stage (0: --lr)")
+    add("--lr-finetune", type=float, help="learning rate of fine-tuning (0: --lr-dynamics)")
     add("--lr-schedule", choices=LR_SCHEDULES, help="per stage: constant or cosine decay")
     add(
         "--lr-schedule-dynamics",

@@ -81,9 +81,12 @@ def stage_plan(train: TrainConfig) -> list[tuple[str, int]]:
     """(stage, maximum epochs) in order."""
     if train.order == "joint":
         return [("joint", train.epochs_joint)]
-    if train.init_autoencoder:  # the autoencoders come trained from another run
-        return [("dynamics", train.epochs_dynamics)]
-    return [("autoencoder", train.epochs_autoencoder), ("dynamics", train.epochs_dynamics)]
+    stages = [("dynamics", train.epochs_dynamics)]
+    if not train.init_autoencoder:  # else the autoencoders come trained from another run
+        stages.insert(0, ("autoencoder", train.epochs_autoencoder))
+    if train.epochs_finetune:  # every part together, from the two stages' result
+        stages.append(("joint", train.epochs_finetune))
+    return stages
 
 
 class Trainer:
@@ -217,10 +220,14 @@ class Trainer:
             self.ddp = DistributedDataParallel(LossForward(self.model), device_ids=ids)
 
     def stage_lr(self, stage: str) -> float:
-        """The learning rate of a stage: `lr_dynamics` for the dynamics stage when set."""
-        if stage == "dynamics" and self.cfg.lr_dynamics > 0:
-            return self.cfg.lr_dynamics
-        return self.cfg.lr
+        """The learning rate of a stage: `lr_dynamics` for the dynamics stage when set; the
+        two-stage order's joint fine-tuning `lr_finetune`, else `lr_dynamics`, else `lr`."""
+        cfg = self.cfg
+        if stage == "joint" and cfg.order == "two-stage":
+            return cfg.lr_finetune or cfg.lr_dynamics or cfg.lr
+        if stage == "dynamics" and cfg.lr_dynamics > 0:
+            return cfg.lr_dynamics
+        return cfg.lr
 
     def epoch_lr(self, stage: str, epoch: int, max_epochs: int) -> float:
         """The rate of 0-based `epoch` of a stage: its `stage_lr`, or under a "cosine"
