@@ -66,6 +66,21 @@ def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_ru
             assert diff == pytest.approx(mine - theirs, abs=1e-6)
         assert all(se >= 0 for se in paired["se"])
         assert all(f in (0, 0.2, 0.4, 0.6, 0.8, 1) for f in paired["better_fraction"])
+    # every run after the first, window by window against the first: the same arithmetic
+    ours, other = metrics["runs"]["ours"], metrics["runs"]["global"]
+    assert "vs_first" not in ours and other["vs_first"]["run"] == "ours"
+    for metric in ("iou", "chamfer_px"):
+        paired, copy_paired = other["vs_first"][metric], other["vs_copy"][metric]
+        for i, diff in enumerate(paired["diff"]):
+            expected = other[metric]["mean"][i] - ours[metric]["mean"][i]
+            assert diff == pytest.approx(expected, abs=1e-6)
+            # against copy, both: ours's difference from copy plus this one
+            assert ours["vs_copy"][metric]["diff"][i] + diff == pytest.approx(
+                copy_paired["diff"][i], abs=1e-6
+            )
+    assert re.search(r"^against ours, window by window", printed, re.MULTILINE), printed
+    assert re.search(r"^global +1 +[-+]\d\.\d{3} \+- \d\.\d{3}", printed.split("against ours")[1],
+                     re.MULTILINE)  # fmt: skip
     # the copy baseline: a run's keys and per-step fields, no autoencoder
     copy = metrics["baselines"]["copy"]
     assert list(copy) == list(metrics["runs"]["ours"])

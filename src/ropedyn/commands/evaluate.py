@@ -83,7 +83,12 @@ def run(args: argparse.Namespace) -> int:
     from ropedyn.data.format import load_dataset
     from ropedyn.evaluation import protocol
     from ropedyn.evaluation.calibration import CalibrationError, check_threshold, read_threshold
-    from ropedyn.evaluation.tables import copy_table, reconstruction_table, step_tables
+    from ropedyn.evaluation.tables import (
+        copy_table,
+        first_run_table,
+        reconstruction_table,
+        step_tables,
+    )
     from ropedyn.training.run import resolve_device
 
     out = Path(args.out)
@@ -135,6 +140,10 @@ def run(args: argparse.Namespace) -> int:
     print()
     print(copy_table(protocol.clean(metrics)))
     print()
+    against_first = first_run_table(protocol.clean(metrics))
+    if against_first:
+        print(against_first)
+        print()
     print(reconstruction_table(protocol.clean(metrics)))
     print()
     result.write(out)

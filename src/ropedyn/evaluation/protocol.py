@@ -198,11 +198,14 @@ def model_entry(
     keep: np.ndarray,
     copy_scores: dict[str, torch.Tensor] | None = None,
     threshold: float = 0.5,
-) -> tuple[dict[str, Any], np.ndarray]:
+    first: tuple[str, dict[str, torch.Tensor]] | None = None,
+) -> tuple[dict[str, Any], np.ndarray, dict[str, torch.Tensor]]:
     """One model's metrics.json entry (steps, per-step metrics, reconstruction, latent units;
     with copy_scores, `copy`'s per-window scores on the same windows, also "vs_copy", the
-    `paired_difference`; no run_dir or model name) over windows[indices], and its predictions
-    of the windows at positions `keep` of `indices`: C x k x 50 x 50. Its predicted and
+    `paired_difference`; with first, (name, per-window scores) of another run on the same
+    windows, also "vs_first": {"run": name, **paired_difference}; no run_dir or model name)
+    over windows[indices], its predictions of the windows at positions `keep` of `indices`:
+    C x k x 50 x 50, and its per-window scores (metric -> N x k). Its predicted and
     reconstructed pixels are rope above `threshold`."""
     from ropedyn.evaluation.reconstruction import reconstruction_summary
     from ropedyn.evaluation.rollouts import evaluate_windows
@@ -217,7 +220,9 @@ def model_entry(
     }
     if copy_scores is not None:
         entry["vs_copy"] = paired_difference(scores, copy_scores)
-    return entry, pred[:, :, 0].numpy()
+    if first is not None:
+        entry["vs_first"] = {"run": first[0], **paired_difference(scores, first[1])}
+    return entry, pred[:, :, 0].numpy(), scores
 
 
 def baseline_entries(
@@ -327,7 +332,9 @@ def evaluate_runs(
 
     runs: name -> (model in eval mode, its RunConfig, its run folder); windows: the split's
     `RopeWindows` of settings.steps transitions. progress(name, entry) is called after each run.
-    """
+    Every run is compared window by window with `copy` ("vs_copy") and every run after the
+    first with the first ("vs_first"), so that two models' difference comes with its paired
+    standard error."""
     from ropedyn.evaluation.baselines import BASELINES
     from ropedyn.evaluation.calibration import read_threshold
 
@@ -342,14 +349,16 @@ def evaluate_runs(
     baselines, kept_baselines, raw = baseline_entries(windows, indices, *how)
     results: dict[str, Any] = {}
     kept = []
+    first = None
     for name, (model, config, run_dir) in runs.items():
         if settings.threshold is not None:
             threshold, source = settings.threshold, "--threshold"
         else:
             threshold, source = read_threshold(run_dir)
-        entry, pred = model_entry(
-            model, windows, indices, *how, copy_scores=raw["copy"], threshold=threshold
+        entry, pred, scores = model_entry(
+            model, windows, indices, *how, copy_scores=raw["copy"], threshold=threshold, first=first
         )
+        first = first or (name, scores)
         results[name] = {
             "run_dir": str(run_dir),
             "model": config.model,

@@ -114,9 +114,27 @@ def copy_table(metrics: dict[str, Any]) -> str:
     """Each run against `copy` window by window at the first and the last step: the mean
     difference (run - copy), its paired standard error, and the fraction of windows where the
     run is better, for IoU (higher is better) and Chamfer px (lower is better)."""
+    title = "against copy, window by window (difference +- paired standard error; better: "
+    return title + "fraction of windows)\n" + paired_table(metrics, "vs_copy", "copy")
+
+
+def first_run_table(metrics: dict[str, Any]) -> str | None:
+    """`copy_table` of every later run against the first one ("vs_first"); None with one run."""
+    later = [e["vs_first"] for e in metrics["runs"].values() if e.get("vs_first")]
+    if not later:
+        return None
+    first = later[0]["run"]
+    title = f"against {first}, window by window (difference +- paired standard error; better: "
+    return title + "fraction of windows)\n" + paired_table(metrics, "vs_first", first)
+
+
+def paired_table(metrics: dict[str, Any], key: str, reference: str) -> str:
+    """The rows of each run's paired differences under `key` at the first and last step."""
     table = []
     for name, entry in metrics["runs"].items():
-        paired = entry.get("vs_copy") or {}
+        paired = entry.get(key)
+        if not paired:
+            continue
         steps = entry["steps"]
         for i in sorted({0, len(steps) - 1}):
             row: list[Any] = [name, steps[i]]
@@ -127,6 +145,5 @@ def copy_table(metrics: dict[str, Any]) -> str:
                     continue
                 row += [f"{e['diff'][i]:+.3f} +- {e['se'][i]:.3f}", e["better_fraction"][i]]
             table.append(row)
-    header = ["name", "step", "iou - copy", "better", "chamfer_px - copy", "better"]
-    title = "against copy, window by window (difference +- paired standard error; better: "
-    return title + "fraction of windows)\n" + format_table(header, table)
+    header = ["name", "step", f"iou - {reference}", "better", f"chamfer_px - {reference}"]
+    return format_table([*header, "better"], table)
