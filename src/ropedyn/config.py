@@ -513,8 +513,9 @@ def get_preset(name: str) -> RunConfig:
             batch_size=64,
             lr=2e-3,
             # a linear latent has units of std ~14: at 2e-3, Adam's first steps on K0 sent
-            # three-step latent rollouts off the decoder's range (docs/models.md)
-            lr_dynamics=3e-4,
+            # three-step latent rollouts off the decoder's range (docs/models.md); 6e-4 beat
+            # 3e-4 and 1e-3 at step 1 on two seeds ("The dynamics stage's rate")
+            lr_dynamics=6e-4,
             window=3,
             augment_shift=0,
             augment_vflip=False,

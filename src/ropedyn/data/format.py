@@ -12,7 +12,7 @@ import json
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -186,6 +186,31 @@ class RopeData:
     def valid_transitions(self) -> np.ndarray:
         """Frame indices i whose transition i -> i + 1 is valid, (N,) int64."""
         return np.flatnonzero(self.valid)
+
+    def first_episodes(self, n: int) -> RopeData:
+        """The dataset of its first n episodes, everything else kept. A simulated file's
+        episodes depend only on (seed, index), so this is the file that simulating fewer
+        episodes with the same seed writes: learning curves over data size use it."""
+        integer = isinstance(n, int | np.integer) and not isinstance(n, bool)
+        if not integer or not 1 <= n <= self.n_episodes:
+            raise DatasetError(
+                f"first_episodes: n must be an integer in [1, {self.n_episodes}] (the file's "
+                f"episodes), got {n!r}"
+            )
+        end = int(self.episode_starts[n]) if n < self.n_episodes else self.n_frames
+
+        def cut(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[:end]
+
+        return replace(
+            self,
+            masks=self.masks[:end],
+            actions=self.actions[:end],
+            valid=self.valid[:end],
+            episode_starts=self.episode_starts[:n],
+            centrelines=cut(self.centrelines),
+            sim_states=cut(self.sim_states),
+        )
 
     @classmethod
     def concat(cls, parts: list[RopeData], **overrides: Any) -> RopeData:
