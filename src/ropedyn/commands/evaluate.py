@@ -136,15 +136,16 @@ def run(args: argparse.Namespace) -> int:
     result = protocol.evaluate_runs(runs, data, windows, settings, args.data, report)
     metrics = result.metrics
     print()
-    print(step_tables(protocol.clean(metrics)))
+    printed = protocol.clean(metrics)  # once, for every table below
+    print(step_tables(printed))
     print()
-    print(copy_table(protocol.clean(metrics)))
+    print(copy_table(printed))
     print()
-    against_first = first_run_table(protocol.clean(metrics))
+    against_first = first_run_table(printed)
     if against_first:
         print(against_first)
         print()
-    print(reconstruction_table(protocol.clean(metrics)))
+    print(reconstruction_table(printed))
     print()
     result.write(out)
     print(f"wrote {out / 'metrics.json'}, metrics.csv, metrics.png, comparison.png")

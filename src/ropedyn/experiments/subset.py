@@ -10,6 +10,7 @@ data the autoencoder needs"). Written atomically; an existing --out is refused.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from ropedyn.data.format import load_dataset, save_dataset
 
@@ -20,8 +21,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, required=True, help="how many episodes to keep")
     p.add_argument("--out", required=True, help="new HDF5 file")
     args = p.parse_args(argv)
-    from pathlib import Path
-
     if Path(args.out).exists():
         p.error(f"--out {args.out} exists: choose a new file")
     data = load_dataset(args.data).first_episodes(args.episodes)
