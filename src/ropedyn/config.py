@@ -22,6 +22,8 @@ DYNAMICS_KINDS = ("image", "latent")
 ORDERS = ("two-stage", "joint")
 DEVICES = ("auto", "cpu", "cuda")
 LR_SCHEDULES = ("constant", "cosine")
+DECODER_STARTS = (3, 5, 9, 15, 27)
+"""Sides the state decoder's FC may write (models.networks.DECODER_SIDES)."""
 DEFAULT_THREADS = 1
 """torch CPU threads of `train`, `evaluate` and `predict` unless told otherwise (`plan` has its
 own default of 1): OpenMP threads that spin while another process holds a core fall off a
@@ -171,6 +173,11 @@ class ModelConfig:
     decoder_refine: int = 0
     """0: the decoder's last transposed conv draws the mask (SPEC 3). n > 0: it outputs n
     channels instead, and a ReLU and one 3x3 conv at 50 x 50 draw the mask from them (ours)."""
+    decoder_start: int = 3
+    """Side of the map that the state decoder's FC layer writes: 3 (SPEC 3: 80 -> 1152, reshape
+    128 x 3 x 3), or 5, 9, 15, 27, where a larger map enters the transposed convs further on
+    (the widths of the maps before it go unused). The FC then places the rope on a finer grid
+    itself, instead of leaving it to the upsampling convs (ours; docs/models.md)."""
     action_hidden: int = 80
     """Hidden width of the action encoder and decoder MLPs (SPEC 3: FC 4->80->80, 80->80->4)."""
     dynamics: str = "image"
@@ -223,6 +230,8 @@ class ModelConfig:
         if isinstance(self.decoder_refine, bool) or not isinstance(self.decoder_refine, int):
             _fail(owner, "decoder_refine", self.decoder_refine, "must be an integer")
         _non_negative(owner, self, ("decoder_refine",))
+        if self.decoder_start not in DECODER_STARTS or isinstance(self.decoder_start, bool):
+            _fail(owner, "decoder_start", self.decoder_start, f"must be one of {DECODER_STARTS}")
         for name, n in (("encoder_channels", 5), ("decoder_channels", 5)):
             value = tuple(getattr(self, name))
             if len(value) != n or not all(isinstance(c, int) and c > 0 for c in value):
@@ -435,6 +444,7 @@ _ADDED_SINCE = {
         "lld_skip",
         "encoder_coords",
         "decoder_refine",
+        "decoder_start",
     ),
     TrainConfig: (
         "augment_world",

@@ -638,3 +638,54 @@ def test_old_model_configs_read_without_the_new_fields() -> None:
         replace(TINY, decoder_refine=-1)
     with pytest.raises(ValueError, match="encoder_coords"):
         replace(TINY, encoder_coords="yes")
+
+
+@pytest.mark.parametrize("start", [3, 5, 9, 15, 27])
+def test_decoder_start_writes_its_map_and_runs_the_convs_after_it(start: int) -> None:
+    from ropedyn.models.networks import DECODER_SIDES
+
+    cfg = replace(TINY, latent_activation="none", decoder_start=start)
+    model = seeded("lld", cfg)
+    first = DECODER_SIDES.index(start)
+    decoder = model.state_decoder
+    assert decoder.fc.out_features == cfg.decoder_channels[first] * start * start
+    tconvs = [m for m in decoder.tconvs if isinstance(m, torch.nn.ConvTranspose2d)]
+    assert len(tconvs) == 5 - first
+    assert tconvs[0].in_channels == cfg.decoder_channels[first] and tconvs[-1].out_channels == 1
+    x = random_masks(2)
+    logits = model.decode_logits(model.encode(x))
+    assert logits.shape == (2, 1, 50, 50)
+    logits.sum().backward()  # every decoder weight takes part
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in decoder.parameters())
+
+
+def test_decoder_start_lays_the_map_out_in_space() -> None:
+    """One active cell of the FC's 15 x 15 map changes the mask only near that cell's place."""
+    model = seeded("lld", replace(TINY, latent_activation="none", decoder_start=15))
+    decoder = model.state_decoder
+    c0 = decoder.c0
+    with torch.no_grad():
+        decoder.fc.weight.zero_()
+        decoder.fc.bias.zero_()
+        base = decoder(torch.zeros(1, TINY.latent_state))
+        cell = torch.zeros(c0, 15, 15)
+        cell[:, 2, 12] = 1.0  # row 2, column 12 of 15: the upper right
+        decoder.fc.bias.copy_(cell.flatten())
+        changed = (decoder(torch.zeros(1, TINY.latent_state)) - base).abs()[0, 0] > 1e-6
+    rows, cols = torch.nonzero(changed, as_tuple=True)
+    assert len(rows) > 0
+    assert rows.max() < 20 and cols.min() > 30  # 2/15 and 12/15 of 50 px, plus the convs' reach
+
+
+def test_decoder_start_is_checked_and_old_configs_read_without_it(tmp_path) -> None:
+    from dataclasses import asdict
+
+    from ropedyn.config import RunConfig
+
+    with pytest.raises(ValueError, match="decoder_start"):
+        replace(TINY, decoder_start=7)
+    with pytest.raises(ValueError, match="decoder_start"):
+        replace(TINY, decoder_start=True)
+    d = asdict(get_preset("default"))
+    del d["model_config"]["decoder_start"]
+    assert RunConfig.from_dict(d).model_config.decoder_start == 3

@@ -180,6 +180,11 @@ def test_init_autoencoder_refuses_other_networks(tmp_path, rope_file, tiny_confi
     )
     with pytest.raises(ValueError, match=r"latent_state: 16 there, 24 here"):
         train(wider, rope_file, tmp_path / "wider")
+    finer = tiny_config.with_overrides(
+        {"model_config.decoder_start": 9, "train.init_autoencoder": str(tmp_path / "ae")}
+    )
+    with pytest.raises(ValueError, match=r"decoder_start: 3 there, 9 here"):
+        train(finer, rope_file, tmp_path / "finer")
     missing = tiny_config.with_overrides({"train.init_autoencoder": str(tmp_path / "nothing")})
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         train(missing, rope_file, tmp_path / "missing")

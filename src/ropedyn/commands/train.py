@@ -19,6 +19,7 @@ from typing import Any
 from ropedyn.commands import options
 from ropedyn.config import (
     ACTION_LOSS_UNITS,
+    DECODER_STARTS,
     IMAGE_LOSSES,
     LATENT_ACTIVATIONS,
     LR_SCHEDULES,
@@ -57,6 +58,7 @@ OVERRIDES = {
     "action_loss_units": "model_config.action_loss_units",
     "encoder_coords": "model_config.encoder_coords",
     "decoder_refine": "model_config.decoder_refine",
+    "decoder_start": "model_config.decoder_start",
     "window": "train.window",
     "init_autoencoder": "train.init_autoencoder",
     "augment_shift": "train.augment_shift",
@@ -124,6 +126,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         metavar="N",
         help="decoder ends in N channels and a 3x3 conv at 50 x 50 (0: the paper's)",
+    )
+    add(
+        "--decoder-start",
+        type=int,
+        choices=DECODER_STARTS,
+        metavar="SIDE",
+        help="side of the map the decoder's FC writes: 3 (the paper's), 5, 9, 15 or 27",
     )
     add("--window", type=int, help="transitions per training window (k)")
     add("--init-autoencoder", metavar="RUN", help="start from RUN's autoencoders, skip their stage")

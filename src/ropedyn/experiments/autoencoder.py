@@ -55,6 +55,9 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # that draws the mask with one more conv at full resolution
     "mid-world4-coords": {"train.augment_world": 4, "model_config.encoder_coords": True},
     "mid-world4-refine": {"train.augment_world": 4, "model_config.decoder_refine": 16},
+    # the decoder's FC writes a finer map itself (32 x 9 x 9 or 32 x 15 x 15, not 64 x 3 x 3)
+    "mid-world4-start9": {"train.augment_world": 4, "model_config.decoder_start": 9},
+    "mid-world4-start15": {"train.augment_world": 4, "model_config.decoder_start": 15},
 }
 
 

@@ -192,7 +192,9 @@ class E2CModel(LatentDynamicsModel):
         # E2C feeds the action itself (as the networks see it, 4 or 5 numbers) into B u
         self.latent_action = action_input_dim(config.theta_as_trig)
         self.state_encoder = GaussianStateEncoder(config.encoder_channels, p, config.encoder_coords)
-        self.state_decoder = StateDecoder(config.decoder_channels, p, config.decoder_refine)
+        self.state_decoder = StateDecoder(
+            config.decoder_channels, p, config.decoder_refine, config.decoder_start
+        )
         e2c = config.e2c
         self.transition_hidden = e2c.transition_hidden
         self.w_kl_prior, self.w_kl_trans, self.cov_jitter = (

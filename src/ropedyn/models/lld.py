@@ -45,7 +45,9 @@ class LocallyLinearModel(LatentDynamicsModel):
         self.state_encoder = StateEncoder(
             config.encoder_channels, p, config.latent_activation, config.encoder_coords
         )
-        self.state_decoder = StateDecoder(config.decoder_channels, p, config.decoder_refine)
+        self.state_decoder = StateDecoder(
+            config.decoder_channels, p, config.decoder_refine, config.decoder_start
+        )
         self.has_action_autoencoder = action_autoencoder
         if action_autoencoder:
             q = config.latent_action

@@ -6,6 +6,7 @@ narrower. Spatial sizes for a 50x50 input, checked in tests:
 
     state encoder  50 -conv,pool3/2-> 24 -> 11 -> 5 -conv,conv,pool3/2p1-> 3  (C x 3 x 3)
     state decoder  3 -tconv3/2p1-> 5 -> 9 -tconv3/2p2-> 15 -> 27 -tconv2/2p2-> 50
+                   (its FC may write any of the sides 3, 5, 9, 15, 27: decoder_start)
     image branch   50 -pool3/1-> 48 -> 46 -pool3/2-> 22 -> 10 -> 4 -conv,conv,pool3/2p1-> 2
 """
 
@@ -15,6 +16,7 @@ import torch
 from torch import nn
 
 from ropedyn.actions import ACTION_DIM, ACTION_LOW, ACTION_SCALE, IMAGE_SIZE
+from ropedyn.config import DECODER_STARTS
 
 # Conv weights and activations are kept channels-last (NHWC): on a CPU this made max-pooling
 # about 3x and a whole training step about 2x faster than NCHW (docs/models.md).
@@ -25,6 +27,9 @@ STATE_POOLS = ((3, 2, 0), (3, 2, 0), (3, 2, 0), None, (3, 2, 1))
 DYNAMICS_POOLS = ((3, 1, 0), (3, 1, 0), (3, 2, 0), (3, 2, 0), (3, 2, 0), None, (3, 2, 1))
 # (kernel, stride, padding) of the decoder's transposed convs; the last one outputs 1 channel.
 DECODER_TCONVS = ((3, 2, 1), (3, 2, 1), (3, 2, 2), (3, 2, 2), (2, 2, 2))
+DECODER_SIDES = DECODER_STARTS
+"""Side of the map entering each of DECODER_TCONVS: where the decoder's FC may write
+(ModelConfig.decoder_start)."""
 
 
 def conv_stack(
@@ -112,17 +117,27 @@ class StateDecoder(nn.Module):
     """phi_d: latent g, B x p -> logits B x 1 x 50 x 50 (the paper's Sigmoid is applied by the
     model, so that the loss can use the numerically stable BCE on logits).
 
+    start: side of the map that the FC writes, one of DECODER_SIDES (3: the paper's 80 -> 1152,
+    reshaped 128 x 3 x 3). A larger start writes channels[i] x start x start, where start is
+    DECODER_SIDES[i], and only the transposed convs from there on run; the widths before i are
+    unused (ModelConfig.decoder_start).
     refine > 0: the last transposed conv outputs `refine` channels, and ReLU and a 3x3 conv
     (padding 1) at 50 x 50 draw the logits from them (ModelConfig.decoder_refine)."""
 
-    def __init__(self, channels: tuple[int, ...], latent: int, refine: int = 0) -> None:
+    def __init__(
+        self, channels: tuple[int, ...], latent: int, refine: int = 0, start: int = 3
+    ) -> None:
         super().__init__()
-        self.c0 = channels[0]
-        self.fc = nn.Linear(latent, self.c0 * 3 * 3)  # paper: 80 -> 1152, reshape 128 x 3 x 3
+        if start not in DECODER_SIDES:
+            raise ValueError(f"start={start!r}: must be one of {DECODER_SIDES}")
+        first = DECODER_SIDES.index(start)
+        self.c0, self.side = channels[first], start
+        self.fc = nn.Linear(latent, self.c0 * start * start)
         layers: list[nn.Module] = []
         outs = (*channels[1:], refine or 1)
-        for i, (c_out, (k, s, p)) in enumerate(zip(outs, DECODER_TCONVS, strict=True)):
-            layers.append(nn.ConvTranspose2d(channels[i], c_out, k, s, p))
+        for i in range(first, len(outs)):
+            k, s, p = DECODER_TCONVS[i]
+            layers.append(nn.ConvTranspose2d(channels[i], outs[i], k, s, p))
             if i < len(outs) - 1:
                 layers.append(nn.ReLU())
         if refine:
@@ -130,7 +145,7 @@ class StateDecoder(nn.Module):
         self.tconvs = nn.Sequential(*layers).to(memory_format=NHWC)
 
     def forward(self, g: torch.Tensor) -> torch.Tensor:
-        h = torch.relu(self.fc(g)).view(-1, self.c0, 3, 3)
+        h = torch.relu(self.fc(g)).view(-1, self.c0, self.side, self.side)
         return self.tconvs(h.contiguous(memory_format=NHWC))
 
 

@@ -368,6 +368,7 @@ AUTOENCODER_FIELDS = (
     "decoder_channels",
     "encoder_coords",
     "decoder_refine",
+    "decoder_start",
     "action_hidden",
     "normalize_action_input",
     "theta_as_trig",
