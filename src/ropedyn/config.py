@@ -23,7 +23,8 @@ ORDERS = ("two-stage", "joint")
 DEVICES = ("auto", "cpu", "cuda")
 LR_SCHEDULES = ("constant", "cosine")
 DECODER_STARTS = (3, 5, 9, 15, 27)
-"""Sides the state decoder's FC may write (models.networks.DECODER_SIDES)."""
+"""Sides the state decoder's FC may write: those of the maps entering its transposed convs
+(models.networks.DECODER_TCONVS)."""
 DEFAULT_THREADS = 1
 """torch CPU threads of `train`, `evaluate` and `predict` unless told otherwise (`plan` has its
 own default of 1): OpenMP threads that spin while another process holds a core fall off a
@@ -230,7 +231,8 @@ class ModelConfig:
         if isinstance(self.decoder_refine, bool) or not isinstance(self.decoder_refine, int):
             _fail(owner, "decoder_refine", self.decoder_refine, "must be an integer")
         _non_negative(owner, self, ("decoder_refine",))
-        if self.decoder_start not in DECODER_STARTS or isinstance(self.decoder_start, bool):
+        start = self.decoder_start
+        if isinstance(start, bool) or not isinstance(start, int) or start not in DECODER_STARTS:
             _fail(owner, "decoder_start", self.decoder_start, f"must be one of {DECODER_STARTS}")
         for name, n in (("encoder_channels", 5), ("decoder_channels", 5)):
             value = tuple(getattr(self, name))

@@ -631,22 +631,26 @@ def test_old_model_configs_read_without_the_new_fields() -> None:
     from ropedyn.config import RunConfig
 
     d = asdict(get_preset("default"))
-    for name in ("encoder_coords", "decoder_refine"):
+    for name in ("encoder_coords", "decoder_refine", "decoder_start"):
         del d["model_config"][name]
     assert RunConfig.from_dict(d) == get_preset("default")
+    assert RunConfig.from_dict(d).model_config.decoder_start == 3
     with pytest.raises(ValueError, match="decoder_refine"):
         replace(TINY, decoder_refine=-1)
     with pytest.raises(ValueError, match="encoder_coords"):
         replace(TINY, encoder_coords="yes")
+    for bad in (7, True, 3.0):
+        with pytest.raises(ValueError, match="decoder_start"):
+            replace(TINY, decoder_start=bad)
 
 
 @pytest.mark.parametrize("start", [3, 5, 9, 15, 27])
 def test_decoder_start_writes_its_map_and_runs_the_convs_after_it(start: int) -> None:
-    from ropedyn.models.networks import DECODER_SIDES
+    from ropedyn.config import DECODER_STARTS
 
     cfg = replace(TINY, latent_activation="none", decoder_start=start)
     model = seeded("lld", cfg)
-    first = DECODER_SIDES.index(start)
+    first = DECODER_STARTS.index(start)
     decoder = model.state_decoder
     assert decoder.fc.out_features == cfg.decoder_channels[first] * start * start
     tconvs = [m for m in decoder.tconvs if isinstance(m, torch.nn.ConvTranspose2d)]
@@ -675,17 +679,3 @@ def test_decoder_start_lays_the_map_out_in_space() -> None:
     rows, cols = torch.nonzero(changed, as_tuple=True)
     assert len(rows) > 0
     assert rows.max() < 20 and cols.min() > 30  # 2/15 and 12/15 of 50 px, plus the convs' reach
-
-
-def test_decoder_start_is_checked_and_old_configs_read_without_it(tmp_path) -> None:
-    from dataclasses import asdict
-
-    from ropedyn.config import RunConfig
-
-    with pytest.raises(ValueError, match="decoder_start"):
-        replace(TINY, decoder_start=7)
-    with pytest.raises(ValueError, match="decoder_start"):
-        replace(TINY, decoder_start=True)
-    d = asdict(get_preset("default"))
-    del d["model_config"]["decoder_start"]
-    assert RunConfig.from_dict(d).model_config.decoder_start == 3

@@ -26,10 +26,8 @@ NHWC = torch.channels_last
 STATE_POOLS = ((3, 2, 0), (3, 2, 0), (3, 2, 0), None, (3, 2, 1))
 DYNAMICS_POOLS = ((3, 1, 0), (3, 1, 0), (3, 2, 0), (3, 2, 0), (3, 2, 0), None, (3, 2, 1))
 # (kernel, stride, padding) of the decoder's transposed convs; the last one outputs 1 channel.
+# The map entering DECODER_TCONVS[i] has side DECODER_STARTS[i] (ModelConfig.decoder_start).
 DECODER_TCONVS = ((3, 2, 1), (3, 2, 1), (3, 2, 2), (3, 2, 2), (2, 2, 2))
-DECODER_SIDES = DECODER_STARTS
-"""Side of the map entering each of DECODER_TCONVS: where the decoder's FC may write
-(ModelConfig.decoder_start)."""
 
 
 def conv_stack(
@@ -117,9 +115,9 @@ class StateDecoder(nn.Module):
     """phi_d: latent g, B x p -> logits B x 1 x 50 x 50 (the paper's Sigmoid is applied by the
     model, so that the loss can use the numerically stable BCE on logits).
 
-    start: side of the map that the FC writes, one of DECODER_SIDES (3: the paper's 80 -> 1152,
+    start: side of the map that the FC writes, one of DECODER_STARTS (3: the paper's 80 -> 1152,
     reshaped 128 x 3 x 3). A larger start writes channels[i] x start x start, where start is
-    DECODER_SIDES[i], and only the transposed convs from there on run; the widths before i are
+    DECODER_STARTS[i], and only the transposed convs from there on run; the widths before i are
     unused (ModelConfig.decoder_start).
     refine > 0: the last transposed conv outputs `refine` channels, and ReLU and a 3x3 conv
     (padding 1) at 50 x 50 draw the logits from them (ModelConfig.decoder_refine)."""
@@ -128,9 +126,9 @@ class StateDecoder(nn.Module):
         self, channels: tuple[int, ...], latent: int, refine: int = 0, start: int = 3
     ) -> None:
         super().__init__()
-        if start not in DECODER_SIDES:
-            raise ValueError(f"start={start!r}: must be one of {DECODER_SIDES}")
-        first = DECODER_SIDES.index(start)
+        if start not in DECODER_STARTS:
+            raise ValueError(f"start={start!r}: must be one of {DECODER_STARTS}")
+        first = DECODER_STARTS.index(start)
         self.c0, self.side = channels[first], start
         self.fc = nn.Linear(latent, self.c0 * start * start)
         layers: list[nn.Module] = []
