@@ -30,7 +30,7 @@ DEFAULT_THREADS = 1
 own default of 1): OpenMP threads that spin while another process holds a core fall off a
 cliff (benchmarks/threads.py; docs/reliability.md, "Threads")."""
 PRESET_NAMES = ("paper", "default", "tiny")
-BUILTIN_MODELS = ("lld", "global", "lld-noact", "lld-skip", "e2c", "e2c++")
+BUILTIN_MODELS = ("lld", "global", "lld-noact", "lld-skip", "lld-warp", "e2c", "e2c++")
 """The models of `ropedyn.models`, in registration order. Listed here so that building and
 checking a config needs no torch; `ropedyn.models.registry.register_model` adds any further
 name through `declare_model`."""
@@ -151,6 +151,34 @@ class SkipConfig:
 
 
 @dataclass(frozen=True)
+class WarpConfig:
+    """`lld-warp`: its next mask is the mask now, moved along a field linear in the drag."""
+
+    hidden: int = 64
+    """Width of the field's networks (its context MLP and its per-location MLP)."""
+    grid: int = 13
+    """Side of the grid on which the field is computed (about 4 px apart), then bilinearly
+    upsampled to 50; 25 cost 1.7 times as much per training step as 13."""
+    smooth_sigma: float = 3.0
+    """Blur (pixels) of the coarse prediction term: the predicted and true masks are compared
+    blurred as well as sharp, so that a rope a few pixels off still learns which way to move."""
+    smooth_weight: float = 3000.0
+    """Weight of that term (summed squared error of the blurred masks) beside the sharp image
+    loss, both times lambda_3; 0 drops it. Without it a field started at zero did not learn to
+    move a line by 1-5 px (tests/models/test_warp.py)."""
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "grid"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                _fail("model_config.lld_warp", name, value, "must be a positive integer")
+        if self.grid > 50:
+            _fail("model_config.lld_warp", "grid", self.grid, "must be at most the mask's 50")
+        _positive("model_config.lld_warp", self, ("smooth_sigma",))
+        _non_negative("model_config.lld_warp", self, ("smooth_weight",))
+
+
+@dataclass(frozen=True)
 class ModelConfig:
     """Architecture and loss of a latent dynamics model (SPEC sections 1 and 3)."""
 
@@ -220,6 +248,8 @@ class ModelConfig:
     """Settings of 'latent' dynamics only."""
     lld_skip: SkipConfig = field(default_factory=SkipConfig)
     """Settings of the `lld-skip` model only."""
+    lld_warp: WarpConfig = field(default_factory=WarpConfig)
+    """Settings of the `lld-warp` model only."""
     e2c: E2CConfig = field(default_factory=E2CConfig)
     """Settings of the E2C / E2C++ baselines only; the other models ignore them."""
 
@@ -426,6 +456,7 @@ _NESTED = {
     (ModelConfig, "image_dynamics"): ImageDynamicsConfig,
     (ModelConfig, "latent_dynamics"): LatentDynamicsConfig,
     (ModelConfig, "lld_skip"): SkipConfig,
+    (ModelConfig, "lld_warp"): WarpConfig,
 }
 # Fields that moved from the flat ModelConfig into a section: old key -> (section, field).
 # A config saved before the move (config.json, a checkpoint, `--set model_config.rank=4`) is
@@ -447,6 +478,7 @@ _ADDED_SINCE = {
         "encoder_coords",
         "decoder_refine",
         "decoder_start",
+        "lld_warp",
     ),
     TrainConfig: (
         "augment_world",

@@ -233,7 +233,9 @@ def perturbed(name: str, cfg: ModelConfig):
     return model
 
 
-@pytest.mark.parametrize("case", ["lld", "global", "lld-noact", "lld-image", "lld-skip"])
+@pytest.mark.parametrize(
+    "case", ["lld", "global", "lld-noact", "lld-image", "lld-skip", "lld-warp"]
+)
 def test_pred_rollouts_agree_for_one_step_windows(case: str) -> None:
     name, cfg = ("lld", TINY_IMAGE) if case == "lld-image" else (case, TINY)
     one = perturbed(name, replace(cfg, pred_rollout="one-step"))
@@ -293,7 +295,7 @@ def test_latent_pred_rollout_gradients_reach_the_dynamics() -> None:
 # -- 5. the autoencoder stage sees each window's first frame ------------------------------
 
 
-@pytest.mark.parametrize("name", ["lld", "global", "lld-noact", "lld-skip"])
+@pytest.mark.parametrize("name", ["lld", "global", "lld-noact", "lld-skip", "lld-warp"])
 def test_autoencoder_loss_uses_first_frame_and_action_only(name: str) -> None:
     model = seeded(name, TINY)
     masks, u = random_masks(3, 4, seed=13), random_actions(3, 3, seed=14)
@@ -631,10 +633,11 @@ def test_old_model_configs_read_without_the_new_fields() -> None:
     from ropedyn.config import RunConfig
 
     d = asdict(get_preset("default"))
-    for name in ("encoder_coords", "decoder_refine", "decoder_start"):
+    for name in ("encoder_coords", "decoder_refine", "decoder_start", "lld_warp"):
         del d["model_config"][name]
     assert RunConfig.from_dict(d) == get_preset("default")
     assert RunConfig.from_dict(d).model_config.decoder_start == 3
+    assert RunConfig.from_dict(d).model_config.lld_warp.smooth_weight == 3000.0
     with pytest.raises(ValueError, match="decoder_refine"):
         replace(TINY, decoder_refine=-1)
     with pytest.raises(ValueError, match="encoder_coords"):

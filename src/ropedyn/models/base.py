@@ -274,6 +274,7 @@ class LatentDynamicsModel(nn.Module):
             "dyn": cfg.w_dyn,
             "pred": cfg.w_pred,
             "pred_decoder": cfg.w_pred,
+            "pred_smooth": cfg.w_pred,
         }
         terms["total"] = sum(weights[name] * value for name, value in terms.items())
         return terms
@@ -318,7 +319,15 @@ class LatentDynamicsModel(nn.Module):
             terms["pred_decoder"] = image_loss(
                 torch.stack(plain, dim=1), x_next, kind, self.config.dice_weight
             )
+        terms.update(self._extra_prediction_terms(torch.stack(logits, dim=1), x_next))
         return terms
+
+    def _extra_prediction_terms(
+        self, logits: torch.Tensor, x_next: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        """Further terms of the predicted masks (logits B x k x 1 x 50 x 50) against the true
+        ones, each weighted by lambda_3 like 'pred'; none for most models."""
+        return {}
 
     def module_groups(self) -> dict[str, nn.Module]:
         """The named parts of the model (state_encoder, ..., dynamics), for summaries."""

@@ -5,7 +5,8 @@
     g' = K(t) g + L(t) a         dynamics (dynamics.py)
     x' = sigmoid(phi_d(g'))      state decoder            g': B x p -> x': B x 1 x 50 x 50
 
-`lld-skip` (beyond the paper) draws the next mask from g' and the mask now (x(t)).
+`lld-skip` (beyond the paper) draws the next mask from g' and the mask now (x(t)); `lld-warp`
+(beyond the paper) moves x(t) along a field computed from g' and the action.
 `lld` uses the dynamics form the config names ('image': the paper's, K and L from the image;
 'latent': ours, low rank from g). `global` swaps in constant K and L. `lld-noact` drops the
 action autoencoder: a is the 4-vector the action networks see (normalised u), so L is p x 4.
@@ -18,9 +19,11 @@ import torch
 from ropedyn.config import ModelConfig
 from ropedyn.models.base import LatentDynamicsModel
 from ropedyn.models.dynamics import DYNAMICS
+from ropedyn.models.losses import blurred_error
 from ropedyn.models.networks import (
     ActionDecoder,
     ActionEncoder,
+    DragWarp,
     MaskRefiner,
     StateDecoder,
     StateEncoder,
@@ -110,6 +113,47 @@ class LocallyLinearSkipModel(LocallyLinearModel):
         return self.refiner(decoded, x_prev, u)
 
 
+class LocallyLinearWarpModel(LocallyLinearModel):
+    """`lld` whose next mask is the mask now, moved along a field linear in the drag.
+
+    The autoencoders and the dynamics are `lld`'s, trained the same way (the plain decoder's
+    image loss of g(t+1) keeps the predicted state decodable); a `DragWarp`, trained with the
+    dynamics, moves x(t) along a field computed from the predicted latent state and the action.
+    Beyond the paper (its decoder sees only g): most of the rope does not move in one action and
+    the rest moves smoothly, so moving the pixels keeps the rope as sharp as the mask it starts
+    from, which an 80-number latent redraws only roughly. Reconstruction (decode(encode(x)))
+    and the latent states the planner compares are `lld`'s."""
+
+    decoder_sees_previous_mask = True
+    DYNAMICS_PARTS = ("dynamics", "warp")
+    EPS = 0.01
+    """Probabilities are squeezed into [EPS, 1 - EPS] before their logits are taken (an affine
+    map, not a clamp: a clamp would pass no gradient from the 0 and 1 of a binary x(t)). With
+    1e-4 the summed BCE's pull on a confident wrong pixel (1 / EPS) drowned the blurred term,
+    and a field started at zero learned to smear a line instead of moving it."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__(config)
+        w = config.lld_warp
+        in_dim = action_input_dim(config.theta_as_trig)
+        self.warp = DragWarp(config.latent_state, in_dim, w.hidden, w.grid)
+
+    def _predict_logits(
+        self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor
+    ) -> torch.Tensor:
+        moved = self.warp(g_next, self.action_input(u), u, x_prev)
+        return torch.logit(self.EPS + (1 - 2 * self.EPS) * moved)
+
+    def _extra_prediction_terms(
+        self, logits: torch.Tensor, x_next: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        w = self.config.lld_warp
+        if w.smooth_weight == 0:
+            return {}
+        error = blurred_error(torch.sigmoid(logits), x_next, w.smooth_sigma)
+        return {"pred_smooth": w.smooth_weight * error}
+
+
 @register_model("lld")
 def _build_lld(config: ModelConfig) -> LatentDynamicsModel:
     return LocallyLinearModel(config)
@@ -128,3 +172,8 @@ def _build_lld_noact(config: ModelConfig) -> LatentDynamicsModel:
 @register_model("lld-skip")
 def _build_lld_skip(config: ModelConfig) -> LatentDynamicsModel:
     return LocallyLinearSkipModel(config)
+
+
+@register_model("lld-warp")
+def _build_lld_warp(config: ModelConfig) -> LatentDynamicsModel:
+    return LocallyLinearWarpModel(config)

@@ -240,6 +240,87 @@ class MaskRefiner(nn.Module):
         return self.net(h.contiguous(memory_format=NHWC)) + self.copy_gain * (2 * x_prev - 1)
 
 
+class DragWarp(nn.Module):
+    """The next mask as the mask now moved along a field linear in the drag (`lld-warp`).
+
+    Output pixel p takes x(t) at p - M(p) d: d = l (cos theta, sin theta) is the drag in metres
+    on the table, M(p) a 2 x 2 matrix in pixels per metre (the camera's local scale times how
+    much of the drag reaches that part of the rope). M is computed on a `grid` x `grid` grid of
+    locations by an MLP of each location's offset from the grasp point, its place in the image
+    and its distance from the grasp, conditioned on a context vector of the predicted latent
+    state and the action; it is upsampled bilinearly to 50 x 50, and x(t) is sampled
+    bilinearly there (zero outside the image).
+
+    Linear in d, so what short drags (a pixel or less, where the sampled mask's gradient still
+    sees the rope) teach carries over to long ones (up to about 11 px). The last layer starts
+    at zero: an untrained field copies x(t). A warp keeps the rope as thin and sharp as x(t)
+    is, which an 80-number bottleneck redraws only roughly; it cannot add rope that x(t) lacks.
+    Returns probabilities B x 1 x 50 x 50."""
+
+    def __init__(self, latent: int, action_in: int, hidden: int, grid: int) -> None:
+        super().__init__()
+        self.grid = grid
+        self.context = mlp((latent + action_in, hidden, hidden), final_relu=False)
+        self.place = nn.Linear(5, hidden)
+        last = nn.Linear(hidden, 4)
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+        self.field = nn.Sequential(nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), last)
+        side = IMAGE_SIZE / grid
+        centres = (torch.arange(grid, dtype=torch.float32) + 0.5) * side  # pixel coordinates
+        cols, rows = centres[None, :].expand(grid, grid), centres[:, None].expand(grid, grid)
+        self.register_buffer("places", torch.stack([cols, rows], -1).reshape(-1, 2), False)
+        pixel = torch.arange(IMAGE_SIZE, dtype=torch.float32) + 0.5
+        pc = pixel[None, :].expand(IMAGE_SIZE, IMAGE_SIZE)  # column of each pixel's centre
+        pr = pixel[:, None].expand(IMAGE_SIZE, IMAGE_SIZE)  # its row
+        self.register_buffer("pixels", torch.stack([pc, pr], 0)[None], False)  # 1 x 2 x 50 x 50
+
+    SCALE = 50.0
+    """M's unit: the network's outputs times SCALE pixels per metre (the camera has 31-73)."""
+
+    def matrices(self, g_next: torch.Tensor, u_in: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """M at every pixel, B x 4 x 50 x 50 (rows of M: [m_xx, m_xy, m_yx, m_yy])."""
+        b = u.shape[0]
+        rel = (self.places[None] - u[:, None, :2]) / IMAGE_SIZE  # B x G^2 x 2
+        where = (self.places / IMAGE_SIZE - 0.5)[None].expand(b, -1, -1)
+        dist = rel.norm(dim=-1, keepdim=True)
+        h = (
+            self.place(torch.cat([rel, where, dist], -1))
+            + self.context(torch.cat([g_next, u_in], -1))[:, None, :]
+        )
+        m = self.field(h) * self.SCALE  # B x G^2 x 4
+        m = m.transpose(1, 2).reshape(b, 4, self.grid, self.grid)
+        if self.grid == IMAGE_SIZE:
+            return m
+        return nn.functional.interpolate(
+            m, size=(IMAGE_SIZE, IMAGE_SIZE), mode="bilinear", align_corners=False
+        )
+
+    def forward(
+        self, g_next: torch.Tensor, u_in: torch.Tensor, u: torch.Tensor, x_prev: torch.Tensor
+    ) -> torch.Tensor:
+        """g_next: B x p, u_in: the action as the networks see it, u: B x 4 canonical,
+        x_prev: B x 1 x 50 x 50 probabilities -> B x 1 x 50 x 50 probabilities."""
+        m = self.matrices(g_next, u_in, u)
+        d = torch.stack([u[:, 2] * torch.cos(u[:, 3]), u[:, 2] * torch.sin(u[:, 3])], -1)
+        d = d.to(m.dtype)[:, :, None, None]  # B x 2 x 1 x 1, metres
+        flow = torch.cat(
+            [
+                m[:, 0:1] * d[:, 0:1] + m[:, 1:2] * d[:, 1:2],
+                m[:, 2:3] * d[:, 0:1] + m[:, 3:4] * d[:, 1:2],
+            ],
+            dim=1,
+        )  # B x 2 x 50 x 50, pixels (column, row)
+        source = (self.pixels - flow) / IMAGE_SIZE * 2 - 1  # grid_sample's [-1, 1], corners out
+        return nn.functional.grid_sample(
+            x_prev,
+            source.permute(0, 2, 3, 1),
+            mode="bilinear",
+            padding_mode="zeros",
+            align_corners=False,
+        )
+
+
 def mlp(sizes: tuple[int, ...], final_relu: bool) -> nn.Sequential:
     """Linear layers with ReLU between them (and after the last one when final_relu)."""
     layers: list[nn.Module] = []

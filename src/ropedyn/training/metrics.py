@@ -13,7 +13,8 @@ from typing import Any
 
 from ropedyn.atomic import atomic_path, reporting_full_disk
 
-# Loss terms logged per epoch; the E2C baselines add their VAE and KL terms.
+# Loss terms logged per epoch; the E2C baselines add their VAE and KL terms, `lld-warp` its
+# blurred prediction term.
 TERMS = (
     "total",
     "state",
@@ -21,6 +22,7 @@ TERMS = (
     "dyn",
     "pred",
     "pred_decoder",
+    "pred_smooth",
     "recon",
     "recon_next",
     "kl_prior",

@@ -1,0 +1,254 @@
+"""`lld-warp` and its DragWarp: the next mask is x(t) moved along a field linear in the drag."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+import torch
+
+from ropedyn.config import RunConfig, WarpConfig, get_preset
+from ropedyn.models import build_model
+from ropedyn.models.lld import LocallyLinearWarpModel
+from ropedyn.models.networks import DragWarp
+from ropedyn.training.checkpoint import model_from_checkpoint, save_checkpoint
+
+from .conftest import TINY, random_actions, random_masks
+
+WARP = replace(TINY, lld_warp=WarpConfig(hidden=8, grid=5))
+
+
+def warp_model(seed: int = 0) -> LocallyLinearWarpModel:
+    torch.manual_seed(seed)
+    model = build_model("lld-warp", WARP)
+    assert isinstance(model, LocallyLinearWarpModel) and model.decoder_sees_previous_mask
+    return model
+
+
+def constant_field(warp: DragWarp, m: tuple[float, float, float, float]) -> None:
+    """Make M the same 2 x 2 matrix (pixels per metre, rows [xx, xy, yx, yy]) everywhere."""
+    with torch.no_grad():
+        warp.field[-1].weight.zero_()
+        warp.field[-1].bias.copy_(torch.tensor(m) / DragWarp.SCALE)
+
+
+def one_pixel(row: int, col: int) -> torch.Tensor:
+    x = torch.zeros(1, 1, 50, 50)
+    x[0, 0, row, col] = 1.0
+    return x
+
+
+def moved(warp: DragWarp, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    g = torch.zeros(x.shape[0], WARP.latent_state)
+    u_in = torch.zeros(x.shape[0], warp.context[0].in_features - WARP.latent_state)
+    with torch.no_grad():
+        return warp(g, u_in, u, x)
+
+
+def test_untrained_warp_copies_the_mask_in_every_mode() -> None:
+    model = warp_model().eval()
+    x, u = random_masks(3, seed=1), random_actions(3, 4, seed=2)
+    with torch.no_grad():
+        for mode in ("image", "latent"):
+            pred = model.rollout(x, u, mode)
+            for t in range(4):
+                assert torch.equal(pred[:, t] > 0.5, x > 0.5), (mode, t)
+        step = model.step(x, u[:, 0])
+    assert float(step.min()) >= model.EPS * 0.999 and float(step.max()) <= 1 - model.EPS * 0.999
+
+
+@pytest.mark.parametrize(
+    ("theta", "length", "want"),
+    [
+        (0.0, 0.06, (20, 13)),  # +x of the table: 3 px along the columns with M = 50 I
+        (math.pi / 2, 0.06, (23, 10)),  # +y: 3 px down the rows
+        (math.pi, 0.04, (20, 8)),
+        (0.0, 0.12, (20, 16)),  # twice the drag, twice the move
+    ],
+)
+def test_a_pixel_moves_by_the_field_times_the_drag(theta, length, want) -> None:
+    warp = warp_model().warp
+    constant_field(warp, (50.0, 0.0, 0.0, 50.0))
+    u = torch.tensor([[25.0, 25.0, length, theta]])
+    out = moved(warp, one_pixel(20, 10), u)[0, 0]
+    assert out.shape == (50, 50)
+    assert float(out[want]) == pytest.approx(1.0, abs=1e-4)
+    assert float(out.sum()) == pytest.approx(1.0, abs=1e-4)  # moved whole, not smeared
+
+
+def test_the_field_mixes_directions_and_moves_by_fractions_of_a_pixel() -> None:
+    warp = warp_model().warp
+    # a rotation by 90 degrees: a drag along +x moves the mask down the rows
+    constant_field(warp, (0.0, 0.0, 50.0, 0.0))
+    out = moved(warp, one_pixel(20, 10), torch.tensor([[25.0, 25.0, 0.04, 0.0]]))[0, 0]
+    assert float(out[22, 10]) == pytest.approx(1.0, abs=1e-4)
+    # half a pixel: the pixel's value is shared between its old and new place (bilinear)
+    constant_field(warp, (25.0, 0.0, 0.0, 25.0))
+    out = moved(warp, one_pixel(20, 10), torch.tensor([[25.0, 25.0, 0.02, 0.0]]))[0, 0]
+    assert float(out[20, 10]) == pytest.approx(0.5, abs=1e-4)
+    assert float(out[20, 11]) == pytest.approx(0.5, abs=1e-4)
+    # moved out of the image: nothing comes back in
+    constant_field(warp, (50.0, 0.0, 0.0, 50.0))
+    out = moved(warp, one_pixel(20, 48), torch.tensor([[25.0, 25.0, 0.15, 0.0]]))[0, 0]
+    assert float(out.abs().max()) < 1e-6
+
+
+def test_the_field_depends_on_where_the_grasp_is() -> None:
+    """M is a function of each place's offset from the grasp point: the same mask and drag
+    from another grasp point move it differently once the field is trained off zero."""
+    warp = warp_model(seed=3).warp
+    with torch.no_grad():
+        warp.field[-1].weight.normal_(0, 0.5)
+    g = torch.zeros(1, WARP.latent_state)
+    u_in = torch.zeros(1, warp.context[0].in_features - WARP.latent_state)
+    near = torch.tensor([[10.0, 10.0, 0.1, 1.0]])
+    far = torch.tensor([[40.0, 40.0, 0.1, 1.0]])
+    with torch.no_grad():
+        a, b = warp.matrices(g, u_in, near), warp.matrices(g, u_in, far)
+    assert a.shape == (1, 4, 50, 50)
+    assert float((a - b).abs().max()) > 1e-2
+
+
+def test_grid_upsampling_and_config_checks() -> None:
+    warp = DragWarp(latent=6, action_in=5, hidden=4, grid=50)
+    with torch.no_grad():
+        m = warp.matrices(torch.zeros(2, 6), torch.zeros(2, 5), random_actions(2, seed=4))
+    assert m.shape == (2, 4, 50, 50)
+    assert WarpConfig().grid == 13 and WarpConfig().hidden == 64
+    bads = (
+        {"grid": 0},
+        {"grid": 51},
+        {"hidden": 0},
+        {"hidden": True},
+        {"grid": 12.0},
+        {"smooth_sigma": 0.0},
+        {"smooth_weight": -1.0},
+        {"smooth_weight": float("nan")},
+    )
+    for bad in bads:
+        with pytest.raises(ValueError, match="model_config.lld_warp"):
+            WarpConfig(**bad)
+
+
+def test_warp_parameters_per_stage_and_gradients() -> None:
+    model = warp_model()
+    ids = {s: {id(p) for p in model.trainable_parameters(s)} for s in ("autoencoder", "dynamics")}
+    warp = {id(p) for p in model.warp.parameters()}
+    assert warp <= ids["dynamics"] and not warp & ids["autoencoder"]
+    constant_field(model.warp, (40.0, 5.0, -5.0, 40.0))
+    with torch.no_grad():
+        model.warp.field[-1].weight.normal_(0, 0.1)  # let the context reach the field
+    masks, u = random_masks(2, 3, seed=5), random_actions(2, 2, seed=6)
+    terms = model.loss(masks, u, "dynamics")
+    assert set(terms) == {"dyn", "pred", "pred_decoder", "pred_smooth", "total"}
+    terms["total"].backward()
+    assert all(p.grad is not None for p in model.warp.parameters())
+    assert all(p.grad is not None for p in model.dynamics.parameters())
+    assert all(p.grad is None for p in model.state_encoder.parameters())  # frozen stage
+
+
+def test_warp_alone_learns_a_drag() -> None:
+    """Lines dragged down by 1 or 2 px (theta = pi / 2, l 0.02 or 0.04 m, a camera of 50 px
+    per metre): copying x(t) overlaps x(t+1) nowhere, yet the field alone learns the move, and
+    the same field moves a line 3 px for a drag it never saw (l 0.06 m)."""
+    model = warp_model(seed=0)
+    gen = torch.Generator().manual_seed(0)
+
+    def lines(n: int, shifts: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
+        masks, u = torch.zeros(n, 2, 1, 50, 50), torch.zeros(n, 1, 4)
+        for i in range(n):
+            r = int(torch.randint(10, 35, (1,), generator=gen))
+            c = int(torch.randint(5, 15, (1,), generator=gen))
+            s = shifts[i % len(shifts)]
+            masks[i, 0, 0, r, c : c + 25] = 1
+            masks[i, 1, 0, r + s, c : c + 25] = 1
+            u[i, 0] = torch.tensor([c + 12.5, r + 0.5, 0.02 * s, math.pi / 2])
+        return masks, u
+
+    masks, u = lines(8, [1, 2])
+    for p in model.parameters():
+        p.requires_grad_(False)
+    for p in model.warp.parameters():
+        p.requires_grad_(True)
+    opt = torch.optim.Adam(model.warp.parameters(), lr=1e-2)
+
+    def loss() -> torch.Tensor:
+        terms = model.loss(masks, u, "dynamics")
+        return terms["pred"] + terms["pred_smooth"]
+
+    with torch.no_grad():
+        first = float(model.loss(masks, u, "dynamics")["pred"])
+    for _ in range(150):
+        value = loss()
+        opt.zero_grad()
+        value.backward()
+        opt.step()
+    with torch.no_grad():
+        last = float(model.loss(masks, u, "dynamics")["pred"])
+        unseen, u3 = lines(4, [3])
+        for m, a in ((masks, u), (unseen, u3)):
+            pred = model.step(m[:, 0], a[:, 0]) > 0.5
+            target = m[:, 1] > 0.5
+            inter = (pred & target).sum((1, 2, 3)).float()
+            iou = inter / (pred | target).sum((1, 2, 3)).clamp(min=1)
+            assert (iou > 0.8).all(), iou
+    assert last < 0.25 * first  # the squeezed background (EPS) keeps a floor
+
+
+def test_warp_model_round_trips_through_a_checkpoint(tmp_path) -> None:
+    config = get_preset("tiny").with_overrides(
+        {"model": "lld-warp", "model_config.lld_warp.grid": 7, "train.device": "cpu"}
+    )
+    assert isinstance(config, RunConfig) and config.model_config.lld_warp.grid == 7
+    torch.manual_seed(0)
+    model = build_model("lld-warp", config.model_config)
+    constant_field(model.warp, (30.0, 1.0, 2.0, 30.0))
+    path = save_checkpoint(
+        tmp_path / "m.pt", {"config": config.to_dict(), "model": model.state_dict()}
+    )
+    loaded, got = model_from_checkpoint(path)
+    assert got == config and isinstance(loaded, LocallyLinearWarpModel)
+    assert loaded.warp.grid == 7
+    x, u = random_masks(2, seed=7), random_actions(2, 3, seed=8)
+    with torch.no_grad():
+        torch.testing.assert_close(
+            loaded.eval().rollout(x, u, "latent"), model.eval().rollout(x, u, "latent")
+        )
+
+
+def test_blurred_error_falls_as_a_line_approaches_its_target() -> None:
+    """The sharp masks of a line k >= 1 px off overlap nowhere, whatever k is; blurred, the
+    error falls with every pixel closer, which is what tells the field which way to move."""
+    from ropedyn.models.losses import blurred_error, gaussian_blur
+
+    target = one_pixel(25, 10).repeat(1, 1, 1, 1)
+    target[0, 0, 25, 10:35] = 1
+    errors = []
+    for k in (8, 5, 3, 2, 1, 0):
+        line = torch.zeros_like(target)
+        line[0, 0, 25 - k, 10:35] = 1
+        errors.append(float(blurred_error(line, target, 3.0)))
+    assert errors == sorted(errors, reverse=True) and errors[-1] == 0.0
+    assert len(set(errors)) == len(errors)
+    blurred = gaussian_blur(target, 3.0)
+    assert blurred.shape == target.shape
+    assert float(blurred.sum()) == pytest.approx(25.0, rel=1e-3)  # mass kept away from edges
+
+
+def test_smooth_term_is_weighted_and_can_be_dropped() -> None:
+    from ropedyn.models.losses import blurred_error
+
+    masks, u = random_masks(2, 2, seed=9), random_actions(2, 1, seed=10)
+    model = warp_model()
+    off = build_model(
+        "lld-warp", replace(WARP, lld_warp=WarpConfig(hidden=8, grid=5, smooth_weight=0.0))
+    )
+    off.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        terms, plain = model.loss(masks, u, "dynamics"), off.loss(masks, u, "dynamics")
+        pred = model.step(masks[:, 0], u[:, 0])
+        want = WARP.lld_warp.smooth_weight * blurred_error(pred[:, None], masks[:, 1:], 3.0)
+    assert "pred_smooth" not in plain
+    torch.testing.assert_close(terms["pred_smooth"], want)
+    torch.testing.assert_close(terms["total"], plain["total"] + WARP.w_pred * want)
