@@ -159,6 +159,9 @@ class WarpConfig:
     grid: int = 13
     """Side of the grid on which the field is computed (about 4 px apart), then bilinearly
     upsampled to 50; 25 cost 1.7 times as much per training step as 13."""
+    mask_channels: int = 0
+    """Width of the convs through which each place of the field also sees x(t) around it
+    (0: the field sees only where it is relative to the grasp, and the context vector)."""
     smooth_sigma: float = 3.0
     """Blur (pixels) of the coarse prediction term: the predicted and true masks are compared
     blurred as well as sharp, so that a rope a few pixels off still learns which way to move."""
@@ -174,6 +177,9 @@ class WarpConfig:
                 _fail("model_config.lld_warp", name, value, "must be a positive integer")
         if self.grid > 50:
             _fail("model_config.lld_warp", "grid", self.grid, "must be at most the mask's 50")
+        m = self.mask_channels
+        if isinstance(m, bool) or not isinstance(m, int) or m < 0:
+            _fail("model_config.lld_warp", "mask_channels", m, "must be an integer >= 0")
         _positive("model_config.lld_warp", self, ("smooth_sigma",))
         _non_negative("model_config.lld_warp", self, ("smooth_weight",))
 
@@ -480,6 +486,7 @@ _ADDED_SINCE = {
         "decoder_start",
         "lld_warp",
     ),
+    WarpConfig: ("mask_channels",),
     TrainConfig: (
         "augment_world",
         "lr_schedule",

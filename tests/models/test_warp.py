@@ -252,3 +252,25 @@ def test_smooth_term_is_weighted_and_can_be_dropped() -> None:
     assert "pred_smooth" not in plain
     torch.testing.assert_close(terms["pred_smooth"], want)
     torch.testing.assert_close(terms["total"], plain["total"] + WARP.w_pred * want)
+
+
+def test_a_field_that_sees_the_mask_depends_on_it() -> None:
+    torch.manual_seed(0)
+    blind = DragWarp(latent=6, action_in=5, hidden=8, grid=13)
+    seeing = DragWarp(latent=6, action_in=5, hidden=8, grid=13, mask_channels=4)
+    for warp in (blind, seeing):
+        with torch.no_grad():
+            warp.field[-1].weight.normal_(0, 0.5)
+    g, u_in, u = torch.zeros(1, 6), torch.zeros(1, 5), torch.tensor([[25.0, 25.0, 0.1, 1.0]])
+    a, b = random_masks(1, seed=11), random_masks(1, seed=12)
+    with torch.no_grad():
+        assert torch.equal(blind.matrices(g, u_in, u, a), blind.matrices(g, u_in, u, b))
+        assert (
+            float((seeing.matrices(g, u_in, u, a) - seeing.matrices(g, u_in, u, b)).abs().max())
+            > 1e-3
+        )
+    with pytest.raises(ValueError, match="x_prev"):
+        seeing.matrices(g, u_in, u)
+    for bad in (-1, True, 2.0):
+        with pytest.raises(ValueError, match="mask_channels"):
+            WarpConfig(mask_channels=bad)

@@ -136,7 +136,7 @@ class LocallyLinearWarpModel(LocallyLinearModel):
         super().__init__(config)
         w = config.lld_warp
         in_dim = action_input_dim(config.theta_as_trig)
-        self.warp = DragWarp(config.latent_state, in_dim, w.hidden, w.grid)
+        self.warp = DragWarp(config.latent_state, in_dim, w.hidden, w.grid, w.mask_channels)
 
     def _predict_logits(
         self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor

@@ -257,11 +257,26 @@ class DragWarp(nn.Module):
     is, which an 80-number bottleneck redraws only roughly; it cannot add rope that x(t) lacks.
     Returns probabilities B x 1 x 50 x 50."""
 
-    def __init__(self, latent: int, action_in: int, hidden: int, grid: int) -> None:
+    def __init__(
+        self, latent: int, action_in: int, hidden: int, grid: int, mask_channels: int = 0
+    ) -> None:
         super().__init__()
         self.grid = grid
         self.context = mlp((latent + action_in, hidden, hidden), final_relu=False)
         self.place = nn.Linear(5, hidden)
+        # With mask_channels, each location also sees x(t) around it: 3x3 convs (dilations
+        # 1, 2, 4: 15 grid cells across) on x(t) averaged down to the grid, so that the field
+        # can tell the rope near the grasp, which the drag pulls, from rope further along.
+        self.mask_features: nn.Module | None = None
+        if mask_channels:
+            layers: list[nn.Module] = []
+            c_in = 1
+            for dilation in (1, 2, 4):
+                conv = nn.Conv2d(c_in, mask_channels, 3, 1, dilation, dilation=dilation)
+                layers += [conv, nn.ReLU()]
+                c_in = mask_channels
+            layers.append(nn.Conv2d(mask_channels, hidden, 1))
+            self.mask_features = nn.Sequential(*layers)
         last = nn.Linear(hidden, 4)
         nn.init.zeros_(last.weight)
         nn.init.zeros_(last.bias)
@@ -278,8 +293,15 @@ class DragWarp(nn.Module):
     SCALE = 50.0
     """M's unit: the network's outputs times SCALE pixels per metre (the camera has 31-73)."""
 
-    def matrices(self, g_next: torch.Tensor, u_in: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """M at every pixel, B x 4 x 50 x 50 (rows of M: [m_xx, m_xy, m_yx, m_yy])."""
+    def matrices(
+        self,
+        g_next: torch.Tensor,
+        u_in: torch.Tensor,
+        u: torch.Tensor,
+        x_prev: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """M at every pixel, B x 4 x 50 x 50 (rows of M: [m_xx, m_xy, m_yx, m_yy]); x_prev
+        (B x 1 x 50 x 50) is needed when the field sees the mask."""
         b = u.shape[0]
         rel = (self.places[None] - u[:, None, :2]) / IMAGE_SIZE  # B x G^2 x 2
         where = (self.places / IMAGE_SIZE - 0.5)[None].expand(b, -1, -1)
@@ -288,6 +310,11 @@ class DragWarp(nn.Module):
             self.place(torch.cat([rel, where, dist], -1))
             + self.context(torch.cat([g_next, u_in], -1))[:, None, :]
         )
+        if self.mask_features is not None:
+            if x_prev is None:
+                raise ValueError("this drag field sees the mask: pass x_prev")
+            pooled = nn.functional.adaptive_avg_pool2d(x_prev, self.grid)
+            h = h + self.mask_features(pooled).flatten(2).transpose(1, 2)  # B x G^2 x hidden
         m = self.field(h) * self.SCALE  # B x G^2 x 4
         m = m.transpose(1, 2).reshape(b, 4, self.grid, self.grid)
         if self.grid == IMAGE_SIZE:
@@ -301,7 +328,7 @@ class DragWarp(nn.Module):
     ) -> torch.Tensor:
         """g_next: B x p, u_in: the action as the networks see it, u: B x 4 canonical,
         x_prev: B x 1 x 50 x 50 probabilities -> B x 1 x 50 x 50 probabilities."""
-        m = self.matrices(g_next, u_in, u)
+        m = self.matrices(g_next, u_in, u, x_prev)
         d = torch.stack([u[:, 2] * torch.cos(u[:, 3]), u[:, 2] * torch.sin(u[:, 3])], -1)
         d = d.to(m.dtype)[:, :, None, None]  # B x 2 x 1 x 1, metres
         flow = torch.cat(
