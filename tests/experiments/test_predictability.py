@@ -45,6 +45,10 @@ def test_replays_are_exact_and_outcomes_drift_with_the_shift(ropes, tmp_path) ->
     assert rows[2.0]["before_iou"]["mean"] < 1.0  # 2 mm shows in the mask ...
     assert rows[2.0]["after_iou_all"]["mean"] < rows[0.1]["after_iou_all"]["mean"]  # and after
     assert 0.0 <= result["copy"]["iou"]["mean"] < 1.0
+    # x(t) moved by the rope's true motion lands nearer x(t+1) than x(t) itself does
+    moved = result["true_motion_warp"]
+    assert moved["iou"]["mean"] > result["copy"]["iou"]["mean"]
+    assert moved["chamfer_px"]["mean"] < result["copy"]["chamfer_px"]["mean"]
     assert "machine" in result
 
 
@@ -56,3 +60,18 @@ def test_transitions_are_valid_seeded_and_bounded(ropes) -> None:
     assert np.array_equal(a, b) and len(set(a.tolist())) == 5
     assert data.valid[a].all()
     assert len(choose_transitions(data, 10_000, seed=1)) == int(data.valid.sum())
+
+
+def test_true_motion_warp_of_a_still_rope_is_the_rope(ropes) -> None:
+    """With the centreline of t+1 set to that of t (no motion), the warp returns x(t)."""
+    from dataclasses import replace
+
+    from ropedyn.data.format import load_dataset
+    from ropedyn.experiments.predictability import true_motion_warp
+
+    data = load_dataset(ropes)
+    frames = choose_transitions(data, 4, seed=0)
+    still = data.centrelines.copy()
+    still[frames + 1] = still[frames]
+    moved = true_motion_warp(replace(data, centrelines=still), frames)
+    assert np.array_equal(moved, data.masks[frames] > 0)

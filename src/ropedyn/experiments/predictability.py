@@ -14,7 +14,8 @@ step 1 if it were handed a state consistent with the mask. That is an estimate o
 mask allows, not a strict bound: a predictor that hedges between outcomes can score somewhat
 more than one outcome scores against another. With `--run`, the run's one-step prediction of
 the same transitions (cut at its calibrated threshold) and `copy` (x(t+1) = x(t)) are scored
-beside.
+beside, and so is x(t) moved by the rope's true motion (`true_motion_warp`): the best that a
+predictor which moves the pixels of x(t) could do.
 
 d = 0 is the control: the same state twice must give the same masks (the simulator is
 deterministic), and the exact state's masks must be the stored ones.
@@ -104,6 +105,40 @@ def twin_outcomes(data: Any, frames: np.ndarray, shifts_mm: tuple[float, ...], s
     return np.stack(exact_before), np.stack(exact_after), np.array(stored_ok), twins
 
 
+def true_motion_warp(data: Any, frames: np.ndarray, cut: float = 0.5) -> np.ndarray:
+    """x(t) moved by the rope's true motion, cut at `cut`: N x 50 x 50 binary masks.
+
+    Each output pixel takes x(t) (sampled bilinearly) at itself minus the displacement, from
+    t to t+1, of the centreline point nearest to it at t+1 (the centrelines as the camera sees
+    them, each segment split in four). What a predictor that moves the pixels of x(t), as
+    `lld-warp` does, would score with a perfect field."""
+    from ropedyn.camera import Camera
+
+    if data.centrelines is None or data.camera is None:
+        raise SystemExit("the data file has no centrelines: it needs a simulated file")
+    camera = Camera.from_dict(data.camera)
+    centres = np.arange(data.masks.shape[-1]) + 0.5
+    pixels = np.stack(np.meshgrid(centres, centres, indexing="xy"), -1).reshape(-1, 2)
+
+    def dense(points: np.ndarray) -> np.ndarray:
+        a = camera.project(points.astype(np.float64))
+        steps = [a[:-1] + (a[1:] - a[:-1]) * s for s in (0.0, 0.25, 0.5, 0.75)]
+        return np.concatenate([*steps, a[-1:]])
+
+    sources = []
+    for i in frames:
+        now, after = dense(data.centrelines[i]), dense(data.centrelines[i + 1])
+        nearest = ((pixels[:, None, :] - after[None]) ** 2).sum(-1).argmin(1)
+        sources.append(pixels - (after[nearest] - now[nearest]))
+    size = data.masks.shape[-1]
+    grid = torch.tensor(np.stack(sources), dtype=torch.float32).view(-1, size, size, 2)
+    x = torch.from_numpy(data.masks[frames].astype(np.float32))[:, None]
+    moved = torch.nn.functional.grid_sample(
+        x, grid / size * 2 - 1, mode="bilinear", padding_mode="zeros", align_corners=False
+    )
+    return (moved[:, 0] > cut).numpy()
+
+
 def predictability(
     data_path: str, run: str | None = None, n: int = 300, seed: int = 0
 ) -> dict[str, Any]:
@@ -133,6 +168,7 @@ def predictability(
             }
         )
     copy = _pair_scores(before, after)
+    moved = _pair_scores(true_motion_warp(data, frames), after)
     out: dict[str, Any] = {
         "data": str(data_path),
         "transitions": int(len(frames)),
@@ -141,6 +177,10 @@ def predictability(
         "simulation_seconds": round(seconds, 1),
         "twins": rows,
         "copy": {"iou": _summary(copy["iou"]), "chamfer_px": _summary(copy["chamfer_px"])},
+        "true_motion_warp": {
+            "iou": _summary(moved["iou"]),
+            "chamfer_px": _summary(moved["chamfer_px"]),
+        },
         "machine": machine_info(),
     }
     if run is not None:
@@ -193,8 +233,9 @@ def main(argv: list[str] | None = None) -> int:
             f"  IoU after, identical-before twins {a['mean']:.3f} (n {a['n']}), all {b['mean']:.3f}"
             f"  Chamfer all {row['after_chamfer_px_all']['mean']:.3f} px"
         )
-    c = result["copy"]
-    print(f"copy: IoU {c['iou']['mean']:.3f}  Chamfer {c['chamfer_px']['mean']:.3f} px")
+    for name in ("copy", "true_motion_warp"):
+        c = result[name]
+        print(f"{name}: IoU {c['iou']['mean']:.3f}  Chamfer {c['chamfer_px']['mean']:.3f} px")
     if "run" in result:
         r = result["run"]
         print(
