@@ -274,3 +274,44 @@ def test_a_field_that_sees_the_mask_depends_on_it() -> None:
     for bad in (-1, True, 2.0):
         with pytest.raises(ValueError, match="mask_channels"):
             WarpConfig(mask_channels=bad)
+
+
+def test_rollouts_compose_the_fields_and_sample_the_first_mask_once() -> None:
+    """Two drags of half a pixel each: the composed rollout moves the pixel one whole pixel,
+    still sharp; moving the soft first prediction again (the base class's rollout) smears it
+    over three pixels. The first step is `step` in both modes."""
+    from ropedyn.models.base import LatentDynamicsModel
+
+    model = warp_model().eval()
+    constant_field(model.warp, (25.0, 0.0, 0.0, 25.0))  # 0.5 px per 0.02 m along +x
+    x0 = one_pixel(20, 10)
+    u = torch.tensor([[[25.0, 25.0, 0.02, 0.0], [25.0, 25.0, 0.02, 0.0]]])
+    eps = model.EPS
+    with torch.no_grad():
+        for mode in ("image", "latent"):
+            pred = model.rollout(x0, u, mode)[0, :, 0]
+            torch.testing.assert_close(pred[0], model.step(x0, u[:, 0])[0, 0])
+            assert float(pred[0, 20, 10]) == pytest.approx(eps + (1 - 2 * eps) * 0.5, abs=1e-4)
+            assert float(pred[1, 20, 11]) == pytest.approx(1 - eps, abs=1e-4)  # moved whole
+            assert float(pred[1, 20, 10]) == pytest.approx(eps, abs=1e-4)
+        rewarped = LatentDynamicsModel.rollout(model, x0, u, "latent")[0, 1, 0]
+    assert float(rewarped[20, 11]) < 0.6 and float(rewarped[20, 10]) > 0.2
+    assert float(rewarped[20, 12]) > 0.2
+
+
+def test_composed_rollout_matches_a_hand_loop() -> None:
+    model = warp_model(seed=4).eval()
+    with torch.no_grad():
+        model.warp.field[-1].weight.normal_(0, 0.3)
+        model.warp.field[-1].bias.normal_(0, 0.3)
+    x0, u = random_masks(2, seed=13), random_actions(2, 3, seed=14)
+    with torch.no_grad():
+        got = model.rollout(x0, u, "latent")
+        w, g, x = model.warp, model.encode(x0), x0
+        source = w.pixels.expand(2, -1, -1, -1)  # where each pixel's rope was in x(0)
+        for t in range(3):
+            g = model.transition(g, u[:, t])
+            f = w.flow(g, model.action_input(u[:, t]), u[:, t], x)
+            source = w.sample(source - w.pixels, w.pixels - f) + w.pixels - f
+            x = model.EPS + (1 - 2 * model.EPS) * w.sample(x0, source)
+            torch.testing.assert_close(got[:, t], x)

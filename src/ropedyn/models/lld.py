@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import torch
 
+from ropedyn.actions import check_action_tensor as check_actions
 from ropedyn.config import ModelConfig
-from ropedyn.models.base import LatentDynamicsModel
+from ropedyn.masks import check_masks
+from ropedyn.models.base import MODES, LatentDynamicsModel
 from ropedyn.models.dynamics import DYNAMICS
 from ropedyn.models.losses import blurred_error
 from ropedyn.models.networks import (
@@ -142,7 +144,39 @@ class LocallyLinearWarpModel(LocallyLinearModel):
         self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor
     ) -> torch.Tensor:
         moved = self.warp(g_next, self.action_input(u), u, x_prev)
-        return torch.logit(self.EPS + (1 - 2 * self.EPS) * moved)
+        return torch.logit(self._squeeze(moved))
+
+    def _squeeze(self, moved: torch.Tensor) -> torch.Tensor:
+        return self.EPS + (1 - 2 * self.EPS) * moved
+
+    def rollout(self, x0: torch.Tensor, u: torch.Tensor, mode: str = "image") -> torch.Tensor:
+        """As `LatentDynamicsModel.rollout`, but over several steps the fields are composed
+        and x(0) itself is sampled once per step, at where each pixel's rope came from.
+
+        Moving each step's own soft prediction again resamples it bilinearly every step,
+        which blurs a thin rope a little each time (ten steps ahead, image mode: 2.6% of the
+        held-out predictions came out empty; docs/models.md, "`lld-warp`"). The first step is
+        `step` exactly. 'image' encodes each step's prediction again for the next latent
+        state and field; 'latent' carries the latent state forward (the field still sees the
+        last predicted mask)."""
+        x0 = check_masks(x0, "x0", 1)
+        u = check_actions(u, "u", 2)
+        if mode not in MODES:
+            raise ValueError(f"mode={mode!r}: must be one of {', '.join(MODES)}")
+        u_in = self.action_input(u)
+        g, x, out = self._encode(x0), x0, []
+        back = torch.zeros(x0.shape[0], 2, *x0.shape[-2:], dtype=x0.dtype, device=x0.device)
+        pixels = self.warp.pixels
+        for t in range(u.shape[1]):
+            if mode == "image" and t > 0:
+                g = self._encode(x)
+            g = self._transition(g, self._encode_action(u_in[:, t]), u_in[:, t], x)
+            flow = self.warp.flow(g, u_in[:, t], u[:, t], x)
+            # pixel p came from q = p - flow(p) one step back, and q from q + back(q) in x(0)
+            back = self.warp.sample(back, pixels - flow) - flow
+            x = self._squeeze(self.warp.sample(x0, pixels + back))
+            out.append(x)
+        return torch.stack(out, dim=1)
 
     def _extra_prediction_terms(
         self, logits: torch.Tensor, x_next: torch.Tensor

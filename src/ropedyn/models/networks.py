@@ -323,29 +323,36 @@ class DragWarp(nn.Module):
             m, size=(IMAGE_SIZE, IMAGE_SIZE), mode="bilinear", align_corners=False
         )
 
-    def forward(
+    def flow(
         self, g_next: torch.Tensor, u_in: torch.Tensor, u: torch.Tensor, x_prev: torch.Tensor
     ) -> torch.Tensor:
-        """g_next: B x p, u_in: the action as the networks see it, u: B x 4 canonical,
-        x_prev: B x 1 x 50 x 50 probabilities -> B x 1 x 50 x 50 probabilities."""
+        """The displacement M(p) d at every pixel, B x 2 x 50 x 50 in pixels (column, row)."""
         m = self.matrices(g_next, u_in, u, x_prev)
         d = torch.stack([u[:, 2] * torch.cos(u[:, 3]), u[:, 2] * torch.sin(u[:, 3])], -1)
         d = d.to(m.dtype)[:, :, None, None]  # B x 2 x 1 x 1, metres
-        flow = torch.cat(
+        return torch.cat(
             [
                 m[:, 0:1] * d[:, 0:1] + m[:, 1:2] * d[:, 1:2],
                 m[:, 2:3] * d[:, 0:1] + m[:, 3:4] * d[:, 1:2],
             ],
             dim=1,
-        )  # B x 2 x 50 x 50, pixels (column, row)
-        source = (self.pixels - flow) / IMAGE_SIZE * 2 - 1  # grid_sample's [-1, 1], corners out
-        return nn.functional.grid_sample(
-            x_prev,
-            source.permute(0, 2, 3, 1),
-            mode="bilinear",
-            padding_mode="zeros",
-            align_corners=False,
         )
+
+    @staticmethod
+    def sample(image: torch.Tensor, at: torch.Tensor) -> torch.Tensor:
+        """`image` (B x C x 50 x 50) sampled bilinearly at pixel coordinates `at` (B x 2 x 50 x
+        50, column and row; pixel centres at .5), zero outside the image."""
+        grid = (at / IMAGE_SIZE * 2 - 1).permute(0, 2, 3, 1)  # grid_sample's [-1, 1]
+        return nn.functional.grid_sample(
+            image, grid, mode="bilinear", padding_mode="zeros", align_corners=False
+        )
+
+    def forward(
+        self, g_next: torch.Tensor, u_in: torch.Tensor, u: torch.Tensor, x_prev: torch.Tensor
+    ) -> torch.Tensor:
+        """g_next: B x p, u_in: the action as the networks see it, u: B x 4 canonical,
+        x_prev: B x 1 x 50 x 50 probabilities -> B x 1 x 50 x 50 probabilities."""
+        return self.sample(x_prev, self.pixels - self.flow(g_next, u_in, u, x_prev))
 
 
 def mlp(sizes: tuple[int, ...], final_relu: bool) -> nn.Sequential:
