@@ -124,7 +124,7 @@ class LocallyLinearWarpModel(LocallyLinearModel):
     Beyond the paper (its decoder sees only g): most of the rope does not move in one action and
     the rest moves smoothly, so moving the pixels keeps the rope as sharp as the mask it starts
     from, which an 80-number latent redraws only roughly. Reconstruction (decode(encode(x)))
-    and the latent states the planner compares are `lld`'s."""
+    is the plain decoder's."""
 
     decoder_sees_previous_mask = True
     DYNAMICS_PARTS = ("dynamics", "warp")
