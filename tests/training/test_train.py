@@ -158,7 +158,7 @@ def test_weights_of_the_lowest_validation_total_go_forward(
 def test_init_autoencoder_shares_one_trained_autoencoder(tmp_path, rope_file, tiny_config) -> None:
     train(tiny_config, rope_file, tmp_path / "ae")
     donor = weights(tmp_path / "ae", "best")
-    for model in ("lld-skip", "global"):
+    for model in ("lld-skip", "global", "lld-warp"):
         config = tiny_config.with_overrides(
             {"model": model, "train.init_autoencoder": str(tmp_path / "ae")}
         )
@@ -171,6 +171,8 @@ def test_init_autoencoder_shares_one_trained_autoencoder(tmp_path, rope_file, ti
         # the dynamics did train: they left their "nothing moves" start (L0 = 0)
         dyn = [k for k in mine if k.startswith("dynamics.")]
         assert any(mine[k].abs().sum() > 0 for k in dyn if k.endswith(("l0", "l")))
+        if model == "lld-warp":  # its field left its zero start: it no longer only copies
+            assert any(mine[k].abs().sum() > 0 for k in mine if k.startswith("warp.field.3"))
 
 
 def test_init_autoencoder_refuses_other_networks(tmp_path, rope_file, tiny_config) -> None:
