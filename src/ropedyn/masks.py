@@ -6,6 +6,8 @@ Three ways a mask argument is taken, each raising an error that names the argume
 - `as_mask(mask, name)`: one mask, 50 x 50 (or 1 x 50 x 50, 1 x 1 x 50 x 50) -> 50 x 50.
 - `as_mask_batch(x, name)`: B x 50 x 50 or B x 1 x 50 x 50 (and, with `single`, one 50 x 50
   mask as B = 1) -> float B x 50 x 50, what the metrics and the planning costs take.
+
+`gaussian_blur` smooths masks, for the planner's `blur` cost and `lld-warp`'s blurred term.
 """
 
 from __future__ import annotations
@@ -67,3 +69,16 @@ def pixel_bce(pred: Tensor, target: Tensor, eps: float = 1e-6) -> Tensor:
     p = pred.clamp(eps, 1.0 - eps)
     bce = -(t * torch.log(p) + (1.0 - t) * torch.log1p(-p))
     return bce.mean(dim=(-2, -1))
+
+
+def gaussian_blur(x: Tensor, sigma: float) -> Tensor:
+    """Masks ... x H x W convolved with a normalised Gaussian of `sigma` pixels (separable,
+    truncated at 3 sigma rounded, zero outside the image); same shape, x's dtype."""
+    radius = max(1, int(3 * sigma + 0.5))
+    t = torch.arange(-radius, radius + 1, dtype=x.dtype, device=x.device)
+    k = torch.exp(-0.5 * (t / sigma) ** 2)
+    k = k / k.sum()
+    h = x.reshape(-1, 1, *x.shape[-2:])
+    h = torch.nn.functional.conv2d(h, k.view(1, 1, 1, -1), padding=(0, radius))
+    h = torch.nn.functional.conv2d(h, k.view(1, 1, -1, 1), padding=(radius, 0))
+    return h.reshape(x.shape)

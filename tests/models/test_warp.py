@@ -220,7 +220,8 @@ def test_warp_model_round_trips_through_a_checkpoint(tmp_path) -> None:
 def test_blurred_error_falls_as_a_line_approaches_its_target() -> None:
     """The sharp masks of a line k >= 1 px off overlap nowhere, whatever k is; blurred, the
     error falls with every pixel closer, which is what tells the field which way to move."""
-    from ropedyn.models.losses import blurred_error, gaussian_blur
+    from ropedyn.masks import gaussian_blur
+    from ropedyn.models.losses import blurred_error
 
     target = one_pixel(25, 10).repeat(1, 1, 1, 1)
     target[0, 0, 25, 10:35] = 1

@@ -113,6 +113,7 @@ def true_motion_warp(data: Any, frames: np.ndarray, cut: float = 0.5) -> np.ndar
     them, each segment split in four). What a predictor that moves the pixels of x(t), as
     `lld-warp` does, would score with a perfect field."""
     from ropedyn.camera import Camera
+    from ropedyn.models.networks import DragWarp
 
     if data.centrelines is None or data.camera is None:
         raise SystemExit("the data file has no centrelines: it needs a simulated file")
@@ -131,11 +132,9 @@ def true_motion_warp(data: Any, frames: np.ndarray, cut: float = 0.5) -> np.ndar
         nearest = ((pixels[:, None, :] - after[None]) ** 2).sum(-1).argmin(1)
         sources.append(pixels - (after[nearest] - now[nearest]))
     size = data.masks.shape[-1]
-    grid = torch.tensor(np.stack(sources), dtype=torch.float32).view(-1, size, size, 2)
+    at = torch.tensor(np.stack(sources), dtype=torch.float32).view(-1, size, size, 2)
     x = torch.from_numpy(data.masks[frames].astype(np.float32))[:, None]
-    moved = torch.nn.functional.grid_sample(
-        x, grid / size * 2 - 1, mode="bilinear", padding_mode="zeros", align_corners=False
-    )
+    moved = DragWarp.sample(x, at.permute(0, 3, 1, 2))  # the sampling lld-warp moves x(t) by
     return (moved[:, 0] > cut).numpy()
 
 

@@ -13,6 +13,7 @@ import torch
 import torch.nn.functional as F
 
 from ropedyn.actions import ACTION_SCALE
+from ropedyn.masks import gaussian_blur
 
 
 def image_loss(
@@ -65,20 +66,6 @@ def action_loss(u_hat: torch.Tensor, u: torch.Tensor, units: str = "canonical") 
 def dynamics_loss(g_pred: torch.Tensor, g_next: torch.Tensor) -> torch.Tensor:
     """L2 norm of the batch's latent residual K g + L a - g(t+1), N x p each."""
     return torch.linalg.vector_norm(g_pred - g_next)
-
-
-def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Masks ... x H x W blurred by a Gaussian of `sigma` pixels (separable, truncated at
-    3 sigma, zero outside the image), same shape."""
-    radius = max(1, math.ceil(3 * sigma))
-    t = torch.arange(-radius, radius + 1, dtype=x.dtype, device=x.device)
-    k = torch.exp(-(t**2) / (2 * sigma**2))
-    k = k / k.sum()
-    shape = x.shape
-    h = x.reshape(-1, 1, *shape[-2:])
-    h = F.conv2d(h, k.view(1, 1, 1, -1), padding=(0, radius))
-    h = F.conv2d(h, k.view(1, 1, -1, 1), padding=(radius, 0))
-    return h.reshape(shape)
 
 
 def blurred_error(p: torch.Tensor, target: torch.Tensor, sigma: float) -> torch.Tensor:

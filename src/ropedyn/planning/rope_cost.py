@@ -26,12 +26,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 from ropedyn.actions import IMAGE_SIZE
 from ropedyn.evaluation.metrics import EMPTY_CHAMFER_PENALTY, squared_distance_to_mask
-from ropedyn.masks import as_mask, as_mask_batch, pixel_bce
+from ropedyn.masks import as_mask, as_mask_batch, gaussian_blur, pixel_bce
 
 COSTS = ("bce", "blur", "chamfer", "latent", "mixed")
 COST_INPUT = {"bce": "mask", "blur": "mask", "chamfer": "mask", "latent": "latent"}
@@ -145,13 +144,7 @@ def bce_to_goal(pred: Tensor, goal: Tensor, eps: float = 1e-6) -> Tensor:
 def blurred(goal: Tensor, sigma: float = BLUR_SIGMA_PX) -> Tensor:
     """The goal (50 x 50) convolved with a normalised Gaussian of `sigma` px, then scaled so
     that its maximum is 1 (a rope pixel stays a rope pixel); shape 50 x 50."""
-    radius = max(1, int(3 * sigma + 0.5))
-    x = torch.arange(-radius, radius + 1, dtype=torch.float32, device=goal.device)
-    k = torch.exp(-0.5 * (x / sigma) ** 2)
-    k = k / k.sum()
-    g = as_mask(goal, "goal").float()[None, None]
-    g = F.conv2d(F.pad(g, (radius, radius, 0, 0)), k.reshape(1, 1, 1, -1))
-    g = F.conv2d(F.pad(g, (0, 0, radius, radius)), k.reshape(1, 1, -1, 1))[0, 0]
+    g = gaussian_blur(as_mask(goal, "goal").float(), sigma)
     return g / g.max().clamp_min(1e-12)
 
 
