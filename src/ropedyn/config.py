@@ -68,6 +68,11 @@ def _number(value: Any) -> bool:
     return isinstance(value, int) or math.isfinite(value)
 
 
+def _integer(value: Any) -> bool:
+    """An int, not a bool (True is an int to Python, and 3.0 is not one here)."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _positive(owner: str, obj: Any, names: tuple[str, ...]) -> None:
     for name in names:
         value = getattr(obj, name)
@@ -104,7 +109,7 @@ class E2CConfig:
 
     def __post_init__(self) -> None:
         owner = "model_config.e2c"
-        if isinstance(self.transition_hidden, bool) or not isinstance(self.transition_hidden, int):
+        if not _integer(self.transition_hidden):
             _fail(owner, "transition_hidden", self.transition_hidden, "must be an integer")
         _positive(owner, self, ("transition_hidden", "cov_jitter"))
         _non_negative(owner, self, ("w_kl_prior", "w_kl_trans"))
@@ -173,12 +178,12 @@ class WarpConfig:
     def __post_init__(self) -> None:
         for name in ("hidden", "grid"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            if not _integer(value) or value < 1:
                 _fail("model_config.lld_warp", name, value, "must be a positive integer")
         if self.grid > 50:
             _fail("model_config.lld_warp", "grid", self.grid, "must be at most the mask's 50")
         m = self.mask_channels
-        if isinstance(m, bool) or not isinstance(m, int) or m < 0:
+        if not _integer(m) or m < 0:
             _fail("model_config.lld_warp", "mask_channels", m, "must be an integer >= 0")
         _positive("model_config.lld_warp", self, ("smooth_sigma",))
         _non_negative("model_config.lld_warp", self, ("smooth_weight",))
@@ -264,11 +269,11 @@ class ModelConfig:
         _positive(owner, self, ("latent_state", "latent_action", "action_hidden", "head_hidden"))
         if not isinstance(self.encoder_coords, bool):
             _fail(owner, "encoder_coords", self.encoder_coords, "must be true or false")
-        if isinstance(self.decoder_refine, bool) or not isinstance(self.decoder_refine, int):
+        if not _integer(self.decoder_refine):
             _fail(owner, "decoder_refine", self.decoder_refine, "must be an integer")
         _non_negative(owner, self, ("decoder_refine",))
         start = self.decoder_start
-        if isinstance(start, bool) or not isinstance(start, int) or start not in DECODER_STARTS:
+        if not _integer(start) or start not in DECODER_STARTS:
             _fail(owner, "decoder_start", self.decoder_start, f"must be one of {DECODER_STARTS}")
         for name, n in (("encoder_channels", 5), ("decoder_channels", 5)):
             value = tuple(getattr(self, name))
@@ -367,7 +372,7 @@ class TrainConfig:
             "augment_world",
         ):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            if not _integer(value) or value < 0:
                 _fail(owner, name, value, "must be an integer >= 0")
         if not isinstance(self.num_threads, int) or self.num_threads < 0:
             _fail(owner, "num_threads", self.num_threads, "must be an integer >= 0")
