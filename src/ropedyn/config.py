@@ -174,8 +174,19 @@ class WarpConfig:
     """Weight of that term (summed squared error of the blurred masks) beside the sharp image
     loss, both times lambda_3; 0 drops it. Without it a field started at zero did not learn to
     move a line by 1-5 px (tests/models/test_warp.py)."""
+    detach_context: bool = False
+    """Whether the field's context sees the predicted latent state without passing gradient
+    back to the dynamics: then the dynamics learn only from their own terms (dyn and the plain
+    decoder's pred_decoder), as `lld`'s do, and the warp's image loss trains the field alone."""
+    flow_weight: float = 0.0
+    """Weight of a term that compares the field with the rope's true motion (simulated data:
+    at every pixel of the rope at t+1, the displacement from t of the nearest centreline point,
+    `ropedyn.data.flow`), summed squared error in pixels, times lambda_3; 0: none. Windows
+    without centrelines (an imported file, shifted masks) add nothing to it."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.detach_context, bool):
+            _fail("model_config.lld_warp", "detach_context", self.detach_context, "must be a bool")
         for name in ("hidden", "grid"):
             value = getattr(self, name)
             if not _integer(value) or value < 1:
@@ -186,7 +197,7 @@ class WarpConfig:
         if not _integer(m) or m < 0:
             _fail("model_config.lld_warp", "mask_channels", m, "must be an integer >= 0")
         _positive("model_config.lld_warp", self, ("smooth_sigma",))
-        _non_negative("model_config.lld_warp", self, ("smooth_weight",))
+        _non_negative("model_config.lld_warp", self, ("smooth_weight", "flow_weight"))
 
 
 @dataclass(frozen=True)
@@ -491,7 +502,7 @@ _ADDED_SINCE = {
         "decoder_start",
         "lld_warp",
     ),
-    WarpConfig: ("mask_channels",),
+    WarpConfig: ("mask_channels", "detach_context", "flow_weight"),
     TrainConfig: (
         "augment_world",
         "lr_schedule",

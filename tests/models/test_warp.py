@@ -125,6 +125,9 @@ def test_grid_upsampling_and_config_checks() -> None:
         {"smooth_sigma": 0.0},
         {"smooth_weight": -1.0},
         {"smooth_weight": float("nan")},
+        {"flow_weight": -1.0},
+        {"flow_weight": float("inf")},
+        {"detach_context": 1},
     )
     for bad in bads:
         with pytest.raises(ValueError, match="model_config.lld_warp"):
@@ -316,3 +319,99 @@ def test_composed_rollout_matches_a_hand_loop() -> None:
             source = w.sample(source - w.pixels, w.pixels - f) + w.pixels - f
             x = model.EPS + (1 - 2 * model.EPS) * w.sample(x0, source)
             torch.testing.assert_close(got[:, t], x)
+
+
+def _dynamics_grads(model: LocallyLinearWarpModel, masks, u, terms: tuple[str, ...]) -> float:
+    """The summed absolute gradient on the dynamics of the chosen loss terms."""
+    model.zero_grad(set_to_none=True)
+    loss = model.loss(masks, u, "dynamics")
+    sum(loss[t] for t in terms).backward()
+    grads = [p.grad.abs().sum() for p in model.dynamics.parameters() if p.grad is not None]
+    return float(sum(grads)) if grads else 0.0
+
+
+def test_a_detached_context_keeps_the_warp_loss_out_of_the_dynamics() -> None:
+    masks, u = random_masks(2, 3, seed=5), random_actions(2, 2, seed=6)
+    models = {}
+    for detach in (False, True):
+        config = replace(WARP, lld_warp=WarpConfig(hidden=8, grid=5, detach_context=detach))
+        torch.manual_seed(0)
+        models[detach] = build_model("lld-warp", config)
+        constant_field(models[detach].warp, (40.0, 5.0, -5.0, 40.0))
+        with torch.no_grad():
+            models[detach].warp.field[-1].weight.normal_(0, 0.1)  # the context reaches M
+    models[True].load_state_dict(models[False].state_dict())
+    with torch.no_grad():  # the same values either way: only where gradients go differs
+        a, b = models[False].loss(masks, u, "dynamics"), models[True].loss(masks, u, "dynamics")
+    torch.testing.assert_close(a["total"], b["total"])
+    warp_terms = ("pred", "pred_smooth")
+    # the warp's own terms reach the dynamics only through the field's context
+    assert _dynamics_grads(models[False], masks, u, warp_terms) > 0
+    assert _dynamics_grads(models[True], masks, u, warp_terms) == 0
+    assert _dynamics_grads(models[True], masks, u, ("dyn", "pred_decoder")) > 0
+    models[True].zero_grad(set_to_none=True)
+    models[True].loss(masks, u, "dynamics")["total"].backward()
+    assert all(p.grad is not None for p in models[True].warp.parameters())
+
+
+def test_the_motion_term_compares_the_field_with_the_true_motion() -> None:
+    from ropedyn.models.losses import motion_error
+
+    config = replace(WARP, lld_warp=WarpConfig(hidden=8, grid=5, flow_weight=2.0))
+    torch.manual_seed(0)
+    model = build_model("lld-warp", config)
+    assert model.uses_motion_targets and not warp_model().uses_motion_targets
+    constant_field(model.warp, (40.0, 0.0, 0.0, 40.0))
+    masks, u = random_masks(2, 3, seed=7), random_actions(2, 2, seed=8)
+    with torch.no_grad():
+        flow = model.warp.flow(
+            torch.zeros(1, WARP.latent_state), model.action_input(u[:1, 0]), u[:1, 0], masks[:1, 0]
+        )
+    # the field is constant (no context weights), so the true motion can be made equal to it
+    truth = torch.stack(
+        [
+            torch.stack(
+                [
+                    model.warp.flow(
+                        torch.zeros(1, WARP.latent_state),
+                        model.action_input(u[i : i + 1, t]),
+                        u[i : i + 1, t],
+                        masks[i : i + 1, t],
+                    )[0]
+                    for t in range(2)
+                ]
+            )
+            for i in range(2)
+        ]
+    ).detach()
+    assert truth.shape == (2, 2, 2, 50, 50) and flow.abs().max() > 0
+    with torch.no_grad():
+        exact = model.loss(masks, u, "dynamics", motion=truth)
+        off = model.loss(masks, u, "dynamics", motion=truth + 1.0)  # 1 px off in x and y
+        unknown = model.loss(masks, u, "dynamics", motion=torch.full_like(truth, float("nan")))
+        without = model.loss(masks, u, "dynamics")
+    assert float(exact["pred_motion"]) == pytest.approx(0.0, abs=1e-6)
+    want = 2.0 * 2 * float(masks[:, 1:].sum())  # weight x (1 + 1 px^2) x rope pixels at t+1
+    assert float(off["pred_motion"]) == pytest.approx(want, rel=1e-4)
+    assert float(unknown["pred_motion"]) == 0.0 and "pred_motion" not in without
+    torch.testing.assert_close(off["total"], without["total"] + WARP.w_pred * off["pred_motion"])
+    # NaN targets pass no gradient (a masked NaN would otherwise poison every weight)
+    nan = truth.clone()
+    nan[0] = float("nan")
+    model.zero_grad(set_to_none=True)
+    model.loss(masks, u, "dynamics", motion=nan)["pred_motion"].backward()
+    assert all(torch.isfinite(p.grad).all() for p in model.warp.parameters() if p.grad is not None)
+    grads = torch.zeros(2, 2, 2, 50, 50, requires_grad=True)
+    motion_error(grads, nan, masks[:, 1:]).backward()
+    assert grads.grad[0].abs().sum() == 0 and grads.grad[1].abs().sum() > 0
+
+
+def test_motion_is_refused_by_models_that_learn_nothing_from_it() -> None:
+    masks, u = random_masks(2, 2, seed=1), random_actions(2, 1, seed=2)
+    motion = torch.zeros(2, 1, 2, 50, 50)
+    for model in (build_model("lld", TINY), warp_model()):
+        with pytest.raises(ValueError, match="learns nothing"):
+            model.loss(masks, u, "dynamics", motion=motion)
+    config = replace(WARP, lld_warp=WarpConfig(hidden=8, grid=5, flow_weight=1.0))
+    with pytest.raises(ValueError, match="motion must have shape"):
+        build_model("lld-warp", config).loss(masks, u, "dynamics", motion=motion[:, :, :1])

@@ -175,6 +175,48 @@ def test_init_autoencoder_shares_one_trained_autoencoder(tmp_path, rope_file, ti
             assert any(mine[k].abs().sum() > 0 for k in mine if k.startswith("warp.field.3"))
 
 
+def test_init_autoencoder_from_the_shipped_weights(tmp_path, rope_file) -> None:
+    from ropedyn import pretrained
+
+    config = get_preset("default").with_overrides(
+        {
+            "model": "lld-warp",
+            "train.init_autoencoder": "pretrained:default",
+            "train.device": "cpu",
+            "train.num_threads": 1,
+        }
+    )
+    model = build_model(config.model, config.model_config)
+    init_autoencoder(model, config, "pretrained:default")
+    shipped = pretrained.load("default")[0].state_dict()
+    mine = model.state_dict()
+    shared = [k for k in shipped if k.startswith(("state_encoder.", "state_decoder."))]
+    assert shared and all(torch.equal(mine[k], shipped[k]) for k in shared)
+    tiny = get_preset("tiny").with_overrides({"train.init_autoencoder": "pretrained:default"})
+    with pytest.raises(ValueError, match="other autoencoders"):
+        train(tiny, rope_file, tmp_path / "tiny")
+    with pytest.raises(ValueError, match="no pretrained weights named 'nope'"):
+        init_autoencoder(model, config, "pretrained:nope")
+
+
+def test_warp_learns_its_field_from_the_simulated_motion(tmp_path, rope_file, tiny_config):
+    from ropedyn.sim.collect import collect
+
+    sim = collect(tmp_path / "sim.h5", 60, seed=2, progress=False)
+    config = tiny_config.with_overrides(
+        {"model": "lld-warp", "model_config.lld_warp.flow_weight": 1.0}
+    )
+    history = train(config, sim, tmp_path / "warp")
+    dyn = [r for r in history if r["stage"] == "dynamics"]
+    assert all(r["train_pred_motion"] > 0 and r["val_pred_motion"] > 0 for r in dyn)
+    assert dyn[-1]["train_pred_motion"] < dyn[0]["train_pred_motion"]
+    rows = list(csv.DictReader(open(tmp_path / "warp" / "metrics.csv")))
+    assert rows[-1]["val_pred_motion"] and not rows[0]["val_pred_motion"]  # dynamics only
+    # a file without centrelines cannot teach the field its motion: refused, named
+    with pytest.raises(ValueError, match="flow_weight > 0 .* simulated file"):
+        train(config, rope_file, tmp_path / "synthetic")
+
+
 def test_init_autoencoder_refuses_other_networks(tmp_path, rope_file, tiny_config) -> None:
     train(tiny_config, rope_file, tmp_path / "ae", max_epochs_this_call=1)
     wider = tiny_config.with_overrides(

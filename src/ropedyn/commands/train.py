@@ -135,7 +135,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="side of the map the decoder's FC writes: 3 (the paper's), 5, 9, 15 or 27",
     )
     add("--window", type=int, help="transitions per training window (k)")
-    add("--init-autoencoder", metavar="RUN", help="start from RUN's autoencoders, skip their stage")
+    add(
+        "--init-autoencoder",
+        metavar="RUN",
+        help="start from RUN's autoencoders (a run folder or pretrained:NAME), skip their stage",
+    )
     add("--augment", action=argparse.BooleanOptionalAction, help="shift/flip training windows")
     add("--augment-shift", type=int, help="largest translation in pixels (0: none)")
     add("--augment-vflip", action=argparse.BooleanOptionalAction, help="vertical flips too")

@@ -179,6 +179,8 @@ class RopeWindows(Dataset):
                 f"{int(data.valid.sum())} valid transitions in the dataset)"
             )
         self._offsets = np.arange(self.k + 1, dtype=np.int64)
+        self._motion: np.ndarray | None = None  # `keyed_motion`'s table, made at first use
+        self._motion_row: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.starts)
@@ -242,6 +244,32 @@ class RopeWindows(Dataset):
         masks = self.data.masks[keys // 2]
         masks = np.where((keys % 2 == 1)[:, None, None], flip_masks_horizontal(masks), masks)
         return torch.from_numpy(np.ascontiguousarray(masks, dtype=np.float32)).unsqueeze(1)
+
+    def keyed_motion(self, keys: np.ndarray) -> torch.Tensor:
+        """The rope's true motion (`ropedyn.data.flow`) over each transition of windows whose
+        mask keys (`keyed_batch`) are `keys` (B, k + 1): B x k x 2 x 50 x 50 float32 pixels,
+        mirrored with the masks; NaN where the motion is unknown (a shifted or vertically
+        flipped window, key -1). Computed for all the dataset's windows at first use (about a
+        second per 3,000 transitions on one core) and kept as float16."""
+        from ropedyn.data.flow import mirror_motion, rope_motion
+
+        keys = np.asarray(keys, dtype=np.int64)
+        if keys.ndim != 2 or keys.shape[1] != self.k + 1:
+            raise ValueError(f"keys must have shape (B, {self.k + 1}), got {keys.shape}")
+        if self._motion is None:
+            frames = np.unique(self.starts[:, None] + self._offsets[:-1])
+            self._motion_row = np.full(self.data.n_frames, -1, dtype=np.int64)
+            self._motion_row[frames] = np.arange(len(frames))
+            self._motion = rope_motion(self.data, frames).astype(np.float16)
+        now, known = keys[:, :-1], (keys[:, :-1] >= 0) & (keys[:, 1:] >= 0)
+        rows = self._motion_row[np.where(known, now // 2, 0)]
+        if (known & (rows < 0)).any():
+            raise ValueError("keys name a transition outside this dataset's windows")
+        motion = self._motion[np.maximum(rows, 0)].astype(np.float32)  # (B, k, 2, H, W)
+        mirrored = (now % 2 == 1) & known
+        motion = np.where(mirrored[..., None, None, None], mirror_motion(motion), motion)
+        motion[~known] = np.nan
+        return torch.from_numpy(np.ascontiguousarray(motion))
 
     def keyed_batch(
         self, indices: np.ndarray, rng: np.random.Generator | None = None

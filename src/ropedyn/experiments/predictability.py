@@ -109,32 +109,19 @@ def true_motion_warp(data: Any, frames: np.ndarray, cut: float = 0.5) -> np.ndar
     """x(t) moved by the rope's true motion, cut at `cut`: N x 50 x 50 binary masks.
 
     Each output pixel takes x(t) (sampled bilinearly) at itself minus the displacement, from
-    t to t+1, of the centreline point nearest to it at t+1 (the centrelines as the camera sees
-    them, each segment split in four). What a predictor that moves the pixels of x(t), as
-    `lld-warp` does, would score with a perfect field."""
-    from ropedyn.camera import Camera
+    t to t+1, of the centreline point nearest to it at t+1 (`ropedyn.data.flow.rope_motion`:
+    the centrelines as the camera sees them, each segment split in four). What a predictor
+    that moves the pixels of x(t), as `lld-warp` does, would score with a perfect field."""
+    from ropedyn.data.flow import has_centrelines, pixel_centres, rope_motion
     from ropedyn.models.networks import DragWarp
 
-    if data.centrelines is None or data.camera is None:
+    if not has_centrelines(data):
         raise SystemExit("the data file has no centrelines: it needs a simulated file")
-    camera = Camera.from_dict(data.camera)
-    centres = np.arange(data.masks.shape[-1]) + 0.5
-    pixels = np.stack(np.meshgrid(centres, centres, indexing="xy"), -1).reshape(-1, 2)
-
-    def dense(points: np.ndarray) -> np.ndarray:
-        a = camera.project(points.astype(np.float64))
-        steps = [a[:-1] + (a[1:] - a[:-1]) * s for s in (0.0, 0.25, 0.5, 0.75)]
-        return np.concatenate([*steps, a[-1:]])
-
-    sources = []
-    for i in frames:
-        now, after = dense(data.centrelines[i]), dense(data.centrelines[i + 1])
-        nearest = ((pixels[:, None, :] - after[None]) ** 2).sum(-1).argmin(1)
-        sources.append(pixels - (after[nearest] - now[nearest]))
-    size = data.masks.shape[-1]
-    at = torch.tensor(np.stack(sources), dtype=torch.float32).view(-1, size, size, 2)
+    motion = torch.from_numpy(rope_motion(data, frames))
     x = torch.from_numpy(data.masks[frames].astype(np.float32))[:, None]
-    moved = DragWarp.sample(x, at.permute(0, 3, 1, 2))  # the sampling lld-warp moves x(t) by
+    size = data.masks.shape[-1]
+    pixels = torch.from_numpy(pixel_centres(size).T.reshape(1, 2, size, size)).float()
+    moved = DragWarp.sample(x, pixels - motion)  # the sampling lld-warp moves x(t) by
     return (moved[:, 0] > cut).numpy()
 
 

@@ -10,6 +10,7 @@ action networks (u - ACTION_LOW) / ACTION_SCALE, a per-component affine map to [
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 from torch import nn
@@ -217,6 +218,7 @@ class LatentDynamicsModel(nn.Module):
         actions: torch.Tensor,
         stage: str = "joint",
         latents: torch.Tensor | None = None,
+        motion: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Loss terms (SPEC 1) of windows: masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
 
@@ -226,7 +228,11 @@ class LatentDynamicsModel(nn.Module):
         'joint': all four. Returns the terms (summed over the batch) and their weighted 'total'.
 
         latents: the dynamics stage only, the frozen encoder's states of `masks`, B x (k+1) x p,
-        as `ropedyn.training.latents.LatentCache` keeps them; they replace encoding the masks."""
+        as `ropedyn.training.latents.LatentCache` keeps them; they replace encoding the masks.
+
+        motion: the rope's true motion over each transition, B x k x 2 x 50 x 50 pixels (NaN
+        where unknown; `RopeWindows.keyed_motion`), for models that learn a field from it
+        (`uses_motion_targets`); others refuse it."""
         if stage not in STAGES:
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
         masks, actions = check_windows(masks, actions)
@@ -240,6 +246,14 @@ class LatentDynamicsModel(nn.Module):
                 raise ValueError(
                     f"latents must have shape {(b, k1, self.latent_state)} for these windows, "
                     f"got {tuple(latents.shape)}"
+                )
+        if motion is not None:
+            if not self.uses_motion_targets:
+                raise ValueError(f"{type(self).__name__} learns nothing from the rope's motion")
+            if tuple(motion.shape) != (b, k1 - 1, 2, *MASK_SHAPE[1:]):
+                raise ValueError(
+                    f"motion must have shape {(b, k1 - 1, 2, *MASK_SHAPE[1:])} for these "
+                    f"windows, got {tuple(motion.shape)}"
                 )
         k, cfg = k1 - 1, self.config
         u = actions.reshape(b * k, ACTION_DIM)
@@ -267,7 +281,7 @@ class LatentDynamicsModel(nn.Module):
             if self.has_action_autoencoder:
                 terms["action"] = action_loss(self._decode_action(a), u, cfg.action_loss_units)
         if stage in ("dynamics", "joint"):
-            terms.update(self._prediction_terms(masks, u.view(b, k, -1), u_in, a, g_all))
+            terms.update(self._prediction_terms(masks, u.view(b, k, -1), u_in, a, g_all, motion))
         weights = {
             "state": 1.0,
             "action": cfg.w_action,
@@ -275,6 +289,7 @@ class LatentDynamicsModel(nn.Module):
             "pred": cfg.w_pred,
             "pred_decoder": cfg.w_pred,
             "pred_smooth": cfg.w_pred,
+            "pred_motion": cfg.w_pred,
         }
         terms["total"] = sum(weights[name] * value for name, value in terms.items())
         return terms
@@ -286,9 +301,11 @@ class LatentDynamicsModel(nn.Module):
         u_in: torch.Tensor,
         a: torch.Tensor,
         g_all: torch.Tensor,
+        motion: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """The dyn and pred terms of windows (masks B x (k+1) x 1 x 50 x 50, u B x k x 4, u_in
-        and a flattened to (B k) x ..., g_all B x (k+1) x p, the encoded true masks).
+        and a flattened to (B k) x ..., g_all B x (k+1) x p, the encoded true masks; motion
+        as `loss` takes it).
 
         'one-step': every step from the true g(t) and x(t); 'latent': from g(0), each step from
         the previous predicted state (and the previous predicted mask where the model needs
@@ -298,7 +315,7 @@ class LatentDynamicsModel(nn.Module):
         k, kind = k1 - 1, self.config.image_loss
         u_in, a = u_in.view(b, k, -1), a.view(b, k, -1)
         needs_x = not self.supports_latent_rollout or self.decoder_sees_previous_mask
-        g_preds, logits, plain = [], [], []
+        g_preds, logits, plain, extras = [], [], [], []
         g, x = g_all[:, 0], masks[:, 0]
         for t in range(k):
             if self.config.pred_rollout == "one-step":
@@ -306,7 +323,8 @@ class LatentDynamicsModel(nn.Module):
             g = self._transition(g, a[:, t], u_in[:, t], x if needs_x else None)
             if self.decoder_sees_previous_mask:
                 plain.append(self._decode_logits(g))
-            out = self._predict_logits(g, x, u[:, t])
+            out, extra = self._predict_step(g, x, u[:, t])
+            extras.append(extra)
             g_preds.append(g)
             logits.append(out)
             x = torch.sigmoid(out)
@@ -319,14 +337,31 @@ class LatentDynamicsModel(nn.Module):
             terms["pred_decoder"] = image_loss(
                 torch.stack(plain, dim=1), x_next, kind, self.config.dice_weight
             )
-        terms.update(self._extra_prediction_terms(torch.stack(logits, dim=1), x_next))
+        terms.update(
+            self._extra_prediction_terms(torch.stack(logits, dim=1), x_next, extras, motion)
+        )
         return terms
 
+    uses_motion_targets = False
+    """Whether `loss` takes the rope's true motion (trainers pass it only then)."""
+
+    def _predict_step(
+        self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor
+    ) -> tuple[torch.Tensor, Any]:
+        """`_predict_logits` and what else the step computed that a loss term may use (for
+        `_extra_prediction_terms`; None for most models)."""
+        return self._predict_logits(g_next, x_prev, u), None
+
     def _extra_prediction_terms(
-        self, logits: torch.Tensor, x_next: torch.Tensor
+        self,
+        logits: torch.Tensor,
+        x_next: torch.Tensor,
+        extras: list[Any],
+        motion: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Further terms of the predicted masks (logits B x k x 1 x 50 x 50) against the true
-        ones, each weighted by lambda_3 like 'pred'; none for most models."""
+        ones, given each step's extra output of `_predict_step` and the true motion (when the
+        model uses it), each weighted by lambda_3 like 'pred'; none for most models."""
         return {}
 
     def module_groups(self) -> dict[str, nn.Module]:

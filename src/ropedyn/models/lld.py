@@ -21,7 +21,7 @@ from ropedyn.config import ModelConfig
 from ropedyn.masks import check_masks
 from ropedyn.models.base import MODES, LatentDynamicsModel
 from ropedyn.models.dynamics import DYNAMICS
-from ropedyn.models.losses import blurred_error
+from ropedyn.models.losses import blurred_error, motion_error
 from ropedyn.models.networks import (
     ActionDecoder,
     ActionEncoder,
@@ -140,11 +140,26 @@ class LocallyLinearWarpModel(LocallyLinearModel):
         in_dim = action_input_dim(config.theta_as_trig)
         self.warp = DragWarp(config.latent_state, in_dim, w.hidden, w.grid, w.mask_channels)
 
+    @property
+    def uses_motion_targets(self) -> bool:  # type: ignore[override]
+        return self.config.lld_warp.flow_weight > 0
+
     def _predict_logits(
         self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor
     ) -> torch.Tensor:
-        moved = self.warp(g_next, self.action_input(u), u, x_prev)
-        return torch.logit(self._squeeze(moved))
+        return self._predict_step(g_next, x_prev, u)[0]
+
+    def _predict_step(
+        self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The next mask's logits and the field that moved x(t) (B x 2 x 50 x 50 pixels)."""
+        flow = self.warp.flow(self._context_state(g_next), self.action_input(u), u, x_prev)
+        moved = self.warp.sample(x_prev, self.warp.pixels - flow)
+        return torch.logit(self._squeeze(moved)), flow
+
+    def _context_state(self, g_next: torch.Tensor) -> torch.Tensor:
+        """The predicted latent state as the field sees it (`lld_warp.detach_context`)."""
+        return g_next.detach() if self.config.lld_warp.detach_context else g_next
 
     def _squeeze(self, moved: torch.Tensor) -> torch.Tensor:
         return self.EPS + (1 - 2 * self.EPS) * moved
@@ -171,7 +186,7 @@ class LocallyLinearWarpModel(LocallyLinearModel):
             if mode == "image" and t > 0:
                 g = self._encode(x)
             g = self._transition(g, self._encode_action(u_in[:, t]), u_in[:, t], x)
-            flow = self.warp.flow(g, u_in[:, t], u[:, t], x)
+            flow = self.warp.flow(self._context_state(g), u_in[:, t], u[:, t], x)
             # pixel p came from q = p - flow(p) one step back, and q from q + back(q) in x(0)
             back = self.warp.sample(back, pixels - flow) - flow
             x = self._squeeze(self.warp.sample(x0, pixels + back))
@@ -179,13 +194,20 @@ class LocallyLinearWarpModel(LocallyLinearModel):
         return torch.stack(out, dim=1)
 
     def _extra_prediction_terms(
-        self, logits: torch.Tensor, x_next: torch.Tensor
+        self,
+        logits: torch.Tensor,
+        x_next: torch.Tensor,
+        extras: list,
+        motion: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
-        w = self.config.lld_warp
-        if w.smooth_weight == 0:
-            return {}
-        error = blurred_error(torch.sigmoid(logits), x_next, w.smooth_sigma)
-        return {"pred_smooth": w.smooth_weight * error}
+        w, terms = self.config.lld_warp, {}
+        if w.smooth_weight > 0:
+            error = blurred_error(torch.sigmoid(logits), x_next, w.smooth_sigma)
+            terms["pred_smooth"] = w.smooth_weight * error
+        if motion is not None and w.flow_weight > 0:
+            flows = torch.stack(extras, dim=1)  # B x k x 2 x 50 x 50
+            terms["pred_motion"] = w.flow_weight * motion_error(flows, motion, x_next)
+        return terms
 
 
 @register_model("lld")

@@ -14,7 +14,7 @@ from typing import Any
 from ropedyn.atomic import atomic_path, reporting_full_disk
 
 # Loss terms logged per epoch; the E2C baselines add their VAE and KL terms, `lld-warp` its
-# blurred prediction term.
+# blurred prediction term and its term of the rope's true motion.
 TERMS = (
     "total",
     "state",
@@ -23,6 +23,7 @@ TERMS = (
     "pred",
     "pred_decoder",
     "pred_smooth",
+    "pred_motion",
     "recon",
     "recon_next",
     "kl_prior",

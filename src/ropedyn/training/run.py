@@ -377,15 +377,22 @@ AUTOENCODER_FIELDS = (
 
 
 def init_autoencoder(model: LatentDynamicsModel, config: RunConfig, source: str | Path) -> None:
-    """Load the state (and action) autoencoders of `source` (a run folder or a checkpoint
-    file) into `model`. Raises ValueError naming what differs when they are not the same
-    networks, FileNotFoundError / CheckpointError when the source is missing or unreadable."""
-    path = Path(source)
-    if path.is_dir():
-        path = path / "checkpoints" / "best.pt"
-    if not path.is_file():
-        raise FileNotFoundError(f"init_autoencoder: no checkpoint at {path}")
-    donor, donor_config = model_from_checkpoint(path)
+    """Load the state (and action) autoencoders of `source` (a run folder, a checkpoint file
+    or 'pretrained:NAME', weights shipped in the package) into `model`. Raises ValueError
+    naming what differs when they are not the same networks, FileNotFoundError /
+    CheckpointError when the source is missing or unreadable."""
+    from ropedyn import pretrained
+
+    if pretrained.is_pretrained(source):
+        path: str | Path = str(source)
+        donor, donor_config = pretrained.load(str(source))
+    else:
+        path = Path(source)
+        if path.is_dir():
+            path = path / "checkpoints" / "best.pt"
+        if not path.is_file():
+            raise FileNotFoundError(f"init_autoencoder: no checkpoint at {path}")
+        donor, donor_config = model_from_checkpoint(path)
     differ = [
         f"{name}: {getattr(donor_config.model_config, name)!r} there, "
         f"{getattr(config.model_config, name)!r} here"

@@ -65,10 +65,27 @@ class LossForward(torch.nn.Module):
         actions: torch.Tensor,
         stage: str,
         latents: torch.Tensor | None = None,
+        motion: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
-        if latents is None:  # models that take no cached latents keep their own signature
-            return self.model.loss(masks, actions, stage)
-        return self.model.loss(masks, actions, stage, latents=latents)
+        return model_loss(self.model, masks, actions, stage, latents, motion)
+
+
+def model_loss(
+    model: LatentDynamicsModel,
+    masks: torch.Tensor,
+    actions: torch.Tensor,
+    stage: str,
+    latents: torch.Tensor | None = None,
+    motion: torch.Tensor | None = None,
+) -> dict[str, torch.Tensor]:
+    """`model.loss`, passing cached latents and the rope's motion only when given (models
+    that take neither keep their own signature)."""
+    extra: dict[str, torch.Tensor] = {}
+    if latents is not None:
+        extra["latents"] = latents
+    if motion is not None:
+        extra["motion"] = motion
+    return model.loss(masks, actions, stage, **extra)
 
 
 def shard(n: int, rank: int, world: int) -> slice:
@@ -322,18 +339,20 @@ class Trainer:
         show = self.cfg.progress and train and sys.stderr.isatty() and self.rank == 0
         bar = tqdm(total=n, desc=desc, unit="win", leave=False, disable=not show)
         cache = self._latent_cache(dataset, stage, "train" if train else "val")
+        motion_wanted = self._wants_motion(dataset, stage)
         with torch.set_grad_enabled(train):
             for i in range(0, n, bs):
                 indices = order[i : i + bs]
-                masks, actions, keys, weight = self._local_batch(dataset, indices, train, cache)
+                masks, actions, keys, weight = self._local_batch(
+                    dataset, indices, train, cache, motion_wanted
+                )
                 masks, actions = masks.to(self.device), actions.to(self.device)
                 latents = None if cache is None else cache.encode(self.model, masks, keys)
+                motion = dataset.keyed_motion(keys).to(self.device) if motion_wanted else None
                 if train and self.ddp is not None:
-                    terms = self.ddp(masks, actions, stage, latents)
-                elif latents is None:
-                    terms = self.model.loss(masks, actions, stage)
+                    terms = self.ddp(masks, actions, stage, latents, motion)
                 else:
-                    terms = self.model.loss(masks, actions, stage, latents=latents)
+                    terms = model_loss(self.model, masks, actions, stage, latents, motion)
                 if weight != 1:
                     terms = {k: v * weight for k, v in terms.items()}
                 if self.world > 1 and "dyn" in terms:
@@ -390,11 +409,31 @@ class Trainer:
             self.caches[name].fill(self.model, dataset, self.device)
         return self.caches[name]
 
+    def _wants_motion(self, dataset: Any, stage: str) -> bool:
+        """Whether the stage's loss gets the rope's true motion: a model that learns from it
+        (`uses_motion_targets`), in a stage that trains its dynamics. Raises ValueError when
+        the data cannot give it (no centrelines: an imported reference folder)."""
+        if stage == "autoencoder" or not getattr(self.model, "uses_motion_targets", False):
+            return False
+        from ropedyn.data.flow import has_centrelines
+
+        if not hasattr(dataset, "keyed_motion") or not has_centrelines(dataset.data):
+            raise ValueError(
+                "lld_warp.flow_weight > 0 learns the field from the rope's true motion, which "
+                "needs a simulated file (centrelines and camera); set it to 0 for this data"
+            )
+        return True
+
     def _local_batch(
-        self, dataset: Any, indices: np.ndarray, train: bool, cache: LatentCache | None = None
+        self,
+        dataset: Any,
+        indices: np.ndarray,
+        train: bool,
+        cache: LatentCache | None = None,
+        keyed: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray | None, float]:
-        """This rank's windows of the global batch `indices`, their mask keys (with a cache,
-        else None) and the weight of their loss.
+        """This rank's windows of the global batch `indices`, their mask keys (with a cache or
+        `keyed`, else None) and the weight of their loss.
 
         A training batch is built whole on every rank, then sliced: augmentation draws from
         the shared generator in window order, so every rank consumes it alike and the
@@ -406,7 +445,7 @@ class Trainer:
         rng = self.rng if train else None
 
         def fetch(chosen: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, np.ndarray | None]:
-            if cache is None:
+            if cache is None and not keyed:
                 return (*dataset.batch(chosen, rng), None)
             return dataset.keyed_batch(chosen, rng)
 
