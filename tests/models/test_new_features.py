@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from ropedyn.actions import ACTION_LOW, ACTION_SCALE
-from ropedyn.config import ModelConfig, SkipConfig, get_preset
+from ropedyn.config import ModelConfig, SkipConfig, WarpConfig, get_preset
 from ropedyn.models import MODEL_NAMES, build_model
 from ropedyn.models.lld import LocallyLinearSkipModel
 from ropedyn.models.losses import action_loss
@@ -635,9 +635,19 @@ def test_old_model_configs_read_without_the_new_fields() -> None:
     d = asdict(get_preset("default"))
     for name in ("encoder_coords", "decoder_refine", "decoder_start", "lld_warp"):
         del d["model_config"][name]
-    assert RunConfig.from_dict(d) == get_preset("default")
-    assert RunConfig.from_dict(d).model_config.decoder_start == 3
-    assert RunConfig.from_dict(d).model_config.lld_warp.smooth_weight == 3000.0
+    old = RunConfig.from_dict(d)
+    # a section missing from an old config takes the values its runs were trained with: the
+    # dataclass defaults, not the preset's later choices (the preset's lld_warp changed since)
+    preset = get_preset("default")
+    assert old == replace(preset, model_config=replace(preset.model_config, lld_warp=WarpConfig()))
+    assert old.model_config.decoder_start == 3
+    assert old.model_config.lld_warp.smooth_weight == 3000.0
+    warp = asdict(get_preset("default"))
+    for name in ("detach_context", "flow_weight"):  # added to lld_warp later
+        del warp["model_config"]["lld_warp"][name]
+    read = RunConfig.from_dict(warp).model_config.lld_warp
+    assert not read.detach_context and read.flow_weight == 0.0
+    assert preset.model_config.lld_warp.detach_context and preset.model_config.lld_warp.flow_weight
     with pytest.raises(ValueError, match="decoder_refine"):
         replace(TINY, decoder_refine=-1)
     with pytest.raises(ValueError, match="encoder_coords"):

@@ -249,8 +249,9 @@ class RopeWindows(Dataset):
         """The rope's true motion (`ropedyn.data.flow`) over each transition of windows whose
         mask keys (`keyed_batch`) are `keys` (B, k + 1): B x k x 2 x 50 x 50 float32 pixels,
         mirrored with the masks; NaN where the motion is unknown (a shifted or vertically
-        flipped window, key -1). Computed for all the dataset's windows at first use (about a
-        second per 3,000 transitions on one core) and kept as float16."""
+        flipped window, key -1). Computed for all the dataset's windows at first use (for the
+        73,000 training transitions of `train20k.h5` with its rigid copies, about 1.5 minutes
+        on one core) and kept as float16 (about 0.7 GB there)."""
         from ropedyn.data.flow import mirror_motion, rope_motion
 
         keys = np.asarray(keys, dtype=np.int64)
