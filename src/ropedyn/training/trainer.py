@@ -420,8 +420,8 @@ class Trainer:
         if not hasattr(dataset, "keyed_motion") or not has_centrelines(dataset.data):
             raise ValueError(
                 "lld_warp.flow_weight > 0 learns the field from the rope's true motion, which "
-                "needs a simulated file (centrelines and camera); for this data train with "
-                "--set model_config.lld_warp.flow_weight=0"
+                "needs a simulated file (centrelines and camera); for this data set "
+                "model_config.lld_warp.flow_weight to 0"
             )
         return True
 
