@@ -59,15 +59,9 @@ class LossForward(torch.nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(
-        self,
-        masks: torch.Tensor,
-        actions: torch.Tensor,
-        stage: str,
-        latents: torch.Tensor | None = None,
-        motion: torch.Tensor | None = None,
-    ) -> dict[str, torch.Tensor]:
-        return model_loss(self.model, masks, actions, stage, latents, motion)
+    def forward(self, *args: Any) -> dict[str, torch.Tensor]:
+        """`model_loss`'s arguments after the model: masks, actions, stage, latents, motion."""
+        return model_loss(self.model, *args)
 
 
 def model_loss(
