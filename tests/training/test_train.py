@@ -212,9 +212,11 @@ def test_warp_learns_its_field_from_the_simulated_motion(tmp_path, rope_file, ti
     assert dyn[-1]["train_pred_motion"] < dyn[0]["train_pred_motion"]
     rows = list(csv.DictReader(open(tmp_path / "warp" / "metrics.csv")))
     assert rows[-1]["val_pred_motion"] and not rows[0]["val_pred_motion"]  # dynamics only
-    # a file without centrelines cannot teach the field its motion: refused, named
+    # a file without centrelines cannot teach the field its motion: refused, named, before
+    # the autoencoder stage spends its time
     with pytest.raises(ValueError, match="flow_weight > 0 .* simulated file"):
         train(config, rope_file, tmp_path / "synthetic")
+    assert not (tmp_path / "synthetic" / "metrics.csv").exists()
 
 
 def test_init_autoencoder_refuses_other_networks(tmp_path, rope_file, tiny_config) -> None:

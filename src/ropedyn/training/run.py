@@ -49,7 +49,7 @@ from ropedyn.training.checkpoint import (
     load_checkpoint,
     model_from_checkpoint,
 )
-from ropedyn.training.trainer import Trainer, stage_plan
+from ropedyn.training.trainer import Trainer, stage_plan, wants_motion
 
 RUN_FILES = ("config.json", "checkpoints", "metrics.csv", "tb")
 DATA_KEYS = ("data", "data_bytes", "data_sha256")
@@ -190,6 +190,7 @@ def _build_trainer(
     if config.train.init_autoencoder and resume is None:
         init_autoencoder(model, config, config.train.init_autoencoder)
     train_set, val_set = training_windows(load_dataset(data_path), config.train)
+    wants_motion(model, train_set, "dynamics")  # data that cannot teach it: before any stage
 
     if run_dir is not None:
         if force_new:  # the new run can start: only now does the old one go

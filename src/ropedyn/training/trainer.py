@@ -82,6 +82,24 @@ def model_loss(
     return model.loss(masks, actions, stage, **extra)
 
 
+def wants_motion(model: LatentDynamicsModel, dataset: Any, stage: str) -> bool:
+    """Whether a stage's loss gets the rope's true motion: a model that learns from it
+    (`uses_motion_targets`), in a stage that trains its dynamics. Raises ValueError when
+    the data cannot give it (no centrelines: an imported reference folder), which
+    `ropedyn.training.run` asks before the first stage."""
+    if stage == "autoencoder" or not getattr(model, "uses_motion_targets", False):
+        return False
+    from ropedyn.data.flow import has_centrelines
+
+    if not hasattr(dataset, "keyed_motion") or not has_centrelines(dataset.data):
+        raise ValueError(
+            "lld_warp.flow_weight > 0 learns the field from the rope's true motion, which "
+            "needs a simulated file (centrelines and camera); for this data set "
+            "model_config.lld_warp.flow_weight to 0"
+        )
+    return True
+
+
 def shard(n: int, rank: int, world: int) -> slice:
     """Rank `rank`'s contiguous part of n items split over `world` ranks (sizes differ by at
     most one; the parts cover the items once)."""
@@ -333,7 +351,7 @@ class Trainer:
         show = self.cfg.progress and train and sys.stderr.isatty() and self.rank == 0
         bar = tqdm(total=n, desc=desc, unit="win", leave=False, disable=not show)
         cache = self._latent_cache(dataset, stage, "train" if train else "val")
-        motion_wanted = self._wants_motion(dataset, stage)
+        motion_wanted = wants_motion(self.model, dataset, stage)
         with torch.set_grad_enabled(train):
             for i in range(0, n, bs):
                 indices = order[i : i + bs]
@@ -402,22 +420,6 @@ class Trainer:
             self.caches[name] = LatentCache(dataset.n_keys)
             self.caches[name].fill(self.model, dataset, self.device)
         return self.caches[name]
-
-    def _wants_motion(self, dataset: Any, stage: str) -> bool:
-        """Whether the stage's loss gets the rope's true motion: a model that learns from it
-        (`uses_motion_targets`), in a stage that trains its dynamics. Raises ValueError when
-        the data cannot give it (no centrelines: an imported reference folder)."""
-        if stage == "autoencoder" or not getattr(self.model, "uses_motion_targets", False):
-            return False
-        from ropedyn.data.flow import has_centrelines
-
-        if not hasattr(dataset, "keyed_motion") or not has_centrelines(dataset.data):
-            raise ValueError(
-                "lld_warp.flow_weight > 0 learns the field from the rope's true motion, which "
-                "needs a simulated file (centrelines and camera); for this data set "
-                "model_config.lld_warp.flow_weight to 0"
-            )
-        return True
 
     def _local_batch(
         self,
