@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ropedyn.data import DatasetError, RopeData, RopeWindows, flip_masks_horizontal, load_dataset
-from ropedyn.data.flow import dense_points, mirror_motion, pixel_centres, rope_motion
+from ropedyn.data.flow import dense_points, mirror_motion, rope_motion
 from ropedyn.models.networks import DragWarp
 from ropedyn.sim.collect import collect
 
@@ -22,8 +22,8 @@ def ropes(tmp_path_factory):
 
 def _moved(masks: np.ndarray, motion: np.ndarray) -> np.ndarray:
     x = torch.from_numpy(masks.astype(np.float32))[:, None]
-    pixels = torch.from_numpy(pixel_centres(masks.shape[-1]).T.reshape(1, 2, 50, 50)).float()
-    return (DragWarp.sample(x, pixels - torch.from_numpy(motion))[:, 0] > 0.5).numpy()
+    at = DragWarp.pixel_grid(masks.shape[-1]) - torch.from_numpy(motion)
+    return (DragWarp.sample(x, at)[:, 0] > 0.5).numpy()
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:

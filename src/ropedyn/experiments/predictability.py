@@ -112,7 +112,7 @@ def true_motion_warp(data: Any, frames: np.ndarray, cut: float = 0.5) -> np.ndar
     t to t+1, of the centreline point nearest to it at t+1 (`ropedyn.data.flow.rope_motion`:
     the centrelines as the camera sees them, each segment split in four). What a predictor
     that moves the pixels of x(t), as `lld-warp` does, would score with a perfect field."""
-    from ropedyn.data.flow import has_centrelines, pixel_centres, rope_motion
+    from ropedyn.data.flow import has_centrelines, rope_motion
     from ropedyn.models.networks import DragWarp
 
     if not has_centrelines(data):
@@ -120,8 +120,7 @@ def true_motion_warp(data: Any, frames: np.ndarray, cut: float = 0.5) -> np.ndar
     motion = torch.from_numpy(rope_motion(data, frames))
     x = torch.from_numpy(data.masks[frames].astype(np.float32))[:, None]
     size = data.masks.shape[-1]
-    pixels = torch.from_numpy(pixel_centres(size).T.reshape(1, 2, size, size)).float()
-    moved = DragWarp.sample(x, pixels - motion)  # the sampling lld-warp moves x(t) by
+    moved = DragWarp.sample(x, DragWarp.pixel_grid(size) - motion)  # as lld-warp moves x(t)
     return (moved[:, 0] > cut).numpy()
 
 

@@ -154,8 +154,7 @@ class LocallyLinearWarpModel(LocallyLinearModel):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The next mask's logits and the field that moved x(t) (B x 2 x 50 x 50 pixels)."""
         flow = self.warp.flow(self._context_state(g_next), self.action_input(u), u, x_prev)
-        moved = self.warp.sample(x_prev, self.warp.pixels - flow)
-        return torch.logit(self._squeeze(moved)), flow
+        return torch.logit(self._squeeze(self.warp.move(x_prev, flow))), flow
 
     def _context_state(self, g_next: torch.Tensor) -> torch.Tensor:
         """The predicted latent state as the field sees it (`lld_warp.detach_context`)."""

@@ -285,10 +285,7 @@ class DragWarp(nn.Module):
         centres = (torch.arange(grid, dtype=torch.float32) + 0.5) * side  # pixel coordinates
         cols, rows = centres[None, :].expand(grid, grid), centres[:, None].expand(grid, grid)
         self.register_buffer("places", torch.stack([cols, rows], -1).reshape(-1, 2), False)
-        pixel = torch.arange(IMAGE_SIZE, dtype=torch.float32) + 0.5
-        pc = pixel[None, :].expand(IMAGE_SIZE, IMAGE_SIZE)  # column of each pixel's centre
-        pr = pixel[:, None].expand(IMAGE_SIZE, IMAGE_SIZE)  # its row
-        self.register_buffer("pixels", torch.stack([pc, pr], 0)[None], False)  # 1 x 2 x 50 x 50
+        self.register_buffer("pixels", self.pixel_grid(), False)  # 1 x 2 x 50 x 50
 
     SCALE = 50.0
     """M's unit: the network's outputs times SCALE pixels per metre (the camera has 31-73)."""
@@ -339,6 +336,13 @@ class DragWarp(nn.Module):
         )
 
     @staticmethod
+    def pixel_grid(size: int = IMAGE_SIZE) -> torch.Tensor:
+        """Every pixel's centre (column, row; at .5), 1 x 2 x size x size float32."""
+        pixel = torch.arange(size, dtype=torch.float32) + 0.5
+        cols, rows = pixel[None, :].expand(size, size), pixel[:, None].expand(size, size)
+        return torch.stack([cols, rows], 0)[None]
+
+    @staticmethod
     def sample(image: torch.Tensor, at: torch.Tensor) -> torch.Tensor:
         """`image` (B x C x 50 x 50) sampled bilinearly at pixel coordinates `at` (B x 2 x 50 x
         50, column and row; pixel centres at .5), zero outside the image."""
@@ -352,7 +356,11 @@ class DragWarp(nn.Module):
     ) -> torch.Tensor:
         """g_next: B x p, u_in: the action as the networks see it, u: B x 4 canonical,
         x_prev: B x 1 x 50 x 50 probabilities -> B x 1 x 50 x 50 probabilities."""
-        return self.sample(x_prev, self.pixels - self.flow(g_next, u_in, u, x_prev))
+        return self.move(x_prev, self.flow(g_next, u_in, u, x_prev))
+
+    def move(self, image: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
+        """`image` moved along `flow` (B x 2 x 50 x 50 pixels): pixel p takes it at p - flow(p)."""
+        return self.sample(image, self.pixels - flow)
 
 
 def mlp(sizes: tuple[int, ...], final_relu: bool) -> nn.Sequential:
