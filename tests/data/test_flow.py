@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from ropedyn.data import DatasetError, RopeData, RopeWindows, flip_masks_horizontal, load_dataset
-from ropedyn.data.flow import dense_points, mirror_motion, rope_motion
+from ropedyn.data.flow import dense_points, mirror_motion, rope_motion, rope_motion_on_rope
+from ropedyn.models.losses import motion_error
 from ropedyn.models.networks import DragWarp
 from ropedyn.sim.collect import collect
 
@@ -76,22 +77,40 @@ def test_motion_needs_centrelines_and_a_next_frame(ropes) -> None:
         rope_motion(ropes, np.array([ropes.n_frames - 1]))
 
 
+def test_motion_on_the_rope_is_the_dense_motion_at_the_next_masks_pixels(ropes) -> None:
+    frames = RopeWindows(ropes, k=1, split="all").starts
+    starts, pixels, motion = rope_motion_on_rope(ropes, frames, chunk=7)  # chunks of any size
+    dense = rope_motion(ropes, frames).reshape(len(frames), 2, -1)
+    assert starts.shape == (len(frames) + 1,) and starts[0] == 0 and motion.shape == (starts[-1], 2)
+    for i, f in enumerate(frames):
+        rope = np.flatnonzero(ropes.masks[f + 1].ravel())
+        np.testing.assert_array_equal(pixels[starts[i] : starts[i + 1]], rope)
+        here = motion[starts[i] : starts[i + 1]]
+        np.testing.assert_allclose(here, dense[i][:, rope].T, atol=1e-4)
+    with pytest.raises(DatasetError, match="no centrelines"):
+        rope_motion_on_rope(dataclasses.replace(ropes, centrelines=None), frames)
+
+
 def test_windows_serve_the_motion_by_key_mirrored_with_the_masks(ropes) -> None:
     windows = RopeWindows(ropes, k=2, split="all", augment=True, max_shift=0, vflip=False)
     rng = np.random.default_rng(0)
     masks, _, keys = windows.keyed_batch(np.arange(len(windows)), rng)
     assert (keys % 2 == 1).any() and (keys % 2 == 0).any()  # some windows mirrored
     motion = windows.keyed_motion(keys)
-    assert motion.shape == (len(windows), 2, 2, 50, 50) and torch.isfinite(motion).all()
+    assert motion.shape == (len(windows), 2, 2, 50, 50)
+    # known exactly on the rope's pixels at t+1, the only ones the loss weighs
+    after = masks[:, 1:, 0] > 0
+    assert torch.equal(torch.isfinite(motion).all(dim=2), after)
     frames = keys[:, :-1] // 2
     plain = rope_motion(ropes, frames.ravel()).reshape(*frames.shape, 2, 50, 50)
     expected = np.where((keys[:, :-1] % 2 == 1)[..., None, None, None], mirror_motion(plain), plain)
-    np.testing.assert_allclose(motion.numpy(), expected, atol=0.02)  # kept as float16
-    # each served motion moves its own (possibly mirrored) mask onto the next one
-    b = masks[:, 0, 0].numpy().astype(np.uint8)
-    moved = _moved(b, motion[:, 0].numpy())
-    after = masks[:, 1, 0].numpy().astype(bool)
-    assert _iou(moved, after).mean() > _iou(b.astype(bool), after).mean()
+    on_rope = after[:, :, None].expand_as(motion).numpy()
+    np.testing.assert_allclose(motion.numpy()[on_rope], expected[on_rope], atol=0.02)  # float16
+    # so the motion term is the one the dense motion gives
+    field = torch.randn(motion.shape)
+    served = motion_error(field, motion, masks[:, 1:])
+    dense = motion_error(field, torch.from_numpy(expected), masks[:, 1:])
+    assert served.item() == pytest.approx(dense.item(), rel=1e-3) and served.item() > 0
 
 
 def test_unknown_keys_give_nan_and_bad_keys_are_refused(ropes) -> None:
@@ -99,7 +118,7 @@ def test_unknown_keys_give_nan_and_bad_keys_are_refused(ropes) -> None:
     keys = 2 * (windows.starts[:3, None] + np.arange(2))
     keys[1] = -1  # a shifted window: its masks are no stored frames
     motion = windows.keyed_motion(keys)
-    assert torch.isnan(motion[1]).all() and torch.isfinite(motion[[0, 2]]).all()
+    assert torch.isnan(motion[1]).all() and torch.isfinite(motion[[0, 2]]).flatten(1).any(1).all()
     with pytest.raises(ValueError, match="shape"):
         windows.keyed_motion(keys[:, :1])
     val = RopeWindows(ropes, k=1, split="val")

@@ -7,7 +7,8 @@ Moving x(f) by it (pixel p takes x(f) at p minus its motion) gives x(f + 1) up t
 rasteriser's rounding: IoU 0.69 on held-out transitions against 0.32 for copying x(f)
 (docs/models.md, "How predictable one drag is from the mask"). `lld-warp` can learn its field
 from it (`lld_warp.flow_weight`); away from the rope at f + 1 the value is defined but
-carries no meaning, so losses weight it by the mask at f + 1.
+carries no meaning, so losses weight it by the mask at f + 1, and training computes it only
+there (`rope_motion_on_rope`).
 """
 
 from __future__ import annotations
@@ -42,11 +43,7 @@ def pixel_centres(size: int) -> np.ndarray:
     return np.stack(np.meshgrid(centres, centres, indexing="xy"), -1).reshape(-1, 2)
 
 
-def rope_motion(data: RopeData, frames: np.ndarray, chunk: int = 256) -> np.ndarray:
-    """The rope's motion from each of `frames` (F,) to the next frame: (F, 2, H, W) float32 in
-    pixels (column, row) at every pixel (see the module docstring). Frames whose next frame
-    belongs to another episode are refused; whether the transition is valid is the caller's
-    concern (windows hold valid ones only)."""
+def _checked_frames(data: RopeData, frames: np.ndarray) -> np.ndarray:
     if not has_centrelines(data):
         raise DatasetError(
             "the rope's motion needs centrelines and a camera (a simulated file); this data "
@@ -58,18 +55,61 @@ def rope_motion(data: RopeData, frames: np.ndarray, chunk: int = 256) -> np.ndar
     last = np.append(data.episode_starts[1:], data.n_frames) - 1  # each episode's last frame
     if np.isin(frames, last).any():
         raise ValueError("a frame is its episode's last: it has no next frame to move to")
+    return frames
+
+
+def _motion_at(camera: Camera, data: RopeData, part: np.ndarray, at: torch.Tensor) -> torch.Tensor:
+    """The motion from each frame of `part` (n,) to its next at image points `at` (n, P, 2):
+    (n, P, 2), the displacement of the centreline point nearest to each point at f + 1."""
+    now = torch.from_numpy(dense_points(camera, data.centrelines[part])).float()
+    after = torch.from_numpy(dense_points(camera, data.centrelines[part + 1])).float()
+    nearest = torch.cdist(at, after).argmin(-1)  # (n, P)
+    return torch.gather(after - now, 1, nearest[..., None].expand(-1, -1, 2))
+
+
+def rope_motion(data: RopeData, frames: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """The rope's motion from each of `frames` (F,) to the next frame: (F, 2, H, W) float32 in
+    pixels (column, row) at every pixel (see the module docstring). Frames whose next frame
+    belongs to another episode are refused; whether the transition is valid is the caller's
+    concern (windows hold valid ones only)."""
+    frames = _checked_frames(data, frames)
     camera = Camera.from_dict(data.camera)
     h, w = data.masks.shape[-2:]
     pixels = torch.from_numpy(pixel_centres(w)).float()
     out = np.empty((len(frames), 2, h, w), dtype=np.float32)
     for i in range(0, len(frames), chunk):
         part = frames[i : i + chunk]
-        now = torch.from_numpy(dense_points(camera, data.centrelines[part])).float()
-        after = torch.from_numpy(dense_points(camera, data.centrelines[part + 1])).float()
-        nearest = torch.cdist(pixels.expand(len(part), -1, -1), after).argmin(-1)  # (n, HW)
-        moved = torch.gather(after - now, 1, nearest[..., None].expand(-1, -1, 2))  # (n, HW, 2)
+        moved = _motion_at(camera, data, part, pixels.expand(len(part), -1, -1))  # (n, HW, 2)
         out[i : i + len(part)] = moved.transpose(1, 2).reshape(len(part), 2, h, w).numpy()
     return out
+
+
+def rope_motion_on_rope(
+    data: RopeData, frames: np.ndarray, chunk: int = 256
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`rope_motion` at the rope's pixels of each next frame only (where losses read it), as a
+    ragged table: `starts` (F + 1,) int64, frame i's entries being `starts[i]:starts[i + 1]`;
+    `pixels` (N,) int32, each entry's pixel as row * W + column; `motion` (N, 2) float32
+    (column, row). The same values as `rope_motion` there, at about 1/50 of its cost on
+    these masks (about 44 rope pixels of 2,500)."""
+    frames = _checked_frames(data, frames)
+    camera = Camera.from_dict(data.camera)
+    w = data.masks.shape[-1]
+    centres = torch.from_numpy(pixel_centres(w)).float()
+    on_rope = data.masks[frames + 1].reshape(len(frames), -1) > 0
+    counts = on_rope.sum(1)
+    starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    pixels = np.nonzero(on_rope)[1].astype(np.int32)  # row-major: grouped by frame, in order
+    motion = np.empty((int(starts[-1]), 2), dtype=np.float32)
+    for i in range(0, len(frames), chunk):
+        part, n = frames[i : i + chunk], min(chunk, len(frames) - i)
+        width = max(int(counts[i : i + n].max(initial=0)), 1)
+        index = np.zeros((n, width), dtype=np.int64)  # padded with pixel 0, dropped below
+        filled = np.arange(width)[None, :] < counts[i : i + n, None]
+        index[filled] = pixels[starts[i] : starts[i + n]]
+        moved = _motion_at(camera, data, part, centres[torch.from_numpy(index)]).numpy()
+        motion[starts[i] : starts[i + n]] = moved[filled]
+    return starts, pixels, motion
 
 
 def mirror_motion(motion: np.ndarray) -> np.ndarray:

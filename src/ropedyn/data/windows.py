@@ -179,7 +179,8 @@ class RopeWindows(Dataset):
                 f"{int(data.valid.sum())} valid transitions in the dataset)"
             )
         self._offsets = np.arange(self.k + 1, dtype=np.int64)
-        self._motion: np.ndarray | None = None  # `keyed_motion`'s table, made at first use
+        # `keyed_motion`'s ragged table (`rope_motion_on_rope`), made at first use
+        self._motion: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._motion_row: np.ndarray | None = None
 
     def __len__(self) -> int:
@@ -249,10 +250,11 @@ class RopeWindows(Dataset):
         """The rope's true motion (`ropedyn.data.flow`) over each transition of windows whose
         mask keys (`keyed_batch`) are `keys` (B, k + 1): B x k x 2 x 50 x 50 float32 pixels,
         mirrored with the masks; NaN where the motion is unknown (a shifted or vertically
-        flipped window, key -1). Computed for all the dataset's windows at first use (for the
-        73,000 training transitions of `train20k.h5` with its rigid copies, about 1.5 minutes
-        on one core) and kept as float16 (about 0.7 GB there)."""
-        from ropedyn.data.flow import mirror_motion, rope_motion
+        flipped window, key -1), and off the rope at t+1 (where losses weight it by zero).
+        Computed for all the dataset's windows at first use, only at the rope's pixels (for the
+        73,000 training transitions of `train20k.h5` with its rigid copies about 5 s on one
+        core and 25 MB; the motion at every pixel took 1.5 minutes and 0.7 GB)."""
+        from ropedyn.data.flow import mirror_motion, rope_motion_on_rope
 
         keys = np.asarray(keys, dtype=np.int64)
         if keys.ndim != 2 or keys.shape[1] != self.k + 1:
@@ -261,15 +263,22 @@ class RopeWindows(Dataset):
             frames = np.unique(self.starts[:, None] + self._offsets[:-1])
             self._motion_row = np.full(self.data.n_frames, -1, dtype=np.int64)
             self._motion_row[frames] = np.arange(len(frames))
-            self._motion = rope_motion(self.data, frames).astype(np.float16)
+            starts, pixels, values = rope_motion_on_rope(self.data, frames)
+            self._motion = (starts, pixels, values.astype(np.float16))
         now, known = keys[:, :-1], (keys[:, :-1] >= 0) & (keys[:, 1:] >= 0)
         rows = self._motion_row[np.where(known, now // 2, 0)]
         if (known & (rows < 0)).any():
             raise ValueError("keys name a transition outside this dataset's windows")
-        motion = self._motion[np.maximum(rows, 0)].astype(np.float32)  # (B, k, 2, H, W)
+        starts, pixels, values = self._motion
+        h, w = self.data.masks.shape[-2:]
+        motion = np.full((*now.shape, 2, h * w), np.nan, dtype=np.float32)  # (B, k, 2, HW)
+        flat, which = motion.reshape(-1, 2, h * w), np.flatnonzero(known)
+        first, count = starts[rows.ravel()[which]], np.diff(starts)[rows.ravel()[which]]
+        entry = np.repeat(first - np.cumsum(count) + count, count) + np.arange(count.sum())
+        flat[np.repeat(which, count), :, pixels[entry]] = values[entry]
+        motion = motion.reshape(*now.shape, 2, h, w)
         mirrored = (now % 2 == 1) & known
         motion = np.where(mirrored[..., None, None, None], mirror_motion(motion), motion)
-        motion[~known] = np.nan
         return torch.from_numpy(np.ascontiguousarray(motion))
 
     def keyed_batch(
