@@ -180,15 +180,14 @@ class LocallyLinearWarpModel(LocallyLinearModel):
         u_in = self.action_input(u)
         g, x, out = self._encode(x0), x0, []
         back = torch.zeros(x0.shape[0], 2, *x0.shape[-2:], dtype=x0.dtype, device=x0.device)
-        pixels = self.warp.pixels
         for t in range(u.shape[1]):
             if mode == "image" and t > 0:
                 g = self._encode(x)
             g = self._transition(g, self._encode_action(u_in[:, t]), u_in[:, t], x)
             flow = self.warp.flow(self._context_state(g), u_in[:, t], u[:, t], x)
             # pixel p came from q = p - flow(p) one step back, and q from q + back(q) in x(0)
-            back = self.warp.sample(back, pixels - flow) - flow
-            x = self._squeeze(self.warp.sample(x0, pixels + back))
+            back = self.warp.move(back, flow) - flow
+            x = self._squeeze(self.warp.move(x0, -back))
             out.append(x)
         return torch.stack(out, dim=1)
 
