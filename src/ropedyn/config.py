@@ -167,6 +167,10 @@ class WarpConfig:
     mask_channels: int = 0
     """Width of the convs through which each place of the field also sees x(t) around it
     (0: the field sees only where it is relative to the grasp, and the context vector)."""
+    unet_channels: int = 0
+    """Base width c of a U-Net that computes the field at every pixel from x(t) (channels c,
+    2c, 4c at 50, 25 and 13 px; `FieldUNet`) instead of the grid's MLP; 0: the grid field.
+    `grid` and `mask_channels` then do not apply."""
     smooth_sigma: float = 3.0
     """Blur (pixels) of the coarse prediction term: the predicted and true masks are compared
     blurred as well as sharp, so that a rope a few pixels off still learns which way to move."""
@@ -196,6 +200,16 @@ class WarpConfig:
         m = self.mask_channels
         if not _integer(m) or m < 0:
             _fail("model_config.lld_warp", "mask_channels", m, "must be an integer >= 0")
+        c = self.unet_channels
+        if not _integer(c) or c < 0:
+            _fail("model_config.lld_warp", "unet_channels", c, "must be an integer >= 0")
+        if c and m:
+            _fail(
+                "model_config.lld_warp",
+                "unet_channels",
+                c,
+                "a U-Net field sees x(t) itself: set mask_channels to 0 with it",
+            )
         _positive("model_config.lld_warp", self, ("smooth_sigma",))
         _non_negative("model_config.lld_warp", self, ("smooth_weight", "flow_weight"))
 
@@ -502,7 +516,7 @@ _ADDED_SINCE = {
         "decoder_start",
         "lld_warp",
     ),
-    WarpConfig: ("mask_channels", "detach_context", "flow_weight"),
+    WarpConfig: ("mask_channels", "detach_context", "flow_weight", "unet_channels"),
     TrainConfig: (
         "augment_world",
         "lr_schedule",

@@ -138,7 +138,9 @@ class LocallyLinearWarpModel(LocallyLinearModel):
         super().__init__(config)
         w = config.lld_warp
         in_dim = action_input_dim(config.theta_as_trig)
-        self.warp = DragWarp(config.latent_state, in_dim, w.hidden, w.grid, w.mask_channels)
+        self.warp = DragWarp(
+            config.latent_state, in_dim, w.hidden, w.grid, w.mask_channels, w.unet_channels
+        )
 
     @property
     def uses_motion_targets(self) -> bool:  # type: ignore[override]
@@ -155,6 +157,13 @@ class LocallyLinearWarpModel(LocallyLinearModel):
         """The next mask's logits and the field that moved x(t) (B x 2 x 50 x 50 pixels)."""
         flow = self.warp.flow(self._context_state(g_next), self.action_input(u), u, x_prev)
         return torch.logit(self._squeeze(self.warp.move(x_prev, flow))), flow
+
+    def field(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """The field that `step` moves x (B x 1 x 50 x 50) along for actions u (B x 4):
+        B x 2 x 50 x 50 pixels (column, row); pixel p of the prediction takes x at p - field(p)."""
+        x = check_masks(x, "x", 1)
+        g_next = self.transition(self._encode(x), u, x)
+        return self._predict_step(g_next, x, u)[1]
 
     def _context_state(self, g_next: torch.Tensor) -> torch.Tensor:
         """The predicted latent state as the field sees it (`lld_warp.detach_context`)."""

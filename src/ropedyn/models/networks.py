@@ -258,11 +258,24 @@ class DragWarp(nn.Module):
     Returns probabilities B x 1 x 50 x 50."""
 
     def __init__(
-        self, latent: int, action_in: int, hidden: int, grid: int, mask_channels: int = 0
+        self,
+        latent: int,
+        action_in: int,
+        hidden: int,
+        grid: int,
+        mask_channels: int = 0,
+        unet_channels: int = 0,
     ) -> None:
         super().__init__()
         self.grid = grid
         self.context = mlp((latent + action_in, hidden, hidden), final_relu=False)
+        self.register_buffer("pixels", self.pixel_grid(), False)  # 1 x 2 x 50 x 50
+        # With unet_channels the field is a U-Net's output at every pixel instead (FieldUNet),
+        # and the grid's networks below are not built.
+        self.unet: FieldUNet | None = None
+        if unet_channels:
+            self.unet = FieldUNet(unet_channels, hidden)
+            return
         self.place = nn.Linear(5, hidden)
         # With mask_channels, each location also sees x(t) around it: 3x3 convs (dilations
         # 1, 2, 4: 15 grid cells across) on x(t) averaged down to the grid, so that the field
@@ -285,7 +298,6 @@ class DragWarp(nn.Module):
         centres = (torch.arange(grid, dtype=torch.float32) + 0.5) * side  # pixel coordinates
         cols, rows = centres[None, :].expand(grid, grid), centres[:, None].expand(grid, grid)
         self.register_buffer("places", torch.stack([cols, rows], -1).reshape(-1, 2), False)
-        self.register_buffer("pixels", self.pixel_grid(), False)  # 1 x 2 x 50 x 50
 
     SCALE = 50.0
     """M's unit: the network's outputs times SCALE pixels per metre (the camera has 31-73)."""
@@ -300,6 +312,11 @@ class DragWarp(nn.Module):
         """M at every pixel, B x 4 x 50 x 50 (rows of M: [m_xx, m_xy, m_yx, m_yy]); x_prev
         (B x 1 x 50 x 50) is needed when the field sees the mask."""
         b = u.shape[0]
+        if self.unet is not None:
+            if x_prev is None:
+                raise ValueError("this drag field sees the mask: pass x_prev")
+            context = self.context(torch.cat([g_next, u_in], -1))
+            return self.unet(x_prev, self.pixels, u, context) * self.SCALE
         rel = (self.places[None] - u[:, None, :2]) / IMAGE_SIZE  # B x G^2 x 2
         where = (self.places / IMAGE_SIZE - 0.5)[None].expand(b, -1, -1)
         dist = rel.norm(dim=-1, keepdim=True)
@@ -361,6 +378,63 @@ class DragWarp(nn.Module):
     def move(self, image: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
         """`image` moved along `flow` (B x 2 x 50 x 50 pixels): pixel p takes it at p - flow(p)."""
         return self.sample(image, self.pixels - flow)
+
+
+class FieldUNet(nn.Module):
+    """`DragWarp`'s matrices M at every pixel from x(t) (`unet_channels`).
+
+    Input planes, averaged down to 25 x 25 (2 px cells): x(t), each cell's offset from the grasp
+    and its distance from it, and its place in the image. Three levels (25, 13, 7 cells; c, 2c
+    and 4c channels, two 3x3 convs each) see about the whole image; the context vector (the
+    predicted latent state and the action) is added at the lowest level; skip connections
+    bring the finer levels back, and the 25 x 25 output is upsampled bilinearly to 50 (the
+    rope's true motion fitted on a 25 grid moves x(t) to IoU 0.684 against 0.688 at full
+    resolution, `ropedyn.experiments.field_study`). The last 1x1 conv starts at zero, so an
+    untrained field copies x(t). What it adds to the grid field: it sees where the rope is,
+    cell by cell, so that it can tell the rope the drag pulls from rope beside it
+    (docs/models.md, "`lld-warp`: a field that sees the rope")."""
+
+    IN_PLANES = 6
+
+    def __init__(self, channels: int, context: int) -> None:
+        super().__init__()
+        c = channels
+
+        def block(c_in: int, c_out: int) -> nn.Sequential:
+            first, second = nn.Conv2d(c_in, c_out, 3, 1, 1), nn.Conv2d(c_out, c_out, 3, 1, 1)
+            return nn.Sequential(first, nn.ReLU(), second, nn.ReLU())
+
+        self.down1 = block(self.IN_PLANES, c)
+        self.down2 = block(c, 2 * c)
+        self.bottom = block(2 * c, 4 * c)
+        self.context = nn.Linear(context, 4 * c)
+        self.bottom_after = block(4 * c, 4 * c)
+        self.up2 = block(4 * c + 2 * c, 2 * c)
+        self.up1 = block(2 * c + c, c)
+        self.out = nn.Conv2d(c, 4, 1)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+        self.to(memory_format=NHWC)  # 1.4-1.9 times faster a training step on a CPU than NCHW
+
+    def forward(
+        self, x: torch.Tensor, pixels: torch.Tensor, u: torch.Tensor, context: torch.Tensor
+    ) -> torch.Tensor:
+        """x: B x 1 x 50 x 50, pixels: 1 x 2 x 50 x 50 (`DragWarp.pixel_grid`), u: B x 4
+        canonical, context: B x hidden -> M, B x 4 x 50 x 50 (in DragWarp.SCALE units)."""
+        b, size = x.shape[0], x.shape[-1]
+        rel = (pixels - u[:, :2, None, None]) / size  # B x 2 x H x W
+        where = (pixels / size - 0.5).expand(b, -1, -1, -1)
+        planes = torch.cat([x, rel, rel.norm(dim=1, keepdim=True), where], 1)
+        planes = nn.functional.avg_pool2d(planes, 2, ceil_mode=True)
+        f1 = self.down1(planes.contiguous(memory_format=NHWC))  # 25
+        f2 = self.down2(nn.functional.max_pool2d(f1, 2, ceil_mode=True))  # 13
+        f3 = self.bottom(nn.functional.max_pool2d(f2, 2, ceil_mode=True))  # 7
+        f3 = self.bottom_after(f3 + self.context(context)[:, :, None, None])
+        up = nn.functional.interpolate(f3, size=f2.shape[-2:], mode="bilinear")
+        f2 = self.up2(torch.cat([up, f2], 1))
+        up = nn.functional.interpolate(f2, size=f1.shape[-2:], mode="bilinear")
+        m = self.out(self.up1(torch.cat([up, f1], 1)))
+        return nn.functional.interpolate(m, size=(size, size), mode="bilinear")
 
 
 def mlp(sizes: tuple[int, ...], final_relu: bool) -> nn.Sequential:
