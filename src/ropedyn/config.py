@@ -582,9 +582,10 @@ def get_preset(name: str) -> RunConfig:
             action_loss_units="normalized",
             pred_rollout="latent",
             # for `--model lld-warp`: with the context detached the latent states plan as
-            # `lld`'s do, and the rope's true motion as a teacher gave the best one-step
-            # prediction measured, 0.408 (docs/models.md, "`lld-warp`: a detached context")
-            lld_warp=WarpConfig(detach_context=True, flow_weight=20.0),
+            # `lld`'s do; the rope's true motion as a teacher and a field that sees x(t) gave
+            # the best one-step prediction measured, 0.425 (docs/models.md, "`lld-warp`: a
+            # detached context" and "where the field errs")
+            lld_warp=WarpConfig(detach_context=True, flow_weight=20.0, mask_channels=32),
         )
         train = TrainConfig(
             # with 4 rigid copies an epoch is five passes over the file's training episodes:

@@ -391,8 +391,9 @@ class FieldUNet(nn.Module):
     rope's true motion fitted on a 25 grid moves x(t) to IoU 0.684 against 0.688 at full
     resolution, `ropedyn.experiments.field_study`). The last 1x1 conv starts at zero, so an
     untrained field copies x(t). What it adds to the grid field: it sees where the rope is,
-    cell by cell, so that it can tell the rope the drag pulls from rope beside it
-    (docs/models.md, "`lld-warp`: a field that sees the rope")."""
+    cell by cell, so that it can tell the rope the drag pulls from rope beside it. In 8
+    epochs it did no better than the grid field (docs/models.md, "`lld-warp`: where the
+    field errs")."""
 
     IN_PLANES = 6
 
