@@ -168,9 +168,9 @@ class WarpConfig:
     """Width of the convs through which each place of the field also sees x(t) around it
     (0: the field sees only where it is relative to the grasp, and the context vector)."""
     unet_channels: int = 0
-    """Base width c of a U-Net that computes the field at every pixel from x(t) (channels c,
-    2c, 4c at 50, 25 and 13 px; `FieldUNet`) instead of the grid's MLP; 0: the grid field.
-    `grid` and `mask_channels` then do not apply."""
+    """Base width c of a U-Net that computes the field from x(t) at every 2 x 2 px cell
+    (channels c, 2c, 4c on 25, 13 and 7 cells; `FieldUNet`) instead of the grid's MLP; 0: the
+    grid field. `grid` and `mask_channels` then do not apply."""
     smooth_sigma: float = 3.0
     """Blur (pixels) of the coarse prediction term: the predicted and true masks are compared
     blurred as well as sharp, so that a rope a few pixels off still learns which way to move."""

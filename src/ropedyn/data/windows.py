@@ -251,9 +251,10 @@ class RopeWindows(Dataset):
         mask keys (`keyed_batch`) are `keys` (B, k + 1): B x k x 2 x 50 x 50 float32 pixels,
         mirrored with the masks; NaN where the motion is unknown (a shifted or vertically
         flipped window, key -1), and off the rope at t+1 (where losses weight it by zero).
-        Computed for all the dataset's windows at first use, only at the rope's pixels (for the
-        73,000 training transitions of `train20k.h5` with its rigid copies about 5 s on one
-        core and 25 MB; the motion at every pixel took 1.5 minutes and 0.7 GB)."""
+        Computed for all the dataset's windows at first use, only at the rope's pixels: the
+        14,622 training transitions of `train20k.h5` took 1.0 s on one core and 5 MB (with its
+        rigid copies five times that); the motion at every pixel took 1.5 minutes and 0.7 GB
+        there with the copies."""
         from ropedyn.data.flow import mirror_motion, rope_motion_on_rope
 
         keys = np.asarray(keys, dtype=np.int64)
