@@ -44,6 +44,8 @@ def pixel_centres(size: int) -> np.ndarray:
 
 
 def _checked_frames(data: RopeData, frames: np.ndarray) -> np.ndarray:
+    """`frames` as int64, refused unless `data` has centrelines and a camera and each frame
+    has a next frame in its own episode."""
     if not has_centrelines(data):
         raise DatasetError(
             "the rope's motion needs centrelines and a camera (a simulated file); this data "
@@ -90,8 +92,9 @@ def rope_motion_on_rope(
     """`rope_motion` at the rope's pixels of each next frame only (where losses read it), as a
     ragged table: `starts` (F + 1,) int64, frame i's entries being `starts[i]:starts[i + 1]`;
     `pixels` (N,) int32, each entry's pixel as row * W + column; `motion` (N, 2) float32
-    (column, row). The same values as `rope_motion` there, at about 1/50 of its cost on
-    these masks (about 44 rope pixels of 2,500)."""
+    (column, row). The same values as `rope_motion` there, for about 1/30 of its time on
+    these masks (about 43 rope pixels of 2,500; 0.27 s against 8.9 s for 4,000 transitions
+    of `train20k.h5` on one core)."""
     frames = _checked_frames(data, frames)
     camera = Camera.from_dict(data.camera)
     w = data.masks.shape[-1]
