@@ -171,6 +171,12 @@ class WarpConfig:
     """Base width c of a U-Net that computes the field from x(t) at every 2 x 2 px cell
     (channels c, 2c, 4c on 25, 13 and 7 cells; `FieldUNet`) instead of the grid's MLP; 0: the
     grid field. `grid` and `mask_channels` then do not apply."""
+    crop: int = 0
+    """Side (pixels, even) of a window around the grasp in which a conv net on x(t) at full
+    resolution adds to the field (`GraspCrop`): the rope near the grasp moves the most and
+    least like its neighbours; 0: none."""
+    crop_channels: int = 16
+    """Width of that net's convs."""
     smooth_sigma: float = 3.0
     """Blur (pixels) of the coarse prediction term: the predicted and true masks are compared
     blurred as well as sharp, so that a rope a few pixels off still learns which way to move."""
@@ -209,6 +215,16 @@ class WarpConfig:
                 "unet_channels",
                 c,
                 "a U-Net field sees x(t) itself: set mask_channels to 0 with it",
+            )
+        crop = self.crop
+        if not _integer(crop) or crop < 0 or crop % 2 or crop > 50:
+            _fail("model_config.lld_warp", "crop", crop, "must be an even integer in 0..50")
+        if not _integer(self.crop_channels) or self.crop_channels < 1:
+            _fail(
+                "model_config.lld_warp",
+                "crop_channels",
+                self.crop_channels,
+                "must be a positive integer",
             )
         _positive("model_config.lld_warp", self, ("smooth_sigma",))
         _non_negative("model_config.lld_warp", self, ("smooth_weight", "flow_weight"))
@@ -516,7 +532,14 @@ _ADDED_SINCE = {
         "decoder_start",
         "lld_warp",
     ),
-    WarpConfig: ("mask_channels", "detach_context", "flow_weight", "unet_channels"),
+    WarpConfig: (
+        "mask_channels",
+        "detach_context",
+        "flow_weight",
+        "unet_channels",
+        "crop",
+        "crop_channels",
+    ),
     TrainConfig: (
         "augment_world",
         "lr_schedule",

@@ -18,6 +18,7 @@ from .conftest import TINY, random_actions, random_masks
 
 WARP = replace(TINY, lld_warp=WarpConfig(hidden=8, grid=5))
 UNET = replace(TINY, lld_warp=WarpConfig(hidden=8, unet_channels=4))
+CROP = replace(TINY, lld_warp=WarpConfig(hidden=8, grid=5, crop=16, crop_channels=4))
 
 
 def warp_model(seed: int = 0, config=WARP) -> LocallyLinearWarpModel:
@@ -204,20 +205,26 @@ def test_warp_alone_learns_a_drag(config) -> None:
     assert last < 0.25 * first  # the squeezed background (EPS) keeps a floor
 
 
-@pytest.mark.parametrize("field", ["grid", "unet"])
+@pytest.mark.parametrize("field", ["grid", "unet", "crop"])
 def test_warp_model_round_trips_through_a_checkpoint(tmp_path, field) -> None:
-    unet = {"model_config.lld_warp.unet_channels": 4} if field == "unet" else {}
+    extra = {
+        "grid": {},
+        "unet": {"model_config.lld_warp.unet_channels": 4},
+        "crop": {"model_config.lld_warp.crop": 12, "model_config.lld_warp.crop_channels": 4},
+    }[field]
     config = get_preset("tiny").with_overrides(
-        {"model": "lld-warp", "model_config.lld_warp.grid": 7, "train.device": "cpu", **unet}
+        {"model": "lld-warp", "model_config.lld_warp.grid": 7, "train.device": "cpu", **extra}
     )
     assert isinstance(config, RunConfig) and config.model_config.lld_warp.grid == 7
     torch.manual_seed(0)
     model = build_model("lld-warp", config.model_config)
-    if field == "grid":
-        constant_field(model.warp, (30.0, 1.0, 2.0, 30.0))
-    else:
-        with torch.no_grad():
+    with torch.no_grad():
+        if field == "unet":
             model.warp.unet.out.weight.normal_(0, 0.2)
+        else:
+            constant_field(model.warp, (30.0, 1.0, 2.0, 30.0))
+        if field == "crop":
+            model.warp.crop.out[-1].weight.normal_(0, 0.2)
     path = save_checkpoint(
         tmp_path / "m.pt", {"config": config.to_dict(), "model": model.state_dict()}
     )
@@ -317,6 +324,51 @@ def test_a_unet_field_starts_as_a_copy_and_sees_the_mask() -> None:
             WarpConfig(unet_channels=bad)
     with pytest.raises(ValueError, match="mask_channels to 0"):
         WarpConfig(unet_channels=8, mask_channels=4)
+
+
+def test_a_grasp_crop_starts_as_nothing_and_corrects_only_around_the_grasp() -> None:
+    model = warp_model(config=CROP).eval()
+    crop = model.warp.crop
+    assert crop is not None and crop.side == 16 and warp_model().warp.crop is None
+    x, u = random_masks(3, seed=1), random_actions(3, 2, seed=2)
+    with torch.no_grad():
+        for mode in ("image", "latent"):
+            assert torch.equal(model.rollout(x, u, mode)[:, -1] > 0.5, x > 0.5)
+    g = torch.zeros(1, CROP.latent_state)
+    u_in = torch.zeros(1, model.warp.context[0].in_features - CROP.latent_state)
+    a = torch.tensor([[25.0, 20.0, 0.1, 1.0]])  # the patch's pixels are the image's
+    seen = []
+    crop.first.register_forward_pre_hook(lambda _m, args: seen.append(args[0][:, 0].clone()))
+    with torch.no_grad():
+        constant_field(model.warp, (0.0, 0.0, 0.0, 0.0))
+        crop.out[-1].bias.copy_(torch.tensor([1.0, 2.0, 3.0, 4.0]))
+        one = random_masks(1, seed=11)
+        m = model.warp.matrices(g, u_in, a, one)
+    # the net saw x(t)'s pixels 8 px either side of the grasp, unresampled
+    torch.testing.assert_close(seen[0][0], one[0, 0, 12:28, 17:33])
+    # a constant correction, tapered to the patch's edge, lands on those pixels; none beyond
+    want = torch.zeros(4, 50, 50)
+    want[:, 12:28, 17:33] = torch.tensor([1.0, 2.0, 3.0, 4.0])[:, None, None] * crop.taper[0]
+    torch.testing.assert_close(m[0], want * DragWarp.SCALE)
+    assert float(crop.taper.max()) == 1.0 and float(crop.taper[0, 0, 0, 0]) < 0.1
+    with torch.no_grad():
+        crop.out[-1].weight.normal_(0, 0.5)
+        m1 = model.warp.matrices(g, u_in, a, one)
+        near, far = one.clone(), one.clone()
+        near[0, 0, 18:22, 23:27] = 1 - near[0, 0, 18:22, 23:27]
+        far[0, 0, 40:44, 2:6] = 1 - far[0, 0, 40:44, 2:6]
+        assert float((model.warp.matrices(g, u_in, a, near) - m1).abs().max()) > 1e-3
+        torch.testing.assert_close(model.warp.matrices(g, u_in, a, far), m1)
+    with pytest.raises(ValueError, match="x_prev"):
+        model.warp.matrices(g, u_in, a)
+    masks, acts = random_masks(2, 3, seed=5), random_actions(2, 2, seed=6)
+    model.train().loss(masks, acts, "dynamics")["total"].backward()
+    assert all(p.grad is not None for p in crop.parameters())
+    for bad in (-2, 3, 52, True, 2.0):
+        with pytest.raises(ValueError, match="crop"):
+            WarpConfig(crop=bad)
+    with pytest.raises(ValueError, match="crop_channels"):
+        WarpConfig(crop=8, crop_channels=0)
 
 
 def test_rollouts_compose_the_fields_and_sample_the_first_mask_once() -> None:

@@ -139,7 +139,14 @@ class LocallyLinearWarpModel(LocallyLinearModel):
         w = config.lld_warp
         in_dim = action_input_dim(config.theta_as_trig)
         self.warp = DragWarp(
-            config.latent_state, in_dim, w.hidden, w.grid, w.mask_channels, w.unet_channels
+            config.latent_state,
+            in_dim,
+            w.hidden,
+            w.grid,
+            w.mask_channels,
+            w.unet_channels,
+            w.crop,
+            w.crop_channels,
         )
 
     @property

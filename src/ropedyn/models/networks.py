@@ -265,11 +265,15 @@ class DragWarp(nn.Module):
         grid: int,
         mask_channels: int = 0,
         unet_channels: int = 0,
+        crop: int = 0,
+        crop_channels: int = 16,
     ) -> None:
         super().__init__()
         self.grid = grid
         self.context = mlp((latent + action_in, hidden, hidden), final_relu=False)
         self.register_buffer("pixels", self.pixel_grid(), False)  # 1 x 2 x 50 x 50
+        # With crop, a full-resolution net adds to M around the grasp (GraspCrop).
+        self.crop = GraspCrop(crop, crop_channels, hidden) if crop else None
         # With unet_channels the field is a U-Net's output at every pixel instead (FieldUNet),
         # and the grid's networks below are not built.
         self.unet: FieldUNet | None = None
@@ -311,26 +315,31 @@ class DragWarp(nn.Module):
     ) -> torch.Tensor:
         """M at every pixel, B x 4 x 50 x 50 (rows of M: [m_xx, m_xy, m_yx, m_yy]); x_prev
         (B x 1 x 50 x 50) is needed when the field sees the mask."""
-        b = u.shape[0]
+        sees_mask = self.unet is not None or self.mask_features is not None
+        if (sees_mask or self.crop is not None) and x_prev is None:
+            raise ValueError("this drag field sees the mask: pass x_prev")
+        context = self.context(torch.cat([g_next, u_in], -1))
         if self.unet is not None:
-            if x_prev is None:
-                raise ValueError("this drag field sees the mask: pass x_prev")
-            context = self.context(torch.cat([g_next, u_in], -1))
-            return self.unet(x_prev, self.pixels, u, context) * self.SCALE
+            m = self.unet(x_prev, self.pixels, u, context)
+        else:
+            m = self._grid_matrices(context, u, x_prev)
+        if self.crop is not None:
+            m = m + self.crop(x_prev, self.pixels, u, context)
+        return m * self.SCALE
+
+    def _grid_matrices(
+        self, context: torch.Tensor, u: torch.Tensor, x_prev: torch.Tensor | None
+    ) -> torch.Tensor:
+        """The grid field's M (SCALE units), upsampled to B x 4 x 50 x 50."""
+        b = u.shape[0]
         rel = (self.places[None] - u[:, None, :2]) / IMAGE_SIZE  # B x G^2 x 2
         where = (self.places / IMAGE_SIZE - 0.5)[None].expand(b, -1, -1)
         dist = rel.norm(dim=-1, keepdim=True)
-        h = (
-            self.place(torch.cat([rel, where, dist], -1))
-            + self.context(torch.cat([g_next, u_in], -1))[:, None, :]
-        )
+        h = self.place(torch.cat([rel, where, dist], -1)) + context[:, None, :]
         if self.mask_features is not None:
-            if x_prev is None:
-                raise ValueError("this drag field sees the mask: pass x_prev")
             pooled = nn.functional.adaptive_avg_pool2d(x_prev, self.grid)
             h = h + self.mask_features(pooled).flatten(2).transpose(1, 2)  # B x G^2 x hidden
-        m = self.field(h) * self.SCALE  # B x G^2 x 4
-        m = m.transpose(1, 2).reshape(b, 4, self.grid, self.grid)
+        m = self.field(h).transpose(1, 2).reshape(b, 4, self.grid, self.grid)
         if self.grid == IMAGE_SIZE:
             return m
         return nn.functional.interpolate(
@@ -378,6 +387,74 @@ class DragWarp(nn.Module):
     def move(self, image: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
         """`image` moved along `flow` (B x 2 x 50 x 50 pixels): pixel p takes it at p - flow(p)."""
         return self.sample(image, self.pixels - flow)
+
+
+class GraspCrop(nn.Module):
+    """A correction to `DragWarp`'s M near the grasp, from x(t) at full resolution (`crop`).
+
+    The rope's motion changes fastest near the grasp, and a field on a 13 grid (4 px cells)
+    sees the 1-2 px rope there only averaged: taking the true motion within 10 px of the grasp
+    (and a learnt field elsewhere) moves x(t) to IoU 0.598 one step ahead, against 0.380 for
+    the learnt field everywhere (both cut at 0.5; `ropedyn.experiments.field_study`,
+    docs/models.md). Here a `side` x `side` patch of x(t) centred on the grasp is sampled at
+    full resolution (bilinearly, zero outside the image), with planes of each pixel's offset
+    from the grasp and of the drag (l, cos and sin theta); four 3x3 convs (dilations 1, 2, 4,
+    8: 31 px across), the context vector added after the second, compute a correction to M at
+    each patch pixel. It is weighted by a taper that is 1 up to TAPER px from the patch's edge
+    and falls linearly to 0 there, so that the field stays continuous, and read at every
+    image pixel by its offset from the grasp. The last 1x1 conv starts at zero: an untrained
+    correction adds nothing."""
+
+    TAPER = 4.0
+    IN_PLANES = 6
+
+    def __init__(self, side: int, channels: int, context: int) -> None:
+        super().__init__()
+        self.side = side
+        offset = torch.arange(side, dtype=torch.float32) - side / 2 + 0.5
+        cols, rows = offset[None, :].expand(side, side), offset[:, None].expand(side, side)
+        self.register_buffer("offsets", torch.stack([cols, rows], 0)[None], False)  # 1x2xSxS
+        ramp = ((side / 2 - offset.abs()) / self.TAPER).clamp(max=1.0)
+        self.register_buffer("taper", (ramp[:, None] * ramp[None, :])[None, None], False)
+        c = channels
+        self.first = nn.Sequential(
+            nn.Conv2d(self.IN_PLANES, c, 3, 1, 1), nn.ReLU(), nn.Conv2d(c, c, 3, 1, 2, 2)
+        )
+        self.context = nn.Linear(context, c)
+        self.second = nn.Sequential(
+            nn.ReLU(), nn.Conv2d(c, c, 3, 1, 4, 4), nn.ReLU(), nn.Conv2d(c, c, 3, 1, 8, 8)
+        )
+        self.out = nn.Sequential(nn.ReLU(), nn.Conv2d(c, 4, 1))
+        nn.init.zeros_(self.out[-1].weight)
+        nn.init.zeros_(self.out[-1].bias)
+        self.to(memory_format=NHWC)
+
+    def forward(
+        self, x: torch.Tensor, pixels: torch.Tensor, u: torch.Tensor, context: torch.Tensor
+    ) -> torch.Tensor:
+        """x: B x 1 x 50 x 50, pixels: 1 x 2 x 50 x 50 (`DragWarp.pixel_grid`), u: B x 4
+        canonical, context: B x hidden -> the correction to M, B x 4 x 50 x 50 (SCALE units;
+        zero beyond the patch)."""
+        b, side = x.shape[0], self.side
+        grasp = u[:, :2, None, None].to(x.dtype)
+        patch = DragWarp.sample(x, grasp + self.offsets)  # B x 1 x S x S
+        l_n = (u[:, 2] - ACTION_LOW[2]) / ACTION_SCALE[2]
+        drag = torch.stack([l_n, torch.cos(u[:, 3]), torch.sin(u[:, 3])], 1).to(x.dtype)
+        planes = torch.cat(
+            [
+                patch,
+                (self.offsets / side).expand(b, -1, -1, -1),
+                drag[:, :, None, None].expand(b, 3, side, side),
+            ],
+            1,
+        )
+        h = self.first(planes.contiguous(memory_format=NHWC))
+        h = self.second(h + self.context(context)[:, :, None, None])
+        m = self.out(h) * self.taper  # B x 4 x S x S
+        at = (pixels - grasp + side / 2) / side * 2 - 1  # the patch's [-1, 1] at every pixel
+        return nn.functional.grid_sample(
+            m, at.permute(0, 2, 3, 1), mode="bilinear", padding_mode="zeros", align_corners=False
+        )
 
 
 class FieldUNet(nn.Module):
