@@ -65,20 +65,6 @@ def ray_collect(out: Path, **kwargs) -> Path:
     )
 
 
-def test_ray_gives_the_single_process_file(cluster: None, reference: Path, tmp_path: Path) -> None:
-    assert load_dataset(reference).n_episodes >= 3  # several tasks, some of them in parallel
-    assert_same_file(ray_collect(tmp_path / "ray.h5"), reference)
-
-
-def test_the_command_with_ray(cluster: None, reference: Path, tmp_path: Path, capsys) -> None:
-    out = tmp_path / "cli.h5"
-    args = ["simulate", "--out", str(out), "--transitions", str(TRANSITIONS), "--seed", str(SEED)]
-    args += ["--max-episode-actions", str(CONFIG.max_episode_actions), "--no-progress", "--ray"]
-    assert main(args) == 0
-    assert capsys.readouterr().out == f"wrote {out}\n"
-    assert_same_file(out, reference)
-
-
 def test_a_killed_worker_is_retried(cluster: None, reference: Path, tmp_path: Path) -> None:
     """Episode 1's first attempt kills its worker process outright; Ray runs it again."""
     killed, attempts = tmp_path / "killed", tmp_path / "attempts"
@@ -112,15 +98,23 @@ def test_a_task_failing_every_time_stops_the_run(cluster: None, tmp_path: Path) 
     assert sorted(p.name for p in shard_dir(out).iterdir()) == ["meta.json"]
 
 
-def test_resume_with_ray(cluster: None, reference: Path, tmp_path: Path) -> None:
+def test_ray_resumed_by_the_command_gives_the_single_process_file(
+    cluster: None, reference: Path, tmp_path: Path, capsys
+) -> None:
     """Stopped after two episodes, only their shards exist (nothing half-done from the tasks
-    in flight); the rerun simulates the rest and gives the uninterrupted file."""
+    in flight); `ropedyn simulate --ray` then simulates the rest and gives the file of the
+    uninterrupted single-process run, byte for byte."""
+    assert load_dataset(reference).n_episodes >= 3  # several tasks, some of them in parallel
     out = tmp_path / "resumed.h5"
     ray_collect(out, max_episodes=2)
     assert not out.exists()
     names = ["episode_000000.npz", "episode_000001.npz", "meta.json"]
     assert sorted(p.name for p in shard_dir(out).iterdir()) == names
-    assert_same_file(ray_collect(out), reference)
+    args = ["simulate", "--out", str(out), "--transitions", str(TRANSITIONS), "--seed", str(SEED)]
+    args += ["--max-episode-actions", str(CONFIG.max_episode_actions), "--no-progress", "--ray"]
+    assert main(args) == 0
+    assert capsys.readouterr().out == f"wrote {out}\n"
+    assert_same_file(out, reference)
 
 
 def test_missing_ray_is_one_clear_message(tmp_path: Path, monkeypatch, capsys) -> None:
