@@ -12,13 +12,11 @@ from ropedyn.data import DatasetError, RopeData, RopeWindows, flip_masks_horizon
 from ropedyn.data.flow import dense_points, mirror_motion, rope_motion, rope_motion_on_rope
 from ropedyn.models.losses import motion_error
 from ropedyn.models.networks import DragWarp
-from ropedyn.sim.collect import collect
 
 
 @pytest.fixture(scope="module")
-def ropes(tmp_path_factory):
-    path = collect(tmp_path_factory.mktemp("flow") / "ropes.h5", 30, seed=4, progress=False)
-    return load_dataset(path)
+def ropes(small_rope_file):
+    return load_dataset(small_rope_file)
 
 
 def _moved(masks: np.ndarray, motion: np.ndarray) -> np.ndarray:

@@ -10,13 +10,12 @@ import torch
 from ropedyn.config import get_preset
 from ropedyn.experiments.field_study import grid_fit, main
 from ropedyn.models import build_model
-from ropedyn.sim.collect import collect
 from ropedyn.training.checkpoint import save_checkpoint
 
 
 @pytest.fixture(scope="module")
-def ropes(tmp_path_factory):
-    return collect(tmp_path_factory.mktemp("field") / "ropes.h5", 30, seed=4, progress=False)
+def ropes(small_rope_file):
+    return small_rope_file
 
 
 def test_a_grid_fit_keeps_what_its_grid_can_hold() -> None:
