@@ -172,10 +172,11 @@ class WarpConfig:
     (channels c, 2c, 4c on 25, 13 and 7 cells; `FieldUNet`) instead of the grid's MLP; 0: the
     grid field. `grid` and `mask_channels` then do not apply."""
     crop: int = 0
-    """Side (pixels, even) of a window around the grasp in which a conv net on x(t) at full
-    resolution adds to the field (`GraspCrop`): the rope near the grasp moves the most and
-    least like its neighbours; 0: none."""
-    crop_channels: int = 16
+    """Side (pixels, even) of a patch around the grasp in which a conv net on x(t) at full
+    resolution adds to the field (`GraspCrop`), where the rope moves the most and the grid's
+    4 px cells see it only averaged; 0: none. 32 with 8 channels did no better than the grid
+    field alone in 12 epochs (docs/models.md, "`lld-warp`: a second seed")."""
+    crop_channels: int = 8
     """Width of that net's convs."""
     smooth_sigma: float = 3.0
     """Blur (pixels) of the coarse prediction term: the predicted and true masks are compared

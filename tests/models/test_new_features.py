@@ -643,10 +643,12 @@ def test_old_model_configs_read_without_the_new_fields() -> None:
     assert old.model_config.decoder_start == 3
     assert old.model_config.lld_warp.smooth_weight == 3000.0
     warp = asdict(get_preset("default"))
-    for name in ("detach_context", "flow_weight", "unet_channels"):  # added to lld_warp later
+    later = ("detach_context", "flow_weight", "unet_channels", "crop", "crop_channels")
+    for name in later:  # added to lld_warp later
         del warp["model_config"]["lld_warp"][name]
     read = RunConfig.from_dict(warp).model_config.lld_warp
     assert not read.detach_context and read.flow_weight == 0.0 and read.unet_channels == 0
+    assert read.crop == 0  # no patch: the field those runs were trained with
     assert preset.model_config.lld_warp.detach_context and preset.model_config.lld_warp.flow_weight
     with pytest.raises(ValueError, match="decoder_refine"):
         replace(TINY, decoder_refine=-1)

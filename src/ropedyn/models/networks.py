@@ -266,7 +266,7 @@ class DragWarp(nn.Module):
         mask_channels: int = 0,
         unet_channels: int = 0,
         crop: int = 0,
-        crop_channels: int = 16,
+        crop_channels: int = 8,
     ) -> None:
         super().__init__()
         self.grid = grid
@@ -313,7 +313,8 @@ class DragWarp(nn.Module):
         u: torch.Tensor,
         x_prev: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """M at every pixel, B x 4 x 50 x 50 (rows of M: [m_xx, m_xy, m_yx, m_yy]); x_prev
+        """M at every pixel, B x 4 x 50 x 50 (rows of M: [m_xx, m_xy, m_yx, m_yy]): the grid's
+        or the U-Net's, plus the patch's correction near the grasp with `crop`; x_prev
         (B x 1 x 50 x 50) is needed when the field sees the mask."""
         sees_mask = self.unet is not None or self.mask_features is not None
         if (sees_mask or self.crop is not None) and x_prev is None:
@@ -403,7 +404,9 @@ class GraspCrop(nn.Module):
     each patch pixel. It is weighted by a taper that is 1 up to TAPER px from the patch's edge
     and falls linearly to 0 there, so that the field stays continuous, and read at every
     image pixel by its offset from the grasp. The last 1x1 conv starts at zero: an untrained
-    correction adds nothing."""
+    correction adds nothing. With a 32 px patch and 8 channels, at the dynamics' constant rate,
+    its training loss stalled from the sixth epoch and it predicted no better than the grid
+    field alone (docs/models.md, "`lld-warp`: a second seed, and a full-resolution field")."""
 
     TAPER = 4.0
     IN_PLANES = 6
