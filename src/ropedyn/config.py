@@ -198,7 +198,7 @@ class WarpConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.detach_context, bool):
             _fail("model_config.lld_warp", "detach_context", self.detach_context, "must be a bool")
-        for name in ("hidden", "grid"):
+        for name in ("hidden", "grid", "crop_channels"):
             value = getattr(self, name)
             if not _integer(value) or value < 1:
                 _fail("model_config.lld_warp", name, value, "must be a positive integer")
@@ -220,13 +220,6 @@ class WarpConfig:
         crop = self.crop
         if not _integer(crop) or crop < 0 or crop % 2 or crop > 50:
             _fail("model_config.lld_warp", "crop", crop, "must be an even integer in 0..50")
-        if not _integer(self.crop_channels) or self.crop_channels < 1:
-            _fail(
-                "model_config.lld_warp",
-                "crop_channels",
-                self.crop_channels,
-                "must be a positive integer",
-            )
         _positive("model_config.lld_warp", self, ("smooth_sigma",))
         _non_negative("model_config.lld_warp", self, ("smooth_weight", "flow_weight"))
 

@@ -13,11 +13,6 @@ from ropedyn.models import build_model
 from ropedyn.training.checkpoint import save_checkpoint
 
 
-@pytest.fixture(scope="module")
-def ropes(small_rope_file):
-    return small_rope_file
-
-
 def test_a_grid_fit_keeps_what_its_grid_can_hold() -> None:
     torch.manual_seed(0)
     weight = torch.ones(2, 50, 50)
@@ -36,7 +31,7 @@ def test_a_grid_fit_keeps_what_its_grid_can_hold() -> None:
     assert (fit - rough)[on].square().mean() < (fit - rough)[off].square().mean()
 
 
-def test_the_study_scores_the_true_motion_its_grids_and_a_run(ropes, tmp_path) -> None:
+def test_the_study_scores_the_true_motion_its_grids_and_a_run(small_rope_file, tmp_path) -> None:
     config = get_preset("tiny").with_overrides({"model": "lld-warp", "train.device": "cpu"})
     torch.manual_seed(0)
     model = build_model("lld-warp", config.model_config)
@@ -45,7 +40,8 @@ def test_the_study_scores_the_true_motion_its_grids_and_a_run(ropes, tmp_path) -
         run / "checkpoints" / "best.pt", {"config": config.to_dict(), "model": model.state_dict()}
     )
     out = tmp_path / "f.json"
-    argv = ["--data", str(ropes), "--run", str(run), "--grids", "5", "25", "--out", str(out)]
+    argv = ["--data", str(small_rope_file), "--run", str(run), "--grids", "5", "25"]
+    argv += ["--out", str(out)]
     assert main(argv) == 0
     result = json.loads(out.read_text())
     assert result["transitions"] > 10 and "machine" in result
@@ -68,9 +64,9 @@ def test_the_study_scores_the_true_motion_its_grids_and_a_run(ropes, tmp_path) -
     assert hybrids["10.0"]["iou"] > copy["iou"]
 
 
-def test_bad_arguments_and_runs_without_a_field(ropes, tmp_path) -> None:
+def test_bad_arguments_and_runs_without_a_field(small_rope_file, tmp_path) -> None:
     with pytest.raises(SystemExit):
-        main(["--data", str(ropes), "--grids", "0", "--out", str(tmp_path / "x.json")])
+        main(["--data", str(small_rope_file), "--grids", "0", "--out", str(tmp_path / "x.json")])
     config = get_preset("tiny").with_overrides({"model": "lld", "train.device": "cpu"})
     model = build_model("lld", config.model_config)
     run = tmp_path / "lld"
@@ -78,4 +74,4 @@ def test_bad_arguments_and_runs_without_a_field(ropes, tmp_path) -> None:
         run / "checkpoints" / "best.pt", {"config": config.to_dict(), "model": model.state_dict()}
     )
     with pytest.raises(SystemExit, match="not an lld-warp run"):
-        main(["--data", str(ropes), "--run", str(run), "--out", str(tmp_path / "y.json")])
+        main(["--data", str(small_rope_file), "--run", str(run), "--out", str(tmp_path / "y.json")])

@@ -233,9 +233,7 @@ class MaskRefiner(nn.Module):
         dx = (self.centres[None, :] - u[:, 0:1]).square()  # B x 50 (columns)
         dy = (self.centres[None, :] - u[:, 1:2]).square()  # B x 50 (rows)
         blob = torch.exp(-(dy[:, :, None] + dx[:, None, :]) / (2 * 1.5**2)).unsqueeze(1)
-        l_n = (u[:, 2] - ACTION_LOW[2]) / ACTION_SCALE[2]
-        planes = torch.stack([l_n, torch.cos(u[:, 3]), torch.sin(u[:, 3])], dim=1)
-        planes = planes.to(decoded.dtype)[:, :, None, None].expand(b, 3, IMAGE_SIZE, IMAGE_SIZE)
+        planes = drag_planes(u, decoded.dtype).expand(b, 3, IMAGE_SIZE, IMAGE_SIZE)
         h = torch.cat([decoded, x_prev, blob.to(decoded.dtype), planes], dim=1)
         return self.net(h.contiguous(memory_format=NHWC)) + self.copy_gain * (2 * x_prev - 1)
 
@@ -277,6 +275,7 @@ class DragWarp(nn.Module):
         # With unet_channels the field is a U-Net's output at every pixel instead (FieldUNet),
         # and the grid's networks below are not built.
         self.unet: FieldUNet | None = None
+        self.mask_features: nn.Module | None = None  # built below with mask_channels
         if unet_channels:
             self.unet = FieldUNet(unet_channels, hidden)
             return
@@ -284,7 +283,6 @@ class DragWarp(nn.Module):
         # With mask_channels, each location also sees x(t) around it: 3x3 convs (dilations
         # 1, 2, 4: 15 grid cells across) on x(t) averaged down to the grid, so that the field
         # can tell the rope near the grasp, which the drag pulls, from rope further along.
-        self.mask_features: nn.Module | None = None
         if mask_channels:
             layers: list[nn.Module] = []
             c_in = 1
@@ -316,8 +314,8 @@ class DragWarp(nn.Module):
         """M at every pixel, B x 4 x 50 x 50 (rows of M: [m_xx, m_xy, m_yx, m_yy]): the grid's
         or the U-Net's, plus the patch's correction near the grasp with `crop`; x_prev
         (B x 1 x 50 x 50) is needed when the field sees the mask."""
-        sees_mask = self.unet is not None or self.mask_features is not None
-        if (sees_mask or self.crop is not None) and x_prev is None:
+        parts = (self.unet, self.mask_features, self.crop)
+        if any(part is not None for part in parts) and x_prev is None:
             raise ValueError("this drag field sees the mask: pass x_prev")
         context = self.context(torch.cat([g_next, u_in], -1))
         if self.unet is not None:
@@ -441,13 +439,11 @@ class GraspCrop(nn.Module):
         b, side = x.shape[0], self.side
         grasp = u[:, :2, None, None].to(x.dtype)
         patch = DragWarp.sample(x, grasp + self.offsets)  # B x 1 x S x S
-        l_n = (u[:, 2] - ACTION_LOW[2]) / ACTION_SCALE[2]
-        drag = torch.stack([l_n, torch.cos(u[:, 3]), torch.sin(u[:, 3])], 1).to(x.dtype)
         planes = torch.cat(
             [
                 patch,
                 (self.offsets / side).expand(b, -1, -1, -1),
-                drag[:, :, None, None].expand(b, 3, side, side),
+                drag_planes(u, x.dtype).expand(b, 3, side, side),
             ],
             1,
         )
@@ -516,6 +512,14 @@ class FieldUNet(nn.Module):
         up = nn.functional.interpolate(f2, size=f1.shape[-2:], mode="bilinear")
         m = self.out(self.up1(torch.cat([up, f1], 1)))
         return nn.functional.interpolate(m, size=(size, size), mode="bilinear")
+
+
+def drag_planes(u: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    """The drag of canonical actions u (B x 4) as B x 3 x 1 x 1 planes to expand over an image:
+    l scaled to [0, 1] over its range, cos theta and sin theta."""
+    l_n = (u[:, 2] - ACTION_LOW[2]) / ACTION_SCALE[2]
+    planes = torch.stack([l_n, torch.cos(u[:, 3]), torch.sin(u[:, 3])], dim=1)
+    return planes.to(dtype)[:, :, None, None]
 
 
 def mlp(sizes: tuple[int, ...], final_relu: bool) -> nn.Sequential:
