@@ -99,20 +99,23 @@ def rope_motion_on_rope(
     camera = Camera.from_dict(data.camera)
     w = data.masks.shape[-1]
     centres = torch.from_numpy(pixel_centres(w)).float()
-    on_rope = data.masks[frames + 1].reshape(len(frames), -1) > 0
-    counts = on_rope.sum(1)
-    starts = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    pixels = np.nonzero(on_rope)[1].astype(np.int32)  # row-major: grouped by frame, in order
-    motion = np.empty((int(starts[-1]), 2), dtype=np.float32)
-    for i in range(0, len(frames), chunk):
-        part, n = frames[i : i + chunk], min(chunk, len(frames) - i)
-        width = max(int(counts[i : i + n].max(initial=0)), 1)
-        index = np.zeros((n, width), dtype=np.int64)  # padded with pixel 0, dropped below
-        filled = np.arange(width)[None, :] < counts[i : i + n, None]
-        index[filled] = pixels[starts[i] : starts[i + n]]
+    # per chunk; each list starts with an empty part, so that no frames give empty tables
+    counts: list[np.ndarray] = [np.zeros(0, np.int64)]
+    pixels: list[np.ndarray] = [np.zeros(0, np.int32)]
+    motion: list[np.ndarray] = [np.zeros((0, 2), np.float32)]
+    for i in range(0, len(frames), chunk):  # a chunk of masks at a time, not all of them
+        part = frames[i : i + chunk]
+        on_rope = data.masks[part + 1].reshape(len(part), -1) > 0
+        n_on = on_rope.sum(1)
+        index = np.zeros((len(part), max(int(n_on.max(initial=0)), 1)), dtype=np.int64)
+        filled = np.arange(index.shape[1])[None, :] < n_on[:, None]  # padded with pixel 0
+        index[filled] = np.nonzero(on_rope)[1]  # row-major: grouped by frame, in order
         moved = _motion_at(camera, data, part, centres[torch.from_numpy(index)]).numpy()
-        motion[starts[i] : starts[i + n]] = moved[filled]
-    return starts, pixels, motion
+        counts.append(n_on)
+        pixels.append(index[filled].astype(np.int32))
+        motion.append(moved[filled])
+    starts = np.concatenate([[0], np.cumsum(np.concatenate(counts))]).astype(np.int64)
+    return starts, np.concatenate(pixels), np.concatenate(motion).astype(np.float32)
 
 
 def mirror_motion(motion: np.ndarray) -> np.ndarray:
