@@ -31,3 +31,25 @@ def test_autoencoder_candidates_are_valid_overrides() -> None:
         assert config.preset == "default", name
     with pytest.raises(ValueError, match="unknown config key"):
         get_preset("default").with_overrides({"model_config.no_such_field": 1})
+
+
+def test_autoencoder_study_scores_the_cut_that_validation_frames_choose() -> None:
+    import torch
+
+    from ropedyn.experiments.autoencoder import iou_by_cut, reconstruction_at_chosen_cut
+
+    class Faded(torch.nn.Module):
+        """Redraws the rope exactly, at probability 0.3 (under the 0.5 cut)."""
+
+        def encode(self, x: torch.Tensor) -> torch.Tensor:
+            return x
+
+        def decode(self, g: torch.Tensor) -> torch.Tensor:
+            return 0.3 * g
+
+    masks = np.zeros((5, 50, 50), dtype=np.uint8)
+    masks[:, 20, 10:30] = 1
+    by_cut = iou_by_cut(Faded(), masks, batch_size=2)
+    assert by_cut[0] == 1.0 and by_cut[-1] == 0.0  # 0.10: the whole rope; 0.70: nothing
+    chosen = reconstruction_at_chosen_cut(Faded(), masks, masks[:3])
+    assert chosen["cut"] < 0.3 and chosen["iou_cut"] == 1.0 and chosen["val_iou_cut"] == 1.0

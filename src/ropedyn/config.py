@@ -282,6 +282,9 @@ class ModelConfig:
     dice_weight: float = 0.0
     """Weight of a soft Dice loss per mask added to every image term (ours; 0: the paper's
     image loss alone). Summed BCE lets an uncertain prediction fade below 0.5 everywhere."""
+    pos_weight: float = 1.0
+    """How many times a rope pixel's term counts in every image loss, a background pixel's
+    once (ours; 1: the reference code's plain sum). The masks are about 97% background."""
     w_action: float = 450.0
     """lambda_1, weight of L_action (SPEC 1: 450)."""
     w_dyn: float = 900.0
@@ -321,6 +324,7 @@ class ModelConfig:
         _choice(owner, self, "action_loss_units", ACTION_LOSS_UNITS)
         _choice(owner, self, "pred_rollout", PRED_ROLLOUTS)
         _non_negative(owner, self, ("w_action", "w_dyn", "w_pred", "dice_weight"))
+        _positive(owner, self, ("pos_weight",))
 
 
 @dataclass(frozen=True)

@@ -579,6 +579,46 @@ def test_dice_weight_reaches_every_image_term() -> None:
                 assert b[term] > a[term] + 1.0, (name, stage, term)
 
 
+def test_pos_weight_counts_rope_pixels_that_many_times() -> None:
+    import torch.nn.functional as F
+
+    from ropedyn.models.losses import image_loss
+
+    torch.manual_seed(0)
+    target = (torch.rand(2, 1, 50, 50) > 0.9).float()
+    logits = torch.randn(2, 1, 50, 50)
+    per_pixel = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    rope, background = per_pixel[target == 1].sum(), per_pixel[target == 0].sum()
+    assert torch.allclose(image_loss(logits, target, "bce", pos_weight=3.0), 3 * rope + background)
+    assert torch.equal(image_loss(logits, target, "bce", pos_weight=1.0), per_pixel.sum())
+    err = (torch.sigmoid(logits) - target).square()
+    expected = 3 * err[target == 1].sum() + err[target == 0].sum()
+    assert torch.allclose(image_loss(logits, target, "mse", pos_weight=3.0), expected)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="pos_weight"):
+            image_loss(logits, target, "bce", pos_weight=bad)
+
+
+def test_pos_weight_reaches_every_image_term_and_is_checked() -> None:
+    config = replace(TINY, pos_weight=4.0)
+    torch.manual_seed(0)
+    masks = (torch.rand(2, 3, 1, 50, 50) > 0.95).float()
+    u = torch.tensor([[[10.0, 20.0, 0.05, 1.0], [30.0, 25.0, 0.1, 4.0]]] * 2)
+    for name in ("lld", "lld-skip", "e2c++"):
+        torch.manual_seed(1)
+        plain = build_model(name, TINY)
+        torch.manual_seed(1)
+        weighted = build_model(name, config)
+        for stage in ("autoencoder", "dynamics"):
+            a, b = plain.loss(masks, u, stage), weighted.loss(masks, u, stage)
+            terms = set(a) & {"state", "pred", "pred_decoder", "recon", "recon_next"}
+            assert terms, (name, stage)
+            for term in terms:
+                assert b[term] > a[term] + 1.0, (name, stage, term)
+    with pytest.raises(ValueError, match="pos_weight"):
+        replace(TINY, pos_weight=0.0)
+
+
 def test_untrained_refiner_copies_the_previous_mask() -> None:
     """lld-skip starts as the copy baseline: thresholded at 0.5, its first prediction is x(t)."""
     model = seeded("lld-skip", TINY).eval()

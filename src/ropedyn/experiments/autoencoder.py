@@ -6,9 +6,12 @@
 Trains the autoencoder stage of the `default` preset with one candidate's changes for a fixed
 wall-clock budget, and after every epoch scores the reconstruction decode(encode(x)) of every
 frame of the held-out file (another simulator seed): IoU, Chamfer distance, summed BCE and the
-number of live latent units (those whose value is not constant over the frames). Each candidate
-is a named set of config overrides (`CANDIDATES`), so a study is reproducible from its name,
-its seed and its budget; the JSON it writes holds the per-epoch curve and the machine.
+number of live latent units (those whose value is not constant over the frames), at the 0.5
+cut and at the cut that the training file's validation frames choose (`calibration.GRID`; a
+loss that weights rope pixels moves the probability at which a pixel is best called rope).
+Each candidate is a named set of config overrides (`CANDIDATES`), so a study is reproducible
+from its name, its seed and its budget; the JSON it writes holds the per-epoch curve and the
+machine.
 """
 
 from __future__ import annotations
@@ -58,6 +61,17 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # the decoder's FC writes a finer map itself (32 x 9 x 9 or 32 x 15 x 15, not 64 x 3 x 3)
     "mid-world4-start9": {"train.augment_world": 4, "model_config.decoder_start": 9},
     "mid-world4-start15": {"train.augment_world": 4, "model_config.decoder_start": 15},
+    # the loss: a soft Dice term per mask beside the summed BCE; rope pixels weighted
+    "mid-world4-start15-dice100": {
+        "train.augment_world": 4,
+        "model_config.decoder_start": 15,
+        "model_config.dice_weight": 100.0,
+    },
+    "mid-world4-start15-posw3": {
+        "train.augment_world": 4,
+        "model_config.decoder_start": 15,
+        "model_config.pos_weight": 3.0,
+    },
 }
 
 
@@ -80,11 +94,40 @@ def reconstruction(model: torch.nn.Module, masks: np.ndarray) -> dict[str, Any]:
     }
 
 
+@torch.no_grad()
+def iou_by_cut(model: torch.nn.Module, masks: np.ndarray, batch_size: int = 256) -> list[float]:
+    """Mean IoU of decode(encode(x)) against x at each cut of `calibration.GRID`."""
+    from ropedyn.evaluation.calibration import GRID
+    from ropedyn.evaluation.metrics import iou
+    from ropedyn.evaluation.rollouts import eval_mode
+
+    sums = np.zeros(len(GRID))
+    with eval_mode(model):
+        for lo in range(0, len(masks), batch_size):
+            x = torch.from_numpy(np.ascontiguousarray(masks[lo : lo + batch_size])).float()
+            recon = model.decode(model.encode(x[:, None]))
+            for i, t in enumerate(GRID):
+                sums[i] += float(iou(recon, x[:, None], t).sum())
+    return [float(v) for v in sums / len(masks)]
+
+
+def reconstruction_at_chosen_cut(
+    model: torch.nn.Module, val_masks: np.ndarray, test_masks: np.ndarray
+) -> dict[str, float]:
+    """The cut of `calibration.GRID` with the best IoU on val_masks, and test_masks' IoU there."""
+    from ropedyn.evaluation.calibration import GRID
+
+    val, test = iou_by_cut(model, val_masks), iou_by_cut(model, test_masks)
+    best = int(np.argmax(val))
+    return {"cut": GRID[best], "iou_cut": test[best], "val_iou_cut": val[best]}
+
+
 def run_candidate(
     train_path: str, test_path: str, name: str, budget_s: float, seed: int = 0
 ) -> dict[str, Any]:
     """Train candidate `name`'s autoencoder stage for budget_s seconds; the per-epoch curve."""
     from ropedyn.data.format import load_dataset
+    from ropedyn.evaluation.reconstruction import window_frames
     from ropedyn.models import build_model
     from ropedyn.training.run import training_windows
     from ropedyn.training.trainer import Trainer
@@ -106,11 +149,13 @@ def run_candidate(
     train_set, val_set = training_windows(data, config.train, k=1)
     prepare_s = time.perf_counter() - start
     trainer = Trainer(model, config, train_set, val_set)
+    val_masks = data.masks[window_frames(val_set, np.arange(len(val_set)))]
     curve = []
     while time.perf_counter() - start < budget_s:
         trainer.fit(max_epochs_this_call=1)
         row = trainer.history[-1]
         rec = reconstruction(model, test.masks)
+        rec.update(reconstruction_at_chosen_cut(model, val_masks, test.masks))
         rec.update(
             epoch=row["epoch"],
             train_state=row["train_state"],

@@ -64,6 +64,12 @@ class LatentDynamicsModel(nn.Module):
     def _encode(self, x: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
+    def _image_loss(self, logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """The configured image loss (kind, Dice weight, rope-pixel weight) of logits
+        against target masks, summed (`losses.image_loss`)."""
+        cfg = self.config
+        return image_loss(logits, target, cfg.image_loss, cfg.dice_weight, cfg.pos_weight)
+
     def _decode_logits(self, g: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
@@ -275,9 +281,7 @@ class LatentDynamicsModel(nn.Module):
                 a = self._encode_action(u_in)
             g_now = g_all[:, :k].reshape(b * k, -1)
         if stage in ("autoencoder", "joint"):
-            terms["state"] = image_loss(
-                self._decode_logits(g_now), x_now, cfg.image_loss, cfg.dice_weight
-            )
+            terms["state"] = self._image_loss(self._decode_logits(g_now), x_now)
             if self.has_action_autoencoder:
                 terms["action"] = action_loss(self._decode_action(a), u, cfg.action_loss_units)
         if stage in ("dynamics", "joint"):
@@ -312,7 +316,7 @@ class LatentDynamicsModel(nn.Module):
         one), as latent rollouts run. Models whose decoder sees x(t) also get 'pred_decoder',
         the plain decoder's image loss of the predicted state, so that it stays decodable."""
         b, k1 = masks.shape[:2]
-        k, kind = k1 - 1, self.config.image_loss
+        k = k1 - 1
         u_in, a = u_in.view(b, k, -1), a.view(b, k, -1)
         needs_x = not self.supports_latent_rollout or self.decoder_sees_previous_mask
         g_preds, logits, plain, extras = [], [], [], []
@@ -331,12 +335,10 @@ class LatentDynamicsModel(nn.Module):
         x_next = masks[:, 1:]
         terms = {
             "dyn": dynamics_loss(torch.stack(g_preds, dim=1), g_all[:, 1:]),
-            "pred": image_loss(torch.stack(logits, dim=1), x_next, kind, self.config.dice_weight),
+            "pred": self._image_loss(torch.stack(logits, dim=1), x_next),
         }
         if plain:
-            terms["pred_decoder"] = image_loss(
-                torch.stack(plain, dim=1), x_next, kind, self.config.dice_weight
-            )
+            terms["pred_decoder"] = self._image_loss(torch.stack(plain, dim=1), x_next)
         terms.update(
             self._extra_prediction_terms(torch.stack(logits, dim=1), x_next, extras, motion)
         )

@@ -33,7 +33,6 @@ from ropedyn.models.base import (
     check_masks,
     check_windows,
 )
-from ropedyn.models.losses import image_loss
 from ropedyn.models.networks import (
     NHWC,
     STATE_POOLS,
@@ -253,8 +252,7 @@ class E2CModel(LatentDynamicsModel):
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
         masks, actions = check_windows(masks, actions)
         b, k1 = masks.shape[:2]
-        k, p, kind = k1 - 1, self.latent_state, self.config.image_loss
-        dice = self.config.dice_weight
+        k, p = k1 - 1, self.latent_state
         a = self.action_input(actions.reshape(b * k, ACTION_DIM))
         x_now = masks[:, :k].reshape(b * k, *MASK_SHAPE)
         if stage == "autoencoder":
@@ -267,15 +265,15 @@ class E2CModel(LatentDynamicsModel):
         z = self._sample(mean, logvar)
         terms: dict[str, torch.Tensor] = {}
         if stage in ("autoencoder", "joint"):
-            terms["recon"] = image_loss(self._decode_logits(z), x_now, kind, dice)
+            terms["recon"] = self._image_loss(self._decode_logits(z), x_now)
             terms["kl_prior"] = kl_standard_normal(mean, logvar).sum()
             if self.plus_plus:
-                terms["state"] = image_loss(self._decode_logits(mean), x_now, kind, dice)
+                terms["state"] = self._image_loss(self._decode_logits(mean), x_now)
         if stage in ("dynamics", "joint"):
             x_next = masks[:, 1:].reshape(b * k, *MASK_SHAPE)
             v, r, o, bu = self.dynamics(mean)
             z_next = linear_step(z, a, v, r, o, bu)  # a sample of Q_pred
-            terms["recon_next"] = image_loss(self._decode_logits(z_next), x_next, kind, dice)
+            terms["recon_next"] = self._image_loss(self._decode_logits(z_next), x_next)
             mean_pred = linear_step(mean, a, v, r, o, bu)
             # float64: the KL divides by variances that may span e^-10 .. 1
             cov_pred = predicted_covariance(
@@ -286,7 +284,7 @@ class E2CModel(LatentDynamicsModel):
             kl = gaussian_kl(mean_pred.double(), cov_pred, mean_next, var_next)
             terms["kl_trans"] = kl.sum().to(mean.dtype)
             if self.plus_plus:
-                terms["pred"] = image_loss(self._decode_logits(mean_pred), x_next, kind, dice)
+                terms["pred"] = self._image_loss(self._decode_logits(mean_pred), x_next)
         weights = {
             "recon": 1.0,
             "recon_next": 1.0,

@@ -17,19 +17,29 @@ from ropedyn.masks import gaussian_blur
 
 
 def image_loss(
-    logits: torch.Tensor, target: torch.Tensor, kind: str, dice_weight: float = 0.0
+    logits: torch.Tensor,
+    target: torch.Tensor,
+    kind: str,
+    dice_weight: float = 0.0,
+    pos_weight: float = 1.0,
 ) -> torch.Tensor:
     """Summed image loss of predicted logits against target masks (..., 1, 50, 50).
 
     'bce': binary cross-entropy of sigmoid(logits), computed from the logits for numerical
     stability (same value as the reference's BCE on probabilities, without its log clamp).
     'mse': squared error of sigmoid(logits), as the paper writes it (SPEC 1).
+    pos_weight: each rope pixel's term (target 1) counts that many times, a background
+    pixel's once (1: the plain sum; the masks are about 97% background).
     dice_weight > 0 adds that many times the soft Dice loss of each mask, summed
     (`dice_loss`)."""
+    if not pos_weight > 0:  # also rejects NaN
+        raise ValueError(f"pos_weight must be positive, got {pos_weight}")
+    weight = None if pos_weight == 1 else 1 + (pos_weight - 1) * target
     if kind == "bce":
-        loss = F.binary_cross_entropy_with_logits(logits, target, reduction="sum")
+        loss = F.binary_cross_entropy_with_logits(logits, target, weight, reduction="sum")
     elif kind == "mse":
-        loss = (torch.sigmoid(logits) - target).square().sum()
+        err = (torch.sigmoid(logits) - target).square()
+        loss = (err if weight is None else weight * err).sum()
     else:
         raise ValueError(f"image_loss={kind!r}: must be 'bce' or 'mse'")
     if dice_weight > 0:
