@@ -237,6 +237,7 @@ def test_metrics_csv_on_a_full_disk_names_the_file(tmp_path, monkeypatch) -> Non
         (["--lr", "nan"], "train.lr=nan: must be a positive number"),
         (["--lr", "inf"], "train.lr=inf: must be a positive number"),
         (["--w-pred", "inf"], "model_config.w_pred=inf: must be a number >= 0"),
+        (["--pos-weight", "0"], "model_config.pos_weight=0.0: must be a positive number"),
     ],
 )
 def test_bad_numbers_are_refused_before_a_folder_exists(

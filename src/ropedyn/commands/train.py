@@ -68,6 +68,7 @@ OVERRIDES = {
     "w_dyn": "model_config.w_dyn",
     "w_pred": "model_config.w_pred",
     "dice_weight": "model_config.dice_weight",
+    "pos_weight": "model_config.pos_weight",
 }
 
 
@@ -109,6 +110,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--w-dyn", type=float, help="lambda_2, weight of the dynamics loss (paper: 900)")
     add("--w-pred", type=float, help="lambda_3, weight of the prediction loss (paper: 10)")
     add("--dice-weight", type=float, help="weight of a soft Dice term per mask (0: none)")
+    add("--pos-weight", type=float, help="how many times a rope pixel counts in image losses (1)")
     add("--latent-state", type=int, help="p, latent state size (paper: 80)")
     add("--latent-action", type=int, help="q, latent action size (paper: 80)")
     add("--image-loss", choices=IMAGE_LOSSES, help="summed BCE (reference) or squared error")
