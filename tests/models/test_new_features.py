@@ -563,19 +563,25 @@ def test_dice_loss_values_and_weight() -> None:
     assert torch.equal(image_loss(logits, target, "bce", dice_weight=0.0), plain)
 
 
-def test_dice_weight_reaches_every_image_term() -> None:
-    config = replace(TINY, dice_weight=50.0)
+@pytest.mark.parametrize(("field", "value"), [("dice_weight", 50.0), ("pos_weight", 4.0)])
+def test_image_loss_options_reach_every_image_term(field: str, value: float) -> None:
+    config = replace(TINY, **{field: value})
     torch.manual_seed(0)
     masks = (torch.rand(2, 3, 1, 50, 50) > 0.95).float()
     u = torch.tensor([[[10.0, 20.0, 0.05, 1.0], [30.0, 25.0, 0.1, 4.0]]] * 2)
-    for name in ("lld", "lld-skip"):
+    for name in ("lld", "lld-skip", "e2c++"):
         torch.manual_seed(1)
         plain = build_model(name, TINY)
         torch.manual_seed(1)
-        dice = build_model(name, config)
+        changed = build_model(name, config)
         for stage in ("autoencoder", "dynamics"):
-            a, b = plain.loss(masks, u, stage), dice.loss(masks, u, stage)
-            for term in set(a) & {"state", "pred", "pred_decoder"}:
+            torch.manual_seed(2)  # the same latent samples for E2C's terms
+            a = plain.loss(masks, u, stage)
+            torch.manual_seed(2)
+            b = changed.loss(masks, u, stage)
+            terms = set(a) & {"state", "pred", "pred_decoder", "recon", "recon_next"}
+            assert terms, (name, stage)
+            for term in terms:
                 assert b[term] > a[term] + 1.0, (name, stage, term)
 
 
@@ -599,24 +605,10 @@ def test_pos_weight_counts_rope_pixels_that_many_times() -> None:
             image_loss(logits, target, "bce", pos_weight=bad)
 
 
-def test_pos_weight_reaches_every_image_term_and_is_checked() -> None:
-    config = replace(TINY, pos_weight=4.0)
-    torch.manual_seed(0)
-    masks = (torch.rand(2, 3, 1, 50, 50) > 0.95).float()
-    u = torch.tensor([[[10.0, 20.0, 0.05, 1.0], [30.0, 25.0, 0.1, 4.0]]] * 2)
-    for name in ("lld", "lld-skip", "e2c++"):
-        torch.manual_seed(1)
-        plain = build_model(name, TINY)
-        torch.manual_seed(1)
-        weighted = build_model(name, config)
-        for stage in ("autoencoder", "dynamics"):
-            a, b = plain.loss(masks, u, stage), weighted.loss(masks, u, stage)
-            terms = set(a) & {"state", "pred", "pred_decoder", "recon", "recon_next"}
-            assert terms, (name, stage)
-            for term in terms:
-                assert b[term] > a[term] + 1.0, (name, stage, term)
-    with pytest.raises(ValueError, match="pos_weight"):
-        replace(TINY, pos_weight=0.0)
+def test_pos_weight_must_be_positive() -> None:
+    for bad in (0.0, -2.0, float("nan")):
+        with pytest.raises(ValueError, match="pos_weight"):
+            replace(TINY, pos_weight=bad)
 
 
 def test_untrained_refiner_copies_the_previous_mask() -> None:
