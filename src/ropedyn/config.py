@@ -529,6 +529,7 @@ _ADDED_SINCE = {
         "decoder_refine",
         "decoder_start",
         "lld_warp",
+        "pos_weight",
     ),
     WarpConfig: (
         "mask_channels",

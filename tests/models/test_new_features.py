@@ -665,9 +665,10 @@ def test_old_model_configs_read_without_the_new_fields() -> None:
     from ropedyn.config import RunConfig
 
     d = asdict(get_preset("default"))
-    for name in ("encoder_coords", "decoder_refine", "decoder_start", "lld_warp"):
+    for name in ("encoder_coords", "decoder_refine", "decoder_start", "lld_warp", "pos_weight"):
         del d["model_config"][name]
     old = RunConfig.from_dict(d)
+    assert old.model_config.pos_weight == 1.0  # the plain sum, as every earlier run trained
     # a section missing from an old config takes the values its runs were trained with: the
     # dataclass defaults, not the preset's later choices (the preset's lld_warp changed since)
     preset = get_preset("default")
