@@ -115,7 +115,7 @@ def rope_motion_on_rope(
         pixels.append(index[filled].astype(np.int32))
         motion.append(moved[filled])
     starts = np.concatenate([[0], np.cumsum(np.concatenate(counts))]).astype(np.int64)
-    return starts, np.concatenate(pixels), np.concatenate(motion).astype(np.float32)
+    return starts, np.concatenate(pixels), np.concatenate(motion).astype(np.float32, copy=False)
 
 
 def mirror_motion(motion: np.ndarray) -> np.ndarray:
