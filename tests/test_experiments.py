@@ -36,16 +36,22 @@ def test_autoencoder_candidates_are_valid_overrides() -> None:
 def test_autoencoder_study_scores_the_cut_that_validation_frames_choose() -> None:
     import torch
 
-    from ropedyn.experiments.autoencoder import iou_by_cut, reconstruction_at_chosen_cut
+    from ropedyn.evaluation.calibration import GRID
+    from ropedyn.experiments.autoencoder import (
+        chosen_cut,
+        iou_by_cut,
+        reconstruction,
+        reconstruction_at_chosen_cut,
+    )
 
     class Faded(torch.nn.Module):
         """Redraws the rope exactly, at probability 0.3 (under the 0.5 cut)."""
 
         def encode(self, x: torch.Tensor) -> torch.Tensor:
-            return x
+            return x.flatten(1)
 
         def decode(self, g: torch.Tensor) -> torch.Tensor:
-            return 0.3 * g
+            return 0.3 * g.view(-1, 1, 50, 50)
 
     masks = np.zeros((5, 50, 50), dtype=np.uint8)
     masks[:, 20, 10:30] = 1
@@ -53,3 +59,9 @@ def test_autoencoder_study_scores_the_cut_that_validation_frames_choose() -> Non
     assert by_cut[0] == 1.0 and by_cut[-1] == 0.0  # 0.10: the whole rope; 0.70: nothing
     chosen = reconstruction_at_chosen_cut(Faded(), masks, masks[:3])
     assert chosen["cut"] < 0.3 and chosen["iou_cut"] == 1.0 and chosen["val_iou_cut"] == 1.0
+    # the study's one pass over the held-out frames gives the same IoUs at every cut
+    one_pass = reconstruction(Faded(), masks, cuts=GRID)
+    assert one_pass["iou_by_cut"] == by_cut and one_pass["iou"] == 0.0
+    assert chosen_cut(by_cut, one_pass["iou_by_cut"]) == chosen
+    with pytest.raises(ValueError, match="one IoU per cut"):
+        chosen_cut(by_cut[:-1], by_cut)

@@ -104,6 +104,28 @@ def test_reconstruction_summary_of_the_windows_frames(camera_rope_file) -> None:
     assert 0 < summary["latent_units"]["live"] < 2500
 
 
+def test_reconstruct_scores_several_cuts_in_one_pass() -> None:
+    class Faded(IdentityAutoencoder):
+        """Redraws the rope exactly, at probability 0.3."""
+
+        def decode(self, g: torch.Tensor) -> torch.Tensor:
+            return 0.3 * super().decode(g)
+
+    masks = rope_masks()
+    scores, _ = reconstruct(Faded(), masks, batch_size=4, threshold=0.5, cuts=(0.2, 0.29, 0.31))
+    assert scores["iou_by_cut"].shape == (6, 3)
+    by_cut = scores["iou_by_cut"]
+    assert torch.all(by_cut[:, :2] == 1) and torch.all(by_cut[:, 2] == 0)
+    assert torch.all(scores["iou"] == 0)  # the main cut, 0.5, is unchanged by the extra cuts
+    plain, _ = reconstruct(Faded(), masks, batch_size=4)
+    assert "iou_by_cut" not in plain
+    empty, _ = reconstruct(Faded(), masks[:0], cuts=(0.2, 0.4))
+    assert empty["iou_by_cut"].shape == (0, 2)
+    for bad in ((0.0,), (0.5, 1.0), (float("nan"),)):
+        with pytest.raises(ValueError, match="cuts must lie strictly between 0 and 1"):
+            reconstruct(Faded(), masks, cuts=bad)
+
+
 def test_reconstruct_errors() -> None:
     with pytest.raises(ValueError, match="N x 1 x 50 x 50"):
         reconstruct(IdentityAutoencoder(), torch.zeros(3, 50, 50))

@@ -12,6 +12,8 @@ that is 0 on every frame, carries no information about the mask.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 
@@ -39,9 +41,12 @@ def reconstruct(
     masks: torch.Tensor,
     batch_size: int = 256,
     threshold: float = 0.5,
+    cuts: Sequence[float] = (),
 ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """Per-frame scores of decode(encode(x)) against x, and the latent states encode(x); a
     reconstructed pixel is rope above `threshold` (the run's, `ropedyn.evaluation.calibration`).
+    cuts: more thresholds at which to score IoU in the same pass, as scores["iou_by_cut"],
+    N x len(cuts) (absent when cuts is empty), so that choosing a cut decodes the frames once.
 
     masks: N x 1 x 50 x 50 true (binary) masks, of any dtype (each chunk of batch_size frames
     is made float and moved to the model's device on its own, so uint8 masks stay small).
@@ -53,8 +58,12 @@ def reconstruct(
         raise ValueError(f"masks must have shape N x 1 x 50 x 50, got {tuple(masks.shape)}")
     if batch_size < 1:
         raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+    cuts = tuple(float(c) for c in cuts)
+    if not all(0.0 < c < 1.0 for c in cuts):
+        raise ValueError(f"cuts must lie strictly between 0 and 1, got {cuts}")
     device = module_device(model)
-    parts: dict[str, list[torch.Tensor]] = {name: [] for name in RECONSTRUCTION_METRICS}
+    names = (*RECONSTRUCTION_METRICS, "iou_by_cut") if cuts else RECONSTRUCTION_METRICS
+    parts: dict[str, list[torch.Tensor]] = {name: [] for name in names}
     latents = []
     with eval_mode(model):
         for lo in range(0, masks.shape[0], batch_size):
@@ -70,8 +79,13 @@ def reconstruct(
             parts["iou"].append(iou(recon, x, threshold))
             parts["chamfer_px"].append(chamfer_px(recon, x, threshold))
             parts["bce"].append(pixel_bce(recon, x))
+            if cuts:
+                parts["iou_by_cut"].append(torch.stack([iou(recon, x, c) for c in cuts], dim=1))
             latents.append(g.float().cpu())
-    scores = {name: torch.cat(v) if v else torch.zeros(0) for name, v in parts.items()}
+    empty = {"iou_by_cut": torch.zeros(0, len(cuts))}
+    scores = {
+        name: torch.cat(v) if v else empty.get(name, torch.zeros(0)) for name, v in parts.items()
+    }
     return scores, torch.cat(latents) if latents else torch.zeros(0, 0)
 
 

@@ -61,6 +61,8 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # the decoder's FC writes a finer map itself (32 x 9 x 9 or 32 x 15 x 15, not 64 x 3 x 3)
     "mid-world4-start9": {"train.augment_world": 4, "model_config.decoder_start": 9},
     "mid-world4-start15": {"train.augment_world": 4, "model_config.decoder_start": 15},
+    # the finest start: 16 x 27 x 27 from the FC, one transposed conv (kernel 2) to 50 x 50
+    "mid-world4-start27": {"train.augment_world": 4, "model_config.decoder_start": 27},
     # the loss: a soft Dice term per mask beside the summed BCE; rope pixels weighted
     "mid-world4-start15-dice100": {
         "train.augment_world": 4,
@@ -75,16 +77,20 @@ CANDIDATES: dict[str, dict[str, Any]] = {
 }
 
 
-def reconstruction(model: torch.nn.Module, masks: np.ndarray) -> dict[str, Any]:
-    """Mean IoU, Chamfer (px), BCE summed per mask, and live units of decode(encode(x)).
+def reconstruction(
+    model: torch.nn.Module, masks: np.ndarray, cuts: tuple[float, ...] = ()
+) -> dict[str, Any]:
+    """Mean IoU, Chamfer (px), BCE summed per mask, and live units of decode(encode(x)); with
+    cuts, also "iou_by_cut", the mean IoU at each, from the same pass.
 
     The scores and the live-unit rule are `ropedyn evaluate`'s (`evaluation.reconstruction`);
     its per-pixel BCE is reported here as the sum over the 2,500 pixels of a mask."""
     from ropedyn.evaluation.reconstruction import live_units, reconstruct
 
-    scores, latents = reconstruct(model, torch.from_numpy(np.ascontiguousarray(masks))[:, None])
+    masks_t = torch.from_numpy(np.ascontiguousarray(masks))[:, None]
+    scores, latents = reconstruct(model, masks_t, cuts=cuts)
     units = live_units(latents)
-    return {
+    result = {
         "iou": float(scores["iou"].mean()),
         "chamfer_px": float(scores["chamfer_px"].mean()),
         "bce": float(scores["bce"].mean()) * masks.shape[-1] * masks.shape[-2],
@@ -92,34 +98,36 @@ def reconstruction(model: torch.nn.Module, masks: np.ndarray) -> dict[str, Any]:
         "latent_units": units["total"],
         "n_frames": int(len(masks)),
     }
+    if cuts:
+        result["iou_by_cut"] = [float(v) for v in scores["iou_by_cut"].double().mean(dim=0)]
+    return result
 
 
-@torch.no_grad()
 def iou_by_cut(model: torch.nn.Module, masks: np.ndarray, batch_size: int = 256) -> list[float]:
     """Mean IoU of decode(encode(x)) against x at each cut of `calibration.GRID`."""
     from ropedyn.evaluation.calibration import GRID
-    from ropedyn.evaluation.metrics import iou
-    from ropedyn.evaluation.rollouts import eval_mode
+    from ropedyn.evaluation.reconstruction import reconstruct
 
-    sums = np.zeros(len(GRID))
-    with eval_mode(model):
-        for lo in range(0, len(masks), batch_size):
-            x = torch.from_numpy(np.ascontiguousarray(masks[lo : lo + batch_size])).float()
-            recon = model.decode(model.encode(x[:, None]))
-            for i, t in enumerate(GRID):
-                sums[i] += float(iou(recon, x[:, None], t).sum())
-    return [float(v) for v in sums / len(masks)]
+    masks_t = torch.from_numpy(np.ascontiguousarray(masks))[:, None]
+    scores, _ = reconstruct(model, masks_t, batch_size, cuts=GRID)
+    return [float(v) for v in scores["iou_by_cut"].double().mean(dim=0)]
+
+
+def chosen_cut(val_by_cut: list[float], test_by_cut: list[float]) -> dict[str, float]:
+    """The cut of `calibration.GRID` with the best validation IoU, and the test IoU there."""
+    from ropedyn.evaluation.calibration import GRID
+
+    if len(val_by_cut) != len(GRID) or len(test_by_cut) != len(GRID):
+        raise ValueError(f"need one IoU per cut of calibration.GRID ({len(GRID)})")
+    best = int(np.argmax(val_by_cut))
+    return {"cut": GRID[best], "iou_cut": test_by_cut[best], "val_iou_cut": val_by_cut[best]}
 
 
 def reconstruction_at_chosen_cut(
     model: torch.nn.Module, val_masks: np.ndarray, test_masks: np.ndarray
 ) -> dict[str, float]:
     """The cut of `calibration.GRID` with the best IoU on val_masks, and test_masks' IoU there."""
-    from ropedyn.evaluation.calibration import GRID
-
-    val, test = iou_by_cut(model, val_masks), iou_by_cut(model, test_masks)
-    best = int(np.argmax(val))
-    return {"cut": GRID[best], "iou_cut": test[best], "val_iou_cut": val[best]}
+    return chosen_cut(iou_by_cut(model, val_masks), iou_by_cut(model, test_masks))
 
 
 def run_candidate(
@@ -127,6 +135,7 @@ def run_candidate(
 ) -> dict[str, Any]:
     """Train candidate `name`'s autoencoder stage for budget_s seconds; the per-epoch curve."""
     from ropedyn.data.format import load_dataset
+    from ropedyn.evaluation.calibration import GRID
     from ropedyn.evaluation.reconstruction import window_frames
     from ropedyn.models import build_model
     from ropedyn.training.run import training_windows
@@ -154,8 +163,8 @@ def run_candidate(
     while time.perf_counter() - start < budget_s:
         trainer.fit(max_epochs_this_call=1)
         row = trainer.history[-1]
-        rec = reconstruction(model, test.masks)
-        rec.update(reconstruction_at_chosen_cut(model, val_masks, test.masks))
+        rec = reconstruction(model, test.masks, cuts=GRID)  # decodes the held-out frames once
+        rec.update(chosen_cut(iou_by_cut(model, val_masks), rec.pop("iou_by_cut")))
         rec.update(
             epoch=row["epoch"],
             train_state=row["train_state"],
