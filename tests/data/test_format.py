@@ -46,6 +46,19 @@ def test_round_trip_is_exact(tmp_path, make_rope, extras):
     assert attrs["settings"] == data.settings and attrs["camera"] == data.camera
 
 
+def test_the_same_data_writes_the_same_bytes(tmp_path, make_rope):
+    """No time stamps in the file: a dataset's sha256 depends on its content only."""
+    data = make_rope(extras=True)
+    a, b = save_dataset(tmp_path / "a.h5", data), save_dataset(tmp_path / "b.h5", data)
+    with h5py.File(a) as f:
+        names = list(f)
+        assert set(names) == set(ARRAYS)
+        for name in names:  # HDF5 writes a time here unless told not to (0: none)
+            info = h5py.h5o.get_info(f[name].id)
+            assert (info.ctime, info.mtime) == (0, 0), name
+    assert a.read_bytes() == b.read_bytes()
+
+
 def test_uncompressed_and_dtypes_on_disk(tmp_path, data):
     path = save_dataset(tmp_path / "d.h5", data, compression=None)
     with h5py.File(path) as f:
