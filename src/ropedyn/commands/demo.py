@@ -32,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="simulate a training set and train from scratch at this small size (2-3 "
         "minutes on 2 cores), beside the shipped lld",
     )
+    options.add_threads(p)
 
 
 def check_args(args: argparse.Namespace) -> DemoSettings:
@@ -45,6 +46,7 @@ def check_args(args: argparse.Namespace) -> DemoSettings:
         seed=args.seed,
         models=tuple(args.models),
         train=args.train,
+        threads=args.threads,
     )
     try:
         settings.check()

@@ -34,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="train nothing: evaluate, plan and report the runs finished so far (safe while "
         "another reproduce trains in the same folder)",
     )
+    options.add_threads(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,9 +42,16 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise CommandError(f"--workers must be at least 1, got {args.workers}")
     options.check_ray(args.ray)
+    options.check_threads(args.threads)
     start = time.time()
     run_reproduce(
-        SCALES[args.scale], args.out, args.workers, args.ray, log=_print, partial=args.partial
+        SCALES[args.scale],
+        args.out,
+        args.workers,
+        args.ray,
+        log=_print,
+        partial=args.partial,
+        threads=args.threads,
     )
     print(
         f"\nreproduce finished in {(time.time() - start) / 60:.1f} min; report: "

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ropedyn.config import DEFAULT_THREADS
 from ropedyn.errors import SettingError
 
 STEPS = 10
@@ -46,6 +47,9 @@ class DemoSettings:
     """Models: with `train`, trained from scratch; else the shipped weights of these models."""
     train: bool = False
     """Train from scratch (at this small size) instead of using the shipped weights."""
+    threads: int = DEFAULT_THREADS
+    """torch CPU threads of the demo's own process (prediction, evaluation, planning; the
+    training runs have their own, `TrainConfig.num_threads`); 0: torch's default."""
 
     def check(self) -> None:
         """SettingError naming the first bad setting (before anything is simulated)."""
@@ -55,6 +59,9 @@ class DemoSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise SettingError(name, f" must be at least 1, got {value!r}")
+        threads = self.threads
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+            raise SettingError("threads", f" must be >= 0 (0: torch's default), got {threads!r}")
         if self.test_transitions < STEPS:
             raise SettingError(
                 "test_transitions",
@@ -94,12 +101,19 @@ def run_demo(
     "report": the path of report.md, "seconds": {stage: wall seconds}}.
 
     log(line) reports each stage as it starts."""
-    import time
+    from ropedyn.threads import torch_threads
 
     settings.check()
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} is a file, not a folder")
+    with torch_threads(settings.threads):
+        return _run(settings, out, log)
+
+
+def _run(settings: DemoSettings, out: Path, log: Callable[[str], None]) -> dict[str, Any]:
+    import time
+
     (out / "data").mkdir(parents=True, exist_ok=True)
     train_h5, test_h5 = out / "data" / "train.h5", out / "data" / "test.h5"
     seconds: dict[str, float] = {}

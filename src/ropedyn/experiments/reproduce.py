@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from ropedyn.atomic import write_json_atomic
+from ropedyn.config import DEFAULT_THREADS
 
 STATE_SIZES = (10, 20, 50, 80, 160)
 """The paper's latent state sizes p (SPEC 3: below 50 fails, 300+ adds cost without gain)."""
@@ -206,13 +207,30 @@ def run_reproduce(
     ray_address: str | None = None,
     log: Callable[[str], None] = print,
     partial: bool = False,
+    threads: int = DEFAULT_THREADS,
 ) -> dict[str, Any]:
     """Run (or resume) every stage into `out`; returns results.json's tree.
 
     workers: simulation processes and training jobs at a time; ray_address: train (and
     simulate) on a Ray cluster instead ('local' starts one here). partial: train nothing;
     evaluate, plan and report the runs that have finished so far (while another call may be
-    training the rest in the same folder; stages.json is left to that call)."""
+    training the rest in the same folder; stages.json is left to that call). threads: torch
+    CPU threads of this process, which evaluates and plans (0: torch's default; each training
+    job has the one thread of its config)."""
+    from ropedyn.threads import torch_threads
+
+    with torch_threads(threads):
+        return _reproduce(scale, out, workers, ray_address, log, partial)
+
+
+def _reproduce(
+    scale: Scale,
+    out: str | Path,
+    workers: int,
+    ray_address: str | None,
+    log: Callable[[str], None],
+    partial: bool,
+) -> dict[str, Any]:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} is a file, not a folder")
