@@ -4,9 +4,20 @@ import pytest
 import torch
 
 
+@pytest.fixture(scope="session", autouse=True)
+def one_thread_for_the_session():
+    """One torch thread from the start: module-scoped fixtures (simulated files, a tiny
+    reproduction) are set up before any function-scoped fixture, `one_thread` included."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(autouse=True)
 def one_thread():
-    """One torch thread: the test machine is small and shared, and results stay reproducible."""
+    """One torch thread: the test machine is small and shared, and results stay reproducible.
+    (Set again for every test, since a test may change it.)"""
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
