@@ -65,3 +65,18 @@ def test_autoencoder_study_scores_the_cut_that_validation_frames_choose() -> Non
     assert chosen_cut(by_cut, one_pass["iou_by_cut"]) == chosen
     with pytest.raises(ValueError, match="one IoU per cut"):
         chosen_cut(by_cut[:-1], by_cut)
+
+
+def test_autoencoder_study_stops_at_max_epochs(small_rope_file, tmp_path) -> None:
+    import json
+
+    from ropedyn.experiments.autoencoder import main
+
+    out = tmp_path / "narrow.json"
+    args = ["--train", str(small_rope_file), "--test", str(small_rope_file)]
+    assert main([*args, "--candidate", "narrow", "--max-epochs", "2", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert [row["epoch"] for row in result["curve"]] == [1, 2] and result["max_epochs"] == 2
+    assert all(0.0 <= row["iou"] <= 1.0 and row["latent_units"] == 80 for row in result["curve"])
+    with pytest.raises(SystemExit):
+        main([*args, "--candidate", "narrow", "--max-epochs", "0", "--out", str(out)])

@@ -131,9 +131,17 @@ def reconstruction_at_chosen_cut(
 
 
 def run_candidate(
-    train_path: str, test_path: str, name: str, budget_s: float, seed: int = 0
+    train_path: str,
+    test_path: str,
+    name: str,
+    budget_s: float,
+    seed: int = 0,
+    max_epochs: int | None = None,
 ) -> dict[str, Any]:
-    """Train candidate `name`'s autoencoder stage for budget_s seconds; the per-epoch curve."""
+    """Train candidate `name`'s autoencoder stage for budget_s seconds, or max_epochs epochs
+    if they come first (to compare at equal epochs); the per-epoch curve."""
+    if max_epochs is not None and max_epochs < 1:
+        raise ValueError(f"max_epochs must be at least 1, got {max_epochs}")
     from ropedyn.data.format import load_dataset
     from ropedyn.evaluation.calibration import GRID
     from ropedyn.evaluation.reconstruction import window_frames
@@ -160,7 +168,7 @@ def run_candidate(
     trainer = Trainer(model, config, train_set, val_set)
     val_masks = data.masks[window_frames(val_set, np.arange(len(val_set)))]
     curve = []
-    while time.perf_counter() - start < budget_s:
+    while time.perf_counter() - start < budget_s and len(curve) < (max_epochs or float("inf")):
         trainer.fit(max_epochs_this_call=1)
         row = trainer.history[-1]
         rec = reconstruction(model, test.masks, cuts=GRID)  # decodes the held-out frames once
@@ -178,6 +186,7 @@ def run_candidate(
         "overrides": CANDIDATES[name],
         "seed": seed,
         "budget_s": budget_s,
+        "max_epochs": max_epochs,
         "train": str(train_path),
         "train_windows": len(train_set),
         "prepare_s": round(prepare_s, 1),
@@ -200,12 +209,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--test", required=True)
     p.add_argument("--candidate", required=True, choices=sorted(CANDIDATES))
     p.add_argument("--budget-s", type=float, default=720.0)
+    p.add_argument("--max-epochs", type=int, default=None, help="stop after this many epochs")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--out", required=True)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    result = run_candidate(args.train, args.test, args.candidate, args.budget_s, args.seed)
+    if args.max_epochs is not None and args.max_epochs < 1:
+        p.error(f"--max-epochs must be at least 1, got {args.max_epochs}")
+    result = run_candidate(
+        args.train, args.test, args.candidate, args.budget_s, args.seed, args.max_epochs
+    )
     write_json_atomic(args.out, result)
     return 0
 
