@@ -41,7 +41,6 @@ def test_autoencoder_study_scores_the_cut_that_validation_frames_choose() -> Non
         chosen_cut,
         iou_by_cut,
         reconstruction,
-        reconstruction_at_chosen_cut,
     )
 
     class Faded(torch.nn.Module):
@@ -57,7 +56,7 @@ def test_autoencoder_study_scores_the_cut_that_validation_frames_choose() -> Non
     masks[:, 20, 10:30] = 1
     by_cut = iou_by_cut(Faded(), masks, batch_size=2)
     assert by_cut[0] == 1.0 and by_cut[-1] == 0.0  # 0.10: the whole rope; 0.70: nothing
-    chosen = reconstruction_at_chosen_cut(Faded(), masks, masks[:3])
+    chosen = chosen_cut(by_cut, iou_by_cut(Faded(), masks[:3]))
     assert chosen["cut"] < 0.3 and chosen["iou_cut"] == 1.0 and chosen["val_iou_cut"] == 1.0
     # the study's one pass over the held-out frames gives the same IoUs at every cut
     one_pass = reconstruction(Faded(), masks, cuts=GRID)

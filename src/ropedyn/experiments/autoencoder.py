@@ -123,13 +123,6 @@ def chosen_cut(val_by_cut: list[float], test_by_cut: list[float]) -> dict[str, f
     return {"cut": GRID[best], "iou_cut": test_by_cut[best], "val_iou_cut": val_by_cut[best]}
 
 
-def reconstruction_at_chosen_cut(
-    model: torch.nn.Module, val_masks: np.ndarray, test_masks: np.ndarray
-) -> dict[str, float]:
-    """The cut of `calibration.GRID` with the best IoU on val_masks, and test_masks' IoU there."""
-    return chosen_cut(iou_by_cut(model, val_masks), iou_by_cut(model, test_masks))
-
-
 def run_candidate(
     train_path: str,
     test_path: str,
