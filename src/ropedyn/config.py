@@ -30,17 +30,40 @@ DEFAULT_THREADS = 1
 own default of 1): OpenMP threads that spin while another process holds a core fall off a
 cliff (benchmarks/threads.py; docs/reliability.md, "Threads")."""
 PRESET_NAMES = ("paper", "default", "tiny")
-BUILTIN_MODELS = ("lld", "global", "lld-noact", "lld-skip", "lld-warp", "e2c", "e2c++")
+BUILTIN_MODELS = (
+    "lld",
+    "global",
+    "lld-noact",
+    "lld-skip",
+    "lld-warp",
+    "e2c",
+    "e2c++",
+    "centreline",
+)
 """The models of `ropedyn.models`, in registration order. Listed here so that building and
 checking a config needs no torch; `ropedyn.models.registry.register_model` adds any further
 name through `declare_model`."""
 _KNOWN_MODELS: list[str] = list(BUILTIN_MODELS)
+_MODEL_PRESETS: dict[tuple[str, str], dict[str, Any]] = {}
+"""(model, preset) -> the config keys a model family sets on top of a shared preset."""
 
 
-def declare_model(name: str) -> None:
-    """Make `name` a valid RunConfig.model (the model registry calls this when registering)."""
+def declare_model(name: str, presets: dict[str, dict[str, Any]] | None = None) -> None:
+    """Make `name` a valid RunConfig.model (the model registry calls this when registering),
+    with the keys its family changes in each named preset (`preset_for`)."""
     if name not in _KNOWN_MODELS:
         _KNOWN_MODELS.append(name)
+    for preset, overrides in (presets or {}).items():
+        if preset not in PRESET_NAMES:
+            raise ValueError(f"model {name!r}: unknown preset {preset!r} in its presets")
+        _MODEL_PRESETS[name, preset] = dict(overrides)
+
+
+def preset_for(preset: str, model: str) -> RunConfig:
+    """The named preset for `model`: the shared preset, `model` set, and the keys its family
+    registered for that preset applied (none for the paper's models)."""
+    overrides = {"model": model, **_MODEL_PRESETS.get((model, preset), {})}
+    return get_preset(preset).with_overrides(overrides)
 
 
 def known_models() -> tuple[str, ...]:
@@ -224,6 +247,83 @@ class WarpConfig:
         _non_negative("model_config.lld_warp", self, ("smooth_weight", "flow_weight"))
 
 
+CENTRELINE_PERCEPTIONS = ("learned", "classical")
+CENTRELINE_NETWORKS = ("conv", "transformer", "mlp")
+CENTRELINE_DRAWINGS = ("redraw", "move")
+
+
+@dataclass(frozen=True)
+class CentrelineConfig:
+    """`centreline`: a model whose state is the rope's centreline on the table
+    (`ropedyn.models.centreline`). The camera and drawing settings are the simulator's."""
+
+    n_vertices: int = 21
+    """V, points of the centreline (the simulator's 20 capsules have 21)."""
+    perception: str = "learned"
+    """Mask -> centreline: 'learned' (a conv net trained on simulated centrelines) or
+    'classical' (the mask's pixels back-projected, ordered along the rope, resampled)."""
+    perception_channels: tuple[int, ...] = (16, 32, 64)
+    """Widths of the learned perception's three stages of two 3x3 convs (the second strided)."""
+    perception_hidden: int = 256
+    """Width of its FC layer."""
+    drawing: str = "redraw"
+    """How a predicted centreline becomes the next mask: 'redraw' it as the simulator draws
+    (the perception's error is in every prediction), or 'move' x(t)'s own pixels along the
+    predicted motion of its centreline (unmoved parts stay exactly as they were)."""
+    network: str = "conv"
+    """The dynamics network along the rope: 'conv' (dilated 1-D convs with a pooled global
+    feature), 'transformer' (attention over the vertices) or 'mlp' (the flattened rope)."""
+    hidden: int = 64
+    """Width of the dynamics network."""
+    layers: int = 4
+    """Blocks (conv, transformer) or hidden layers (mlp) of the dynamics network."""
+    input_noise: float = 0.003
+    """Std (m) of the noise added to the first centreline of each training window, so that
+    the dynamics learn from states as uncertain as perceived ones."""
+    rope_length: float = 0.6
+    """Length (m) of the rope; the classical perception extends its ends to it."""
+    rope_radius: float = 0.006
+    """Height (m) of the rope's axis above the table: where masks are back-projected."""
+    mask_halfwidth: float = 0.009
+    """Drawing: a sub-pixel is covered within this distance (m) of the centreline."""
+    supersample: int = 4
+    """Drawing: sub-pixels per pixel side."""
+    coverage_threshold: float = 0.3
+    """Drawing: a pixel is rope when more than this fraction of it is covered."""
+    camera_tilt_deg: float = 30.0
+    camera_distance: float = 1.1
+    camera_fovy_deg: float = 44.0
+    """The camera the masks were taken with (the simulator's defaults)."""
+
+    def __post_init__(self) -> None:
+        owner = "model_config.centreline"
+        _choice(owner, self, "perception", CENTRELINE_PERCEPTIONS)
+        _choice(owner, self, "network", CENTRELINE_NETWORKS)
+        _choice(owner, self, "drawing", CENTRELINE_DRAWINGS)
+        for name in ("n_vertices", "perception_hidden", "hidden", "layers", "supersample"):
+            value = getattr(self, name)
+            if not _integer(value) or value < 1:
+                _fail(owner, name, value, "must be a positive integer")
+        if self.n_vertices < 3:
+            _fail(owner, "n_vertices", self.n_vertices, "must be at least 3")
+        value = tuple(self.perception_channels)
+        if len(value) != 3 or not all(_integer(c) and c > 0 for c in value):
+            _fail(owner, "perception_channels", value, "must be 3 positive integers")
+        object.__setattr__(self, "perception_channels", value)
+        _non_negative(owner, self, ("input_noise",))
+        _positive(
+            owner,
+            self,
+            ("rope_length", "rope_radius", "mask_halfwidth", "camera_distance"),
+        )
+        if not 0 < self.coverage_threshold < 1:
+            _fail(owner, "coverage_threshold", self.coverage_threshold, "must lie in (0, 1)")
+        if not _number(self.camera_tilt_deg) or not 0 <= self.camera_tilt_deg < 80:
+            _fail(owner, "camera_tilt_deg", self.camera_tilt_deg, "must lie in [0, 80)")
+        if not _number(self.camera_fovy_deg) or not 1 <= self.camera_fovy_deg <= 120:
+            _fail(owner, "camera_fovy_deg", self.camera_fovy_deg, "must lie in [1, 120]")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Architecture and loss of a latent dynamics model (SPEC sections 1 and 3)."""
@@ -301,6 +401,8 @@ class ModelConfig:
     """Settings of the `lld-warp` model only."""
     e2c: E2CConfig = field(default_factory=E2CConfig)
     """Settings of the E2C / E2C++ baselines only; the other models ignore them."""
+    centreline: CentrelineConfig = field(default_factory=CentrelineConfig)
+    """Settings of the `centreline` model only."""
 
     def __post_init__(self) -> None:
         owner = "model_config"
@@ -507,6 +609,7 @@ _NESTED = {
     (ModelConfig, "latent_dynamics"): LatentDynamicsConfig,
     (ModelConfig, "lld_skip"): SkipConfig,
     (ModelConfig, "lld_warp"): WarpConfig,
+    (ModelConfig, "centreline"): CentrelineConfig,
 }
 # Fields that moved from the flat ModelConfig into a section: old key -> (section, field).
 # A config saved before the move (config.json, a checkpoint, `--set model_config.rank=4`) is
@@ -530,6 +633,7 @@ _ADDED_SINCE = {
         "decoder_start",
         "lld_warp",
         "pos_weight",
+        "centreline",
     ),
     WarpConfig: (
         "mask_channels",

@@ -282,6 +282,30 @@ class RopeWindows(Dataset):
         motion = np.where(mirrored[..., None, None, None], mirror_motion(motion), motion)
         return torch.from_numpy(np.ascontiguousarray(motion))
 
+    TARGETS = ("centrelines",)
+    """Per-frame targets that `keyed_target` gives, where the file has them."""
+
+    def has_target(self, name: str) -> bool:
+        """Whether `keyed_target(name, ...)` can give values for this file."""
+        return name == "centrelines" and self.data.centrelines is not None
+
+    def keyed_target(self, name: str, keys: np.ndarray) -> torch.Tensor:
+        """A per-frame target of the masks whose keys (`keyed_batch`) are `keys` (B, T):
+        'centrelines', B x T x V x 3 float32 metres, mirrored with the masks (world x -> -x,
+        which is the image's left-right mirror under this camera); NaN for key -1 (a shifted
+        or vertically flipped mask, whose rope is no rigid motion of the stored one)."""
+        if name not in self.TARGETS:
+            raise ValueError(f"unknown target {name!r}: must be one of {', '.join(self.TARGETS)}")
+        if not self.has_target(name):
+            raise ValueError(f"this file has no {name} (a file of masks only)")
+        keys = np.asarray(keys, dtype=np.int64)
+        if keys.size and keys.max() >= self.n_keys:
+            raise ValueError(f"keys must lie below {self.n_keys}, got {keys.max()}")
+        lines = self.data.centrelines[np.maximum(keys, 0) // 2].astype(np.float32)
+        lines[..., 0] = np.where((keys % 2 == 1)[..., None], -lines[..., 0], lines[..., 0])
+        lines[keys < 0] = np.nan
+        return torch.from_numpy(np.ascontiguousarray(lines))
+
     def keyed_batch(
         self, indices: np.ndarray, rng: np.random.Generator | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:

@@ -14,6 +14,9 @@ from ropedyn.models.registry import MODEL_NAMES, build_model, register_model
 # isort: split
 from ropedyn.models import e2c  # noqa: F401  (registers e2c, e2c++, after ours)
 
+# isort: split
+from ropedyn.models import centreline  # noqa: F401  (registers centreline, beyond the paper)
+
 __all__ = [
     "MODEL_NAMES",
     "STAGES",

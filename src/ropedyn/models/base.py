@@ -217,6 +217,12 @@ class LatentDynamicsModel(nn.Module):
             out.append(x)
         return torch.stack(out, dim=1)
 
+    def latent_distance(self, g: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """How far latent states g (N x p) are from a goal's (p or 1 x p), shape N: the
+        planner's 'latent' cost. The squared Euclidean distance; a model whose states have a
+        meaning of their own may measure them its own way."""
+        return (g - goal.reshape(1, -1)).pow(2).sum(dim=-1)
+
     # -- training -------------------------------------------------------------------------
     def loss(
         self,
@@ -225,6 +231,7 @@ class LatentDynamicsModel(nn.Module):
         stage: str = "joint",
         latents: torch.Tensor | None = None,
         motion: torch.Tensor | None = None,
+        targets: dict[str, torch.Tensor] | None = None,
     ) -> dict[str, torch.Tensor]:
         """Loss terms (SPEC 1) of windows: masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
 
@@ -238,7 +245,12 @@ class LatentDynamicsModel(nn.Module):
 
         motion: the rope's true motion over each transition, B x k x 2 x 50 x 50 pixels (NaN
         where unknown; `RopeWindows.keyed_motion`), for models that learn a field from it
-        (`uses_motion_targets`); others refuse it."""
+        (`uses_motion_targets`); others refuse it.
+
+        targets: per-frame targets beyond masks and actions, by name, for models that
+        declare them (`extra_targets`); these models take none."""
+        if targets:
+            raise ValueError(f"{type(self).__name__} takes no targets, got {sorted(targets)}")
         if stage not in STAGES:
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
         masks, actions = check_windows(masks, actions)
@@ -346,6 +358,9 @@ class LatentDynamicsModel(nn.Module):
 
     uses_motion_targets = False
     """Whether `loss` takes the rope's true motion (trainers pass it only then)."""
+    extra_targets: tuple[str, ...] = ()
+    """Names of per-frame targets that `loss` takes as `targets` (trainers read them from the
+    dataset by mask key, `RopeWindows.keyed_target`, where the file has them)."""
 
     def _predict_step(
         self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor

@@ -9,7 +9,7 @@ autoencoder); the baselines add `e2c` and `e2c++`.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ropedyn.config import declare_model
 
@@ -23,15 +23,20 @@ MODEL_NAMES: list[str] = []
 """Registered names, in registration order (filled when ropedyn.models is imported)."""
 
 
-def register_model(name: str) -> Callable[[Builder], Builder]:
-    """Decorator: register `builder(model_config) -> LatentDynamicsModel` under `name`."""
+def register_model(
+    name: str, presets: dict[str, dict[str, Any]] | None = None
+) -> Callable[[Builder], Builder]:
+    """Decorator: register `builder(model_config) -> LatentDynamicsModel` under `name`.
+
+    presets: preset name -> the config keys (`RunConfig.with_overrides` form) this family
+    sets on top of that shared preset (`ropedyn.config.preset_for`)."""
 
     def wrap(builder: Builder) -> Builder:
         if name in _BUILDERS:
             raise ValueError(f"model name {name!r} is already registered")
         _BUILDERS[name] = builder
         MODEL_NAMES.append(name)
-        declare_model(name)  # RunConfig checks names without importing torch
+        declare_model(name, presets)  # RunConfig checks names without importing torch
         return builder
 
     return wrap

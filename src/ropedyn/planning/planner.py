@@ -231,15 +231,21 @@ class RopePlanner:
         goal = as_mask(goal_mask, "goal_mask").to(self.device, torch.float32)
         output = COST_INPUT[self.cost]
         target = goal
+        # a model that measures distances between its own states (`latent_distance`) does so
+        distance = getattr(self.model, "latent_distance", None)
         if output == "latent":
             target = self.encode_goal(goal)
         elif output == "both":
             g0 = self.encode_goal(current)
-            target = MixedGoal.from_current(self.encode_goal(goal), goal, g0, current[0, 0])
+            target = MixedGoal.from_current(
+                self.encode_goal(goal), goal, g0, current[0, 0], distance
+            )
         if batched:
-            return make_goal_cost(self.cost, self.predictor(current, output), target)
+            return make_goal_cost(self.cost, self.predictor(current, output), target, distance)
         # A fresh predictor per candidate: each call encodes the current mask again.
-        single = make_goal_cost(self.cost, lambda u: self.predictor(current, output)(u), target)
+        single = make_goal_cost(
+            self.cost, lambda u: self.predictor(current, output)(u), target, distance
+        )
         return lambda candidates: score_one_at_a_time(lambda c: single(c[None])[0], candidates)
 
     # -- planning ----------------------------------------------------------------------------

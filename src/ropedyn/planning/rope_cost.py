@@ -11,8 +11,10 @@ Costs (`COSTS`) of a predicted final mask p (probabilities) against the binary g
 - `chamfer`: a Chamfer-like distance in pixels: the mean distance of the predicted mass to the
   goal (p weighted by the goal's distance transform) plus the mean distance of the goal's
   pixels to the predicted rope (p > 0.5), averaged. It grows with the distance of a miss.
-- `latent`: squared distance between the predicted final latent state and the encoded goal;
-  it needs no decoding (the planner hands it latents, `COST_INPUT`).
+- `latent`: squared distance between the predicted final latent state and the encoded goal,
+  or the model's own distance between latent states where it has one (`latent_distance`: the
+  `centreline` model's mean vertex distance, in the better of the goal's two orderings); it
+  needs no decoding (the planner hands it latents, `COST_INPUT`).
 - `mixed`: `latent` plus `chamfer`, each divided by its value for doing nothing (the current
   state against the goal), so each term is the fraction of the way still to go.
 
@@ -189,9 +191,17 @@ class MixedGoal:
     chamfer_scale: float
 
     @classmethod
-    def from_current(cls, g_goal: Tensor, goal: Tensor, g0: Tensor, current: Tensor):
+    def from_current(
+        cls,
+        g_goal: Tensor,
+        goal: Tensor,
+        g0: Tensor,
+        current: Tensor,
+        latent_distance: Callable[[Tensor, Tensor], Tensor] | None = None,
+    ):
         """Scales from the current state (latent g0, mask 50 x 50): the cost of doing nothing."""
-        latent_scale = float(latent_cost(g0.reshape(1, -1), g_goal)[0])
+        distance = latent_cost if latent_distance is None else latent_distance
+        latent_scale = float(distance(g0.reshape(1, -1), g_goal)[0])
         chamfer_scale = float(chamfer_cost(current.reshape(1, IMAGE_SIZE, IMAGE_SIZE), goal)[0])
         return cls(
             g_goal,
@@ -202,26 +212,31 @@ class MixedGoal:
 
 
 def make_goal_cost(
-    name: str, predict_final: Callable[[Tensor], Tensor], goal
+    name: str,
+    predict_final: Callable[[Tensor], Tensor],
+    goal,
+    latent_distance: Callable[[Tensor, Tensor], Tensor] | None = None,
 ) -> Callable[[Tensor], Tensor]:
     """`cost_fn` for CEMOptimizer.optimize: the cost `name` (see `COSTS`) of each final prediction.
 
     predict_final: action sequences shape N x H x 4 -> the final prediction, already closed over
     the current mask: masks N x (1 x) 50 x 50 for the mask costs, latent states N x p for
     `latent`, both as a pair for `mixed` (see `COST_INPUT`). goal: a 50 x 50 mask, for
-    `latent` the goal's latent state, for `mixed` a `MixedGoal`.
+    `latent` the goal's latent state, for `mixed` a `MixedGoal`. latent_distance: (latent
+    states N x p, goal's latent) -> N, replacing `latent_cost` in `latent` and `mixed`.
     The returned function maps N x H x 4 -> costs shape N, without autograd; NaN from the model
     is passed through, and the optimiser ranks it worst.
     """
     if name not in COSTS:
         raise ValueError(f"unknown planning cost {name!r}: choose one of {', '.join(COSTS)}")
+    distance = latent_cost if latent_distance is None else latent_distance
     if name == "latent":
-        score = lambda pred: latent_cost(pred, goal)  # noqa: E731
+        score = lambda pred: distance(pred, goal)  # noqa: E731
     elif name == "mixed":
 
         def score(pred):
             g, mask = pred
-            latent = latent_cost(g, goal.latent) / goal.latent_scale
+            latent = distance(g, goal.latent) / goal.latent_scale
             return latent + chamfer_cost(mask, goal.mask) / goal.chamfer_scale
 
     else:

@@ -60,7 +60,8 @@ class LossForward(torch.nn.Module):
         self.model = model
 
     def forward(self, *args: Any) -> dict[str, torch.Tensor]:
-        """`model_loss`'s arguments after the model: masks, actions, stage, latents, motion."""
+        """`model_loss`'s arguments after the model: masks, actions, stage, latents, motion,
+        targets."""
         return model_loss(self.model, *args)
 
 
@@ -71,15 +72,25 @@ def model_loss(
     stage: str,
     latents: torch.Tensor | None = None,
     motion: torch.Tensor | None = None,
+    targets: dict[str, torch.Tensor] | None = None,
 ) -> dict[str, torch.Tensor]:
-    """`model.loss`, passing cached latents and the rope's motion only when given (models
-    that take neither keep their own signature)."""
-    extra: dict[str, torch.Tensor] = {}
+    """`model.loss`, passing cached latents, the rope's motion and extra targets only when
+    given (models that take none keep their own signature)."""
+    extra: dict[str, Any] = {}
     if latents is not None:
         extra["latents"] = latents
     if motion is not None:
         extra["motion"] = motion
+    if targets:
+        extra["targets"] = targets
     return model.loss(masks, actions, stage, **extra)
+
+
+def wanted_targets(model: LatentDynamicsModel, dataset: Any) -> tuple[str, ...]:
+    """The model's extra targets (`extra_targets`) that the dataset can give."""
+    has = getattr(dataset, "has_target", None)
+    names = getattr(model, "extra_targets", ())
+    return tuple(name for name in names if has is not None and has(name))
 
 
 def wants_motion(model: LatentDynamicsModel, dataset: Any, stage: str) -> bool:
@@ -352,19 +363,23 @@ class Trainer:
         bar = tqdm(total=n, desc=desc, unit="win", leave=False, disable=not show)
         cache = self._latent_cache(dataset, stage, "train" if train else "val")
         motion_wanted = wants_motion(self.model, dataset, stage)
+        target_names = wanted_targets(self.model, dataset)
         with torch.set_grad_enabled(train):
             for i in range(0, n, bs):
                 indices = order[i : i + bs]
                 masks, actions, keys, weight = self._local_batch(
-                    dataset, indices, train, cache, motion_wanted
+                    dataset, indices, train, cache, motion_wanted or bool(target_names)
                 )
                 masks, actions = masks.to(self.device), actions.to(self.device)
                 latents = None if cache is None else cache.encode(self.model, masks, keys)
                 motion = dataset.keyed_motion(keys).to(self.device) if motion_wanted else None
+                targets = {
+                    name: dataset.keyed_target(name, keys).to(self.device) for name in target_names
+                }
                 if train and self.ddp is not None:
-                    terms = self.ddp(masks, actions, stage, latents, motion)
+                    terms = self.ddp(masks, actions, stage, latents, motion, targets)
                 else:
-                    terms = model_loss(self.model, masks, actions, stage, latents, motion)
+                    terms = model_loss(self.model, masks, actions, stage, latents, motion, targets)
                 if weight != 1:
                     terms = {k: v * weight for k, v in terms.items()}
                 if self.world > 1 and "dyn" in terms:
