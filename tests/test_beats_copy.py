@@ -65,3 +65,33 @@ def test_trained_model_beats_copy_at_step_one(rope_files, tmp_path) -> None:
         assert ours_v < 0.985 * copy_v, (metric, ours_v, copy_v)
     assert float(ours["empty"][:, 0].float().mean()) == 0.0  # no rope erased
     assert np.isfinite(float(ours["iou"][:, 0].mean()))
+
+
+@pytest.mark.slow
+def test_centreline_model_beats_copy_at_step_one_in_iou(rope_files, tmp_path) -> None:
+    """The centreline model (classical perception, a small network along the rope) trained
+    for a few epochs on the same 500 transitions predicts the held-out next masks better than
+    copying them, in IoU as well. Its untrained network moves the rope at random, and one that
+    learnt nothing of the drag would redraw the unmoved rope, at most as well as `copy`."""
+    train_file, test_file = rope_files
+    config = get_preset("tiny").with_overrides(
+        {
+            "model": "centreline",
+            "model_config.centreline.hidden": 32,
+            "model_config.centreline.layers": 3,
+            "train.window": 2,
+            "train.epochs_dynamics": 12,
+            "train.batch_size": 16,
+            "train.lr": 2e-3,
+        }
+    )
+    train(config, train_file, tmp_path / "run")
+    model, _ = load_run(tmp_path / "run")
+    test = load_dataset(test_file)
+    windows = RopeWindows(test, k=1, split="all")
+    every = np.arange(len(windows))
+    with torch.no_grad():
+        ours, _ = evaluate_windows(model, windows, every, mode="image")
+        copy, _ = evaluate_windows(CopyBaseline(), windows, every, mode="image")
+    ours_iou, copy_iou = float(ours["iou"][:, 0].mean()), float(copy["iou"][:, 0].mean())
+    assert ours_iou > copy_iou + 0.03, (ours_iou, copy_iou)

@@ -259,7 +259,7 @@ class CentrelineConfig:
 
     n_vertices: int = 21
     """V, points of the centreline (the simulator's 20 capsules have 21)."""
-    perception: str = "learned"
+    perception: str = "classical"
     """Mask -> centreline: 'learned' (a conv net trained on simulated centrelines) or
     'classical' (the mask's pixels back-projected, ordered along the rope, resampled)."""
     perception_channels: tuple[int, ...] = (16, 32, 64)
@@ -643,6 +643,7 @@ _ADDED_SINCE = {
         "crop",
         "crop_channels",
     ),
+    CentrelineConfig: ("drawing",),
     TrainConfig: (
         "augment_world",
         "lr_schedule",

@@ -47,7 +47,10 @@ def hand_made_ropes(n: int = 6, seed: int = 0, v: int = 21) -> np.ndarray:
 @pytest.fixture(scope="module")
 def model():
     torch.manual_seed(0)
-    return build_model("centreline", preset_for("tiny", "centreline").model_config).eval()
+    config = preset_for("tiny", "centreline").with_overrides(
+        {"model_config.centreline.perception": "learned"}
+    )
+    return build_model("centreline", config.model_config).eval()
 
 
 def test_drawing_is_the_simulators_rasterisation() -> None:
@@ -254,3 +257,35 @@ def test_moving_pixels_along_no_motion_gives_the_mask_back() -> None:
     assert iou > 0.5, iou
     copy_iou = ((masks[:, 0] > 0.5) & drawn).sum() / ((masks[:, 0] > 0.5) | drawn).sum()
     assert iou > copy_iou + 0.3
+
+
+def _saved(tmp_path, ropes: np.ndarray, camera: dict | None = None):
+    from ropedyn.data.format import save_dataset
+
+    data = _windows(ropes)
+    if camera is not None:
+        data.camera = camera
+    return save_dataset(tmp_path / "ropes.h5", data)
+
+
+def test_training_skips_the_perception_stage_it_does_not_need(tmp_path) -> None:
+    from ropedyn.training.run import load_run, train
+
+    path = _saved(tmp_path, hand_made_ropes(30, seed=5))
+    config = preset_for("tiny", "centreline").with_overrides(
+        {"train.epochs_autoencoder": 3, "train.epochs_dynamics": 2}
+    )
+    history = train(config, path, tmp_path / "run")
+    assert [row["stage"] for row in history] == ["dynamics", "dynamics"]  # classical: no stage
+    model, loaded = load_run(tmp_path / "run")
+    assert loaded.model == "centreline" and model.perception.learned is None
+
+
+def test_training_refuses_a_file_of_another_camera(tmp_path) -> None:
+    from ropedyn.camera import Camera
+    from ropedyn.training.run import train
+
+    other = Camera.from_config(SimConfig(camera_tilt_deg=40.0)).to_dict()
+    path = _saved(tmp_path, hand_made_ropes(30, seed=5), camera=other)
+    with pytest.raises(ValueError, match="camera is not the centreline model's"):
+        train(preset_for("tiny", "centreline"), path, tmp_path / "run")

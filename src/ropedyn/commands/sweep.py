@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ropedyn.commands import options
-from ropedyn.config import PRESET_NAMES, get_preset
+from ropedyn.config import PRESET_NAMES, preset_for
 from ropedyn.errors import CommandError
 
 
@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     grid = parse_grid(args.grid)
     overrides = {"model": args.model, "train.progress": False, **options.set_values(args.set)}
     try:
-        base = get_preset(args.preset).with_overrides(overrides)
+        base = preset_for(args.preset, args.model).with_overrides(overrides)
         jobs = grid_jobs(base, grid, args.data, args.out, args.test)
     except ValueError as err:
         raise CommandError(f"--grid/--set: {err}") from None

@@ -27,7 +27,7 @@ from ropedyn.config import (
     PRED_ROLLOUTS,
     PRESET_NAMES,
     RunConfig,
-    get_preset,
+    preset_for,
 )
 from ropedyn.errors import CommandError
 
@@ -175,7 +175,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     if args.no_tensorboard:
         overrides["train.tensorboard"] = False
     overrides.update(options.set_values(args.set))  # --set wins over the named flags
-    return get_preset(args.preset).with_overrides(overrides)
+    return preset_for(args.preset, args.model).with_overrides(overrides)
 
 
 def run(args: argparse.Namespace) -> int:

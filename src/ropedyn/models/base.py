@@ -217,6 +217,10 @@ class LatentDynamicsModel(nn.Module):
             out.append(x)
         return torch.stack(out, dim=1)
 
+    def check_data(self, data: Any) -> None:
+        """Raise ValueError, naming what is wrong, for a dataset (`RopeData`) this model
+        cannot be trained on; every mask file is fine for the image models."""
+
     def latent_distance(self, g: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """How far latent states g (N x p) are from a goal's (p or 1 x p), shape N: the
         planner's 'latent' cost. The squared Euclidean distance; a model whose states have a

@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from ropedyn.config import get_preset
+from ropedyn.config import preset_for
 from ropedyn.models.base import LatentDynamicsModel
 from ropedyn.models.registry import build_model
 
@@ -52,7 +52,7 @@ def step_flops(model: LatentDynamicsModel) -> dict[str, int]:
 
 def summary_table(name: str, preset: str, overrides: dict[str, Any] | None = None) -> str:
     """The printed summary of model `name` built from `preset` (with config overrides)."""
-    config = get_preset(preset).with_overrides({"model": name, **(overrides or {})})
+    config = preset_for(preset, name).with_overrides(overrides or {})
     model = build_model(name, config.model_config)
     lines = [f"model {name}, preset {preset}", f"{'part':<16}{'parameters':>16}"]
     for part, n in parameter_counts(model).items():

@@ -189,7 +189,9 @@ def _build_trainer(
     model = build_model(config.model, config.model_config).to(device)
     if config.train.init_autoencoder and resume is None:
         init_autoencoder(model, config, config.train.init_autoencoder)
-    train_set, val_set = training_windows(load_dataset(data_path), config.train)
+    data = load_dataset(data_path)
+    model.check_data(data)  # a file this model cannot learn from: before any stage
+    train_set, val_set = training_windows(data, config.train)
     wants_motion(model, train_set, "dynamics")  # data that cannot teach it: before any stage
 
     if run_dir is not None:

@@ -155,7 +155,9 @@ class Trainer:
         self.train_set, self.val_set = train_set, val_set
         self.device = torch.device(device)
         self.run_dir = None if run_dir is None else Path(run_dir)
-        self.stages = stage_plan(self.cfg)
+        # a stage that would train nothing (a model whose perception needs no training) is left
+        # out rather than run with an empty optimiser
+        self.stages = [s for s in stage_plan(self.cfg) if model.trainable_parameters(s[0])]
         self.rng = np.random.default_rng([self.cfg.seed, 1])  # [seed, 0] is left for data
         self.stage_index, self.epoch, self.bad_epochs, self.best_epoch = 0, 0, 0, 0
         self.best_val, self.best_state, self.stopped_early = float("inf"), None, False

@@ -30,31 +30,42 @@ FEATURES = 8
 along the rope from its nearer end, and how near the grasp (a soft nearest-vertex weight)."""
 
 
+class RopeConv(nn.Module):
+    """A 3-tap convolution along the rope with dilation d (zero beyond the ends), as one
+    matrix product of each vertex's and its two neighbours' features: it runs as fast under
+    every CPU kernel choice (the planner's native kernels have no fast dilated conv)."""
+
+    def __init__(self, width: int, dilation: int) -> None:
+        super().__init__()
+        self.d = dilation
+        self.linear = nn.Linear(3 * width, width)
+
+    def forward(self, h: Tensor) -> Tensor:  # B x V x H
+        d = self.d
+        pad = h.new_zeros(h.shape[0], d, h.shape[2])
+        padded = torch.cat([pad, h, pad], dim=1)
+        taps = torch.cat([padded[:, : -2 * d], h, padded[:, 2 * d :]], dim=-1)
+        return self.linear(taps)
+
+
 class ConvNet(nn.Module):
     def __init__(self, config: CentrelineConfig) -> None:
         super().__init__()
         h = config.hidden
-        self.embed = nn.Conv1d(FEATURES, h, 1)
+        self.embed = nn.Linear(FEATURES, h)
         self.blocks = nn.ModuleList()
         self.globals = nn.ModuleList()
         for i in range(config.layers):
-            d = 2 ** (i % 3)
-            self.blocks.append(
-                nn.Sequential(
-                    nn.GELU(),
-                    nn.Conv1d(h, h, 3, padding=d, dilation=d),
-                    nn.GELU(),
-                    nn.Conv1d(h, h, 1),
-                )
-            )
+            conv = RopeConv(h, 2 ** (i % 3))
+            self.blocks.append(nn.Sequential(nn.GELU(), conv, nn.GELU(), nn.Linear(h, h)))
             self.globals.append(nn.Linear(h, h))
-        self.out = nn.Conv1d(h, 2, 1)
+        self.out = nn.Linear(h, 2)
 
     def forward(self, feats: Tensor) -> Tensor:
-        h = self.embed(feats.transpose(1, 2))  # B x H x V
+        h = self.embed(feats)  # B x V x H
         for block, pool in zip(self.blocks, self.globals, strict=True):
-            h = h + block(h) + pool(h.amax(dim=2))[:, :, None]
-        return self.out(h).transpose(1, 2)
+            h = h + block(h) + pool(h.amax(dim=1))[:, None, :]
+        return self.out(h)
 
 
 class TransformerNet(nn.Module):

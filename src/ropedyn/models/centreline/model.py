@@ -16,6 +16,8 @@ learned (the classical one needs no training).
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import Tensor
 
@@ -28,6 +30,7 @@ from ropedyn.models.centreline.dynamics import RopeDynamics
 from ropedyn.models.centreline.geometry import (
     TablePlane,
     align_to,
+    camera_mismatch,
     camera_of,
     resample,
     vertex_distances,
@@ -126,6 +129,22 @@ class CentrelineModel(LatentDynamicsModel):
     def draw(self, lines: Tensor) -> Tensor:
         """Binary masks (B, 1, 50, 50) of centrelines (B, V, 2), as the simulator draws."""
         return self.drawer.masks(lines)
+
+    def check_data(self, data: Any) -> None:
+        """A file taken with another camera than the model's cannot be perceived or drawn
+        with it (its camera is `model_config.centreline`'s)."""
+        if data.camera is None:
+            return  # an imported folder records none: the masks are taken as the model's
+        try:
+            problem = camera_mismatch(self.camera, data.camera)
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"the data file's camera cannot be read: {err}") from None
+        if problem is not None:
+            raise ValueError(
+                f"the data file's camera is not the centreline model's ({problem}); set "
+                "model_config.centreline's camera_tilt_deg, camera_distance and "
+                "camera_fovy_deg to the file's"
+            )
 
     def latent_distance(self, g: Tensor, goal: Tensor) -> Tensor:
         """Mean vertex distance (N,), metres, of latent states (N, 2V) to a goal's (2V or

@@ -85,13 +85,17 @@ class ClassicalPerception(nn.Module):
 
 
 def order_pixels(
-    pixels: np.ndarray, points: np.ndarray, n: int, length: float | None = None
+    pixels: np.ndarray,
+    points: np.ndarray,
+    n: int,
+    length: float | None = None,
+    per_group: float = 2.0,
 ) -> np.ndarray:
     """Pixel centres (P, 2) and their table points (P, 2) of one rope -> n ordered points (n, 2).
 
     The far end is found by two sweeps of shortest paths (from any pixel to the farthest, then
     from there); the pixels are sorted by their path length from that end, averaged in runs of
-    about two pixels, each end extended along its direction to the rope's `length` (pixel
+    `per_group` pixels, each end extended along its direction to the rope's `length` (pixel
     centres stop short of the ends, and the vertices are matched by arc length), and the
     polyline resampled to n points. No pixel: n zeros."""
     count = len(points)
@@ -106,7 +110,7 @@ def order_pixels(
     end = int(np.argmax(far))
     along = _geodesic(weights, end)
     order = np.argsort(along, kind="stable")
-    runs = max(2, min(count, int(round(count / 2))))
+    runs = max(2, min(count, int(round(count / per_group))))
     groups = np.array_split(order, runs)
     line = np.stack([points[g].mean(axis=0) for g in groups])
     if length is not None and len(line) >= 2:
