@@ -22,7 +22,7 @@ import torch
 
 from ropedyn.atomic import write_json_atomic
 from ropedyn.config import CENTRELINE_NETWORKS, preset_for
-from ropedyn.data.format import load_dataset
+from ropedyn.data.format import RopeData, load_dataset, save_dataset
 from ropedyn.machine import machine_info
 from ropedyn.training.run import load_run, train
 
@@ -40,6 +40,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=Path, default=Path("runs/study-dynamics"))
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument(
+        "--masks-only",
+        action="store_true",
+        help="train on a copy of --data without its centrelines (as an imported folder is): "
+        "the dynamics then learn from the perceived centrelines; scored as the others",
+    )
     args = parser.parse_args(argv)
     extra = dict(kv.split("=", 1) for kv in args.set)
     torch.set_num_threads(args.threads)
@@ -54,10 +60,28 @@ def main(argv: list[str] | None = None) -> int:
             **{k: _value(v) for k, v in extra.items()},
         }
     )
-    tag = f"{args.network}-s{args.seed}" + "".join(f"-{k.split('.')[-1]}{v}" for k, v in extra.items())
+    tag = f"{args.network}-s{args.seed}" + "".join(
+        f"-{k.split('.')[-1]}{v}" for k, v in extra.items()
+    )
+    train_file = args.data
+    if args.masks_only:
+        tag += "-masks-only"
+        train_file = args.runs / f"{Path(args.data).stem}-masks-only.h5"
+        if not train_file.exists():
+            full = load_dataset(args.data)
+            stripped = RopeData(
+                full.masks,
+                full.actions,
+                full.valid,
+                full.episode_starts,
+                source="reference",
+                seed=full.seed,
+                settings=full.settings,
+            )
+            save_dataset(train_file, stripped)
     run_dir = args.runs / tag
     start = time.perf_counter()
-    history = train(config, args.data, run_dir)
+    history = train(config, train_file, run_dir)
     train_s = time.perf_counter() - start
     model, _ = load_run(run_dir)
     data = load_dataset(args.data)
@@ -67,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         "network": args.network,
         "seed": args.seed,
         "overrides": extra,
+        "masks_only": args.masks_only,
         "epochs": args.epochs,
         "train_seconds": round(train_s, 1),
         "threads": args.threads,
@@ -82,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(args.out / f"dynamics_network-{tag}.json", result)
     r = result["rollout"]["vertex_error_mm"]
-    print(f"{tag}: step 1 {r[0]:.2f} mm, step 10 {r[-1]:.2f} mm, IoU@1 {result['one_step']['iou']:.3f}")
+    one = result["one_step"]["iou"]
+    print(f"{tag}: step 1 {r[0]:.2f} mm, step 10 {r[-1]:.2f} mm, IoU@1 {one:.3f}")
     return 0
 
 

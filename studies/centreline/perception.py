@@ -27,7 +27,6 @@ from ropedyn.evaluation.metrics import iou
 from ropedyn.machine import machine_info
 from ropedyn.models import build_model
 from ropedyn.models.centreline.geometry import align_to
-from ropedyn.training.run import load_run
 
 
 def score(model, data, frames: np.ndarray, batch: int = 256) -> dict:
@@ -53,6 +52,19 @@ def score(model, data, frames: np.ndarray, batch: int = 256) -> dict:
         "redraw_iou": float(torch.cat(redraw).mean()),
         "ms_per_frame": round(1000 * seconds / len(frames), 3),
     }
+
+
+def learned_perception(run: str):
+    """A centreline model with the learned perception of `run`'s best checkpoint (only its
+    perception's weights are read, so a run whose dynamics predate a change still loads)."""
+    checkpoint = torch.load(Path(run) / "checkpoints" / "best.pt", weights_only=True)
+    config = preset_for("default", "centreline").with_overrides(
+        {"model_config.centreline.perception": "learned"}
+    )
+    model = build_model("centreline", config.model_config)
+    state = {k: v for k, v in checkpoint["model"].items() if k.startswith("perception.")}
+    model.load_state_dict(state, strict=False)
+    return model.eval()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -81,8 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": machine_info(),
     }
     if args.run:
-        learned, config = load_run(args.run)
-        result["learned"] = {"run": args.run, **score(learned, data, frames)}
+        result["learned"] = {"run": args.run, **score(learned_perception(args.run), data, frames)}
     write_json_atomic(args.out, result)
     for name in ("classical", "learned"):
         if name in result:

@@ -23,8 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--models",
         nargs="+",
-        default=["lld", "global"],
-        help="models: the shipped weights of these, or with --train trained from scratch",
+        default=list(DemoSettings.models),
+        help="models: the shipped weights of these, or with --train trained from scratch "
+        "(default: lld global centreline)",
     )
     p.add_argument(
         "--train",

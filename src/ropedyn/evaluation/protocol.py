@@ -16,6 +16,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from ropedyn.evaluation.intervals import RESAMPLES, episode_intervals
+from ropedyn.evaluation.intervals import SEED as BOOTSTRAP_SEED
+
 
 def select_windows(n: int, max_windows: int | None) -> np.ndarray:
     """Indices 0..n-1, or max_windows of them evenly spaced (first and last included)."""
@@ -27,8 +30,12 @@ def select_windows(n: int, max_windows: int | None) -> np.ndarray:
     return np.round(np.linspace(0, n - 1, max_windows)).astype(np.int64)
 
 
-def summarise_steps(scores: dict[str, torch.Tensor]) -> dict[str, Any]:
-    """name -> N x k scores -> name -> {"mean": [k], "std": [k]} over the windows.
+def summarise_steps(
+    scores: dict[str, torch.Tensor], episodes: np.ndarray | None = None
+) -> dict[str, Any]:
+    """name -> N x k scores -> name -> {"mean": [k], "std": [k]} over the windows; with the
+    episode of each window (N,), also "ci": [k] 95% intervals of the mean that resample whole
+    episodes (`ropedyn.evaluation.intervals`).
 
     NaN scores (empty predictions of centreline_m) are left out and counted per step in
     "empty_predictions"; a step with no value left has mean and std null. The 0/1 score
@@ -52,6 +59,8 @@ def summarise_steps(scores: dict[str, torch.Tensor]) -> dict[str, Any]:
             entry["empty_predictions"].append(int(column.numel() - finite.numel()))
         if name != "centreline_m":
             del entry["empty_predictions"]
+        if episodes is not None:
+            entry["ci"] = episode_intervals(values.double().numpy(), episodes)
         out[name] = entry
     return out
 
@@ -62,14 +71,18 @@ better."""
 
 
 def paired_difference(
-    scores: dict[str, torch.Tensor], reference: dict[str, torch.Tensor]
+    scores: dict[str, torch.Tensor],
+    reference: dict[str, torch.Tensor],
+    episodes: np.ndarray | None = None,
 ) -> dict[str, dict[str, list]]:
     """A run's scores minus a reference's (`copy`) on the same windows, per PAIRED metric.
 
     metric -> {"diff": [k] mean of run - reference, "se": [k] its standard error over the
-    windows (the paired one: std of the differences / sqrt n), "better_fraction": [k] the
-    fraction of windows where the run is strictly better, "n": [k] windows where both are
-    finite}. Null where fewer than two windows are finite."""
+    windows (the paired one: std of the differences / sqrt n, which treats overlapping
+    windows as independent), "better_fraction": [k] the fraction of windows where the run is
+    strictly better, "n": [k] windows where both are finite; with the episode of each window
+    (N,), "ci": [k] the 95% interval of the difference resampling whole episodes}. Null where
+    fewer than two windows are finite."""
     out: dict[str, dict[str, list]] = {}
     for metric, better in PAIRED.items():
         if metric not in scores or metric not in reference:
@@ -88,11 +101,18 @@ def paired_difference(
             entry["diff"].append(float(d.mean()))
             entry["se"].append(float(d.std(unbiased=True) / math.sqrt(n)))
             entry["better_fraction"].append(float(wins.double().mean()))
+        if episodes is not None:
+            entry["ci"] = episode_intervals(diff.numpy(), episodes)
         out[metric] = entry
     return out
 
 
-def baseline_entry(name: str, steps: list[int], scores: dict[str, torch.Tensor]) -> dict:
+def baseline_entry(
+    name: str,
+    steps: list[int],
+    scores: dict[str, torch.Tensor],
+    episodes: np.ndarray | None = None,
+) -> dict:
     """A baseline's metrics.json entry: a run's keys, null where a run has a trained model."""
     return {
         "run_dir": None,
@@ -100,7 +120,7 @@ def baseline_entry(name: str, steps: list[int], scores: dict[str, torch.Tensor])
         # binary predictions: every threshold in (0, 1) draws the same masks
         "threshold": {"value": 0.5, "source": "binary"},
         "steps": steps,
-        **summarise_steps(scores),
+        **summarise_steps(scores, episodes),
         "reconstruction": None,
         "latent_units": None,
         "vs_copy": None,
@@ -199,6 +219,7 @@ def model_entry(
     copy_scores: dict[str, torch.Tensor] | None = None,
     threshold: float = 0.5,
     first: tuple[str, dict[str, torch.Tensor]] | None = None,
+    episodes: np.ndarray | None = None,
 ) -> tuple[dict[str, Any], np.ndarray, dict[str, torch.Tensor]]:
     """One model's metrics.json entry (steps, per-step metrics, reconstruction, latent units;
     with copy_scores, `copy`'s per-window scores on the same windows, also "vs_copy", the
@@ -206,7 +227,8 @@ def model_entry(
     windows, also "vs_first": {"run": name, **paired_difference}; no run_dir or model name)
     over windows[indices], its predictions of the windows at positions `keep` of `indices`:
     C x k x 50 x 50, and its per-window scores (metric -> N x k). Its predicted and
-    reconstructed pixels are rope above `threshold`."""
+    reconstructed pixels are rope above `threshold`. episodes: each window's episode (N,),
+    for intervals that resample whole episodes ("ci")."""
     from ropedyn.evaluation.reconstruction import reconstruction_summary
     from ropedyn.evaluation.rollouts import evaluate_windows
 
@@ -215,13 +237,13 @@ def model_entry(
     )
     entry = {
         "steps": list(range(1, windows.k + 1)),
-        **summarise_steps(scores),
+        **summarise_steps(scores, episodes),
         **reconstruction_summary(model, windows, indices, batch_size, threshold),
     }
     if copy_scores is not None:
-        entry["vs_copy"] = paired_difference(scores, copy_scores)
+        entry["vs_copy"] = paired_difference(scores, copy_scores, episodes)
     if first is not None:
-        entry["vs_first"] = {"run": first[0], **paired_difference(scores, first[1])}
+        entry["vs_first"] = {"run": first[0], **paired_difference(scores, first[1], episodes)}
     return entry, pred[:, :, 0].numpy(), scores
 
 
@@ -233,6 +255,7 @@ def baseline_entries(
     camera: Any,
     height: float,
     keep: np.ndarray,
+    episodes: np.ndarray | None = None,
 ) -> tuple[dict[str, Any], list[np.ndarray], dict[str, dict[str, torch.Tensor]]]:
     """Every baseline's entry (`baseline_entry`) and predictions, as `model_entry` gives them,
     and each one's per-window scores (name -> metric -> N x k)."""
@@ -245,7 +268,7 @@ def baseline_entries(
         scores, pred = evaluate_windows(
             baseline(), windows, indices, mode, batch_size, camera, height, keep=keep
         )
-        entries[name] = baseline_entry(name, steps, scores)
+        entries[name] = baseline_entry(name, steps, scores, episodes)
         kept.append(pred[:, :, 0].numpy())
         raw[name] = scores
     return entries, kept, raw
@@ -345,8 +368,9 @@ def evaluate_runs(
     cases = select_windows(len(indices), N_CASES)  # positions into indices
     camera, height, centreline = centreline_setup(data)
     how = (settings.mode, settings.batch_size, camera, height, cases)
+    episodes = data.episode_of_frame()[windows.starts[indices]]  # for the intervals
     # the baselines first: every run is then compared with `copy` window by window
-    baselines, kept_baselines, raw = baseline_entries(windows, indices, *how)
+    baselines, kept_baselines, raw = baseline_entries(windows, indices, *how, episodes)
     results: dict[str, Any] = {}
     kept = []
     first = None
@@ -356,7 +380,14 @@ def evaluate_runs(
         else:
             threshold, source = read_threshold(run_dir)
         entry, pred, scores = model_entry(
-            model, windows, indices, *how, copy_scores=raw["copy"], threshold=threshold, first=first
+            model,
+            windows,
+            indices,
+            *how,
+            copy_scores=raw["copy"],
+            threshold=threshold,
+            first=first,
+            episodes=episodes,
         )
         first = first or (name, scores)
         results[name] = {
@@ -379,7 +410,16 @@ def evaluate_runs(
             "window_starts": windows.starts[indices].tolist(),
             "centreline_m": centreline,
         },
-        "evaluation": {**asdict(settings), "comparison_windows": indices[cases].tolist()},
+        "evaluation": {
+            **asdict(settings),
+            "comparison_windows": indices[cases].tolist(),
+            "intervals": {
+                "kind": "95% cluster bootstrap over episodes",
+                "resamples": RESAMPLES,
+                "seed": BOOTSTRAP_SEED,
+                "episodes": int(len(np.unique(episodes))),
+            },
+        },
     }
     return Evaluation(metrics, windows, indices[cases], kept, kept_baselines)
 

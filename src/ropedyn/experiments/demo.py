@@ -6,10 +6,10 @@
 
 By default: simulate a small held-out set (a seed the shipped weights never saw) -> predict
 one rollout with the pretrained `lld` (`ropedyn.pretrained`) -> evaluate ten-step prediction
-of it and the pretrained `global` beside `copy` -> plan one-step goals and goals 3 and 5
-actions away in closed loop in the simulator, beside no-op and random -> DIR/report.md with
-the numbers and figures. With `train`: also simulate a training set and train `lld` and
-`global` from scratch at that small size, evaluated and planned beside the pretrained `lld`.
+of it, the pretrained `global` and `centreline` beside `copy` -> plan one-step goals and goals
+3 and 5 actions away in closed loop in the simulator, beside no-op and random -> DIR/report.md with
+the numbers and figures. With `train`: also simulate a training set and train the models
+from scratch at that small size, evaluated and planned beside the pretrained `lld`.
 Each stage reuses what an earlier, interrupted demo left in the folder: simulation and
 training resume, and a finished training run is kept. `ropedyn demo` (`ropedyn.commands.demo`)
 is a thin layer over it.
@@ -27,7 +27,7 @@ from ropedyn.errors import SettingError
 
 STEPS = 10
 """Prediction steps of `predict` and `evaluate` in the demo."""
-PRETRAINED = {"lld": "default", "global": "global"}
+PRETRAINED = {"lld": "default", "global": "global", "centreline": "centreline"}
 """Model -> the name of its shipped weights (`ropedyn.pretrained`)."""
 
 
@@ -43,7 +43,7 @@ class DemoSettings:
     """One-step planning trials; goal trials are half as many (at least one) per distance."""
     workers: int = 2
     seed: int = 0
-    models: tuple[str, ...] = ("lld", "global")
+    models: tuple[str, ...] = ("lld", "global", "centreline")
     """Models: with `train`, trained from scratch; else the shipped weights of these models."""
     train: bool = False
     """Train from scratch (at this small size) instead of using the shipped weights."""
@@ -181,7 +181,7 @@ def _simulate(settings: DemoSettings, train_h5: Path | None, test_h5: Path, log)
 
 
 def _train(settings: DemoSettings, out: Path, train_h5: Path, log) -> dict[str, tuple]:
-    from ropedyn.config import get_preset
+    from ropedyn.config import preset_for
     from ropedyn.evaluation.calibration import calibrate_after_training
     from ropedyn.training.run import load_run, train
 
@@ -193,7 +193,7 @@ def _train(settings: DemoSettings, out: Path, train_h5: Path, log) -> dict[str, 
         overrides = {"model": model, "train.seed": settings.seed, "train.augment_world": 0}
         for stage in ("autoencoder", "dynamics", "joint"):
             overrides[f"train.epochs_{stage}"] = settings.epochs
-        config = get_preset("default").with_overrides(overrides)
+        config = preset_for("default", model).with_overrides(overrides)
         log(
             f"train: {model}, preset default, at most {settings.epochs} epochs a stage -> {run_dir}"
         )

@@ -16,7 +16,7 @@ PRESETS = {
     "default": {
         "train.window": 4,
         "train.epochs_autoencoder": 20,
-        "train.epochs_dynamics": 30,
+        "train.epochs_dynamics": 12,
         "train.lr": 2e-3,
         "train.lr_dynamics": 2e-3,
         "train.lr_schedule": "cosine",

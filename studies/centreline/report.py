@@ -1,0 +1,231 @@
+"""Write the centreline study's page and the README's centreline tables from the results.
+
+    python studies/centreline/report.py            # writes docs/studies/centreline.md, README
+    python studies/centreline/report.py --check    # exit 1 if either differs from the results
+
+Every number on the page and in the README's block between the `centreline:begin` and
+`centreline:end` markers comes from the JSON files this reads; nothing is typed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
+PAGE = ROOT / "docs" / "studies" / "centreline.md"
+README = ROOT / "README.md"
+BEGIN, END = "<!-- centreline:begin -->", "<!-- centreline:end -->"
+SEALED = ROOT / "results" / "centreline"
+
+
+def _load(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _f(value, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _ci(entry: dict, step: int, digits: int = 3, scale: float = 1.0) -> str:
+    ci = (entry.get("ci") or [None] * (step + 1))[step]
+    if ci is None:
+        return ""
+    return f" [{ci[0] * scale:.{digits}f}, {ci[1] * scale:.{digits}f}]"
+
+
+def perception_table() -> list[str]:
+    r = _load(RESULTS / "perception.json")
+    if r is None:
+        return ["(not run yet)"]
+    rows = [
+        f"Frames: {r['classical']['frames']} of {r['decided_on']}.",
+        "",
+        "| perception | mean vertex error, mm | frame median | frame 90th pct | drawn again: IoU "
+        "with its own mask | ms per frame |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in ("classical", "learned"):
+        if name in r:
+            e = r[name]
+            rows.append(
+                f"| {name} | {e['vertex_error_mm']:.2f} | {e['frame_median_mm']:.2f} | "
+                f"{e['frame_p90_mm']:.2f} | {e['redraw_iou']:.3f} | {e['ms_per_frame']:.2f} |"
+            )
+    return rows
+
+
+def network_table() -> list[str]:
+    files = sorted(RESULTS.glob("dynamics_network-*.json"))
+    if not files:
+        return ["(not run yet)"]
+    rows = [
+        "| network | trained on | parameters | epochs | train s | vertex error mm, step 1 | "
+        "step 5 | step 10 | IoU at step 1 (copy) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    copy = None
+    for path in files:
+        r = json.loads(path.read_text())
+        err = r["rollout"]["vertex_error_mm"]
+        copy = r["rollout"]["copy_vertex_error_mm"]
+        what = "masks only (perceived)" if r.get("masks_only") else "centrelines"
+        extra = "".join(f", {k.split('.')[-1]}={v}" for k, v in (r.get("overrides") or {}).items())
+        rows.append(
+            f"| `{r['network']}`{extra} (seed {r['seed']}) | {what} | {r['parameters']:,} | "
+            f"{r['epochs']} | {r['train_seconds']:.0f} | {err[0]:.2f} | {err[4]:.2f} | "
+            f"{err[9]:.2f} | {r['one_step']['iou']:.3f} ({r['one_step']['copy_iou']:.3f}) |"
+        )
+    rows.append(
+        f"| copy (the first centreline) | | | | | {copy[0]:.2f} | {copy[4]:.2f} | {copy[9]:.2f} | |"
+    )
+    first = json.loads(files[0].read_text())
+    rows += [
+        "",
+        f"Decided on {first['decided_on']} ({first['rollout']['windows']} ten-step windows; "
+        f"step-1 IoU on {first['one_step']['windows']} windows). Machine: "
+        f"{_machine(first['machine'])}.",
+    ]
+    return rows
+
+
+def drawing_table() -> list[str]:
+    r = _load(RESULTS / "drawing.json")
+    if r is None:
+        return ["(not run yet)"]
+    rows = [
+        f"Run `{Path(r['run']).name}`, {r['windows']} ten-step windows of {r['decided_on']}; "
+        "IoU cut at 0.5.",
+        "",
+        "| drawing | mode | IoU step 1 | step 3 | step 5 | step 10 | Chamfer px step 1 | step 10 |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    entries = [(d, m, v) for d, modes in r["drawings"].items() for m, v in modes.items()]
+    entries += [("copy", m, v) for m, v in r["copy"].items()]
+    for drawing, mode, v in entries:
+        i, c = v["iou"], v["chamfer_px"]
+        rows.append(
+            f"| {drawing} | {mode} | {i[0]:.3f} | {i[2]:.3f} | {i[4]:.3f} | {i[9]:.3f} | "
+            f"{c[0]:.2f} | {c[9]:.2f} |"
+        )
+    return rows
+
+
+def _machine(m: dict) -> str:
+    return f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores"
+
+
+def sealed_tables() -> list[str]:
+    """Prediction on the sealed file, both modes, every run beside copy, with intervals."""
+    out: list[str] = []
+    for mode in ("image", "latent"):
+        m = _load(SEALED / f"evaluate-sealed-{mode}" / "metrics.json")
+        if m is None:
+            continue
+        entries = {**m["runs"], **m["baselines"]}
+        out += [
+            f"{mode.capitalize()} mode, {m['data']['n_windows']} ten-step windows of "
+            f"`{Path(m['data']['path']).name}` "
+            f"({m['evaluation']['intervals']['episodes']} episodes); 95% intervals resample "
+            "whole episodes:",
+            "",
+            "| model | IoU step 1 | step 5 | step 10 | Chamfer px step 1 | step 10 | centreline "
+            "cm step 1 | step 10 |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for name, e in entries.items():
+            i, c, cl = e["iou"], e["chamfer_px"], e["centreline_m_all"]
+            out.append(
+                f"| `{name}` | {i['mean'][0]:.3f}{_ci(i, 0)} | {i['mean'][4]:.3f} | "
+                f"{i['mean'][9]:.3f}{_ci(i, 9)} | {c['mean'][0]:.2f} | {c['mean'][9]:.2f} | "
+                f"{100 * cl['mean'][0]:.2f} | {100 * cl['mean'][9]:.2f} |"
+            )
+        out.append("")
+    plan = _load(SEALED / "plan-sealed" / "plan.json")
+    if plan is not None:
+        out += plan_table(plan)
+    return out or ["(not run yet)"]
+
+
+def plan_table(plan: dict) -> list[str]:
+    s = plan["settings"]
+    entries = {**plan["runs"], **plan["baselines"]}
+    ks = [k for k in next(iter(plan["runs"].values()))["goals"]]
+    head = "| policy | one-step IoU | centreline cm | " + " | ".join(
+        f"k = {k}: success | cm" for k in ks
+    )
+    rows = [
+        f"Closed loop in MuJoCo on `{Path(plan['data']['path']).name}`: {s['trials']} one-step "
+        f"goals, {max(s['goal_trials'].values())} goals per k (k true actions away, up to "
+        f"{s['max_actions']} actions, success within {100 * s['success_m']:.0f} cm), CEM cost "
+        f"`{s['cost']}`, H = {s['horizon']}:",
+        "",
+        head + " |",
+        "|---|---|---|" + "---|---|" * len(ks),
+    ]
+    for name, r in entries.items():
+        c = r.get("closed_loop")
+        cells = ["-", "-"] if c is None else [
+            _f(c["iou"]["mean"]),
+            _f(100 * c["centreline_m"]["mean"], 2),
+        ]
+        for k in ks:
+            g = (r.get("goals") or {}).get(k)
+            cells += ["-", "-"] if g is None else [
+                _f(g["success_rate"], 2),
+                _f(100 * g["centreline_m"]["mean"], 2),
+            ]
+        rows.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    return rows
+
+
+def page() -> str:
+    text = (HERE / "page.md").read_text()
+    blocks = {
+        "PERCEPTION": perception_table(),
+        "NETWORK": network_table(),
+        "DRAWING": drawing_table(),
+        "SEALED": sealed_tables(),
+    }
+    for key, lines in blocks.items():
+        text = text.replace("{{" + key + "}}", "\n".join(lines))
+    return text
+
+
+def readme_block() -> str:
+    return "\n".join([BEGIN, *sealed_tables(), END])
+
+
+def updated_readme(text: str) -> str:
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"README.md has no {BEGIN} ... {END} block")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return head + readme_block() + tail
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only compare, write nothing")
+    args = parser.parse_args(argv)
+    want_page, want_readme = page(), updated_readme(README.read_text())
+    if args.check:
+        stale = [p.name for p, t in ((PAGE, want_page), (README, want_readme)) if
+                 not p.exists() or p.read_text() != t]
+        if stale:
+            print(f"out of date with the results: {', '.join(stale)}", file=sys.stderr)
+            return 1
+        return 0
+    PAGE.parent.mkdir(parents=True, exist_ok=True)
+    PAGE.write_text(want_page)
+    README.write_text(want_readme)
+    print(f"wrote {PAGE.relative_to(ROOT)} and the README's centreline block")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
