@@ -14,7 +14,7 @@ def test_manifest_matches_the_files() -> None:
     from ropedyn.config import RunConfig
     from ropedyn.sim.collect import SIM_DATA_VERSION
 
-    assert set(pretrained.names()) >= {"default", "global"}
+    assert set(pretrained.names()) >= {"default", "global", "centreline"}
     for name in pretrained.names():
         e = pretrained.entry(name)
         file = pretrained.path(name)  # checks size and sha256
@@ -100,3 +100,28 @@ def test_unknown_pretrained_names_are_one_line_errors(held_out, tmp_path, capsys
     assert "no pretrained weights named 'nope'; shipped: pretrained:default" in (
         capsys.readouterr().err
     )
+
+
+def test_shipped_centreline_model_reads_draws_and_predicts_a_simulated_rope() -> None:
+    """pretrained:centreline: its perception reads a drawn rope back, and a drag of its
+    middle moves the predicted rope the way it was dragged."""
+    import math
+
+    from ropedyn.models.centreline import CentrelineModel
+    from ropedyn.models.centreline.geometry import vertex_distances
+
+    model, config = pretrained.load("centreline")
+    assert isinstance(model, CentrelineModel) and config.model == "centreline"
+    s = torch.linspace(-0.3, 0.3, 21)
+    rope = torch.stack([s, 0.05 * torch.sin(4 * s)], dim=-1)[None]  # a gentle S on the table
+    mask = model.draw(rope)
+    with torch.no_grad():
+        seen = model.perceive(mask)
+        assert 1000 * vertex_distances(seen, rope).item() < 15
+        grasp = model.plane.to_image(rope[:, 10])  # the middle vertex, in pixels
+        u = torch.cat([grasp, torch.tensor([[0.1, math.pi / 2]])], dim=1)  # 10 cm towards +y
+        moved = model.predict_lines(seen, u)
+    middle = moved[0, 8:13].mean(0) - seen[0, 8:13].mean(0)
+    assert 0.05 < middle[1].item() < 0.15 and abs(middle[0].item()) < 0.03
+    ends = (moved[0, [0, -1]] - seen[0, [0, -1]]).norm(dim=-1)
+    assert (ends < middle.norm()).all()  # the ends follow less than the grasped middle

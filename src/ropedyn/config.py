@@ -270,9 +270,9 @@ class CentrelineConfig:
     """How a predicted centreline becomes the next mask: 'redraw' it as the simulator draws
     (the perception's error is in every prediction), or 'move' x(t)'s own pixels along the
     predicted motion of its centreline (unmoved parts stay exactly as they were)."""
-    network: str = "conv"
-    """The dynamics network along the rope: 'conv' (dilated 1-D convs with a pooled global
-    feature), 'transformer' (attention over the vertices) or 'mlp' (the flattened rope)."""
+    network: str = "transformer"
+    """The dynamics network along the rope: 'transformer' (attention over the vertices),
+    'conv' (dilated 1-D convs with a pooled global feature) or 'mlp' (the flattened rope)."""
     hidden: int = 64
     """Width of the dynamics network."""
     layers: int = 4
@@ -306,6 +306,8 @@ class CentrelineConfig:
                 _fail(owner, name, value, "must be a positive integer")
         if self.n_vertices < 3:
             _fail(owner, "n_vertices", self.n_vertices, "must be at least 3")
+        if self.network == "transformer" and self.hidden % 4:
+            _fail(owner, "hidden", self.hidden, "must be a multiple of 4 (the transformer's heads)")
         value = tuple(self.perception_channels)
         if len(value) != 3 or not all(_integer(c) and c > 0 for c in value):
             _fail(owner, "perception_channels", value, "must be 3 positive integers")

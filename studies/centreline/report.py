@@ -43,7 +43,8 @@ def perception_table() -> list[str]:
     if r is None:
         return ["(not run yet)"]
     rows = [
-        f"Frames: {r['classical']['frames']} of {r['decided_on']}.",
+        f"Frames: {r['classical']['frames']} of {_file(r['decided_on'])}. Machine: "
+        f"{_machine(r['machine'])}.",
         "",
         "| perception | mean vertex error, mm | frame median | frame 90th pct | drawn again: IoU "
         "with its own mask | ms per frame |",
@@ -86,7 +87,7 @@ def network_table() -> list[str]:
     first = json.loads(files[0].read_text())
     rows += [
         "",
-        f"Decided on {first['decided_on']} ({first['rollout']['windows']} ten-step windows; "
+        f"Decided on {_file(first['decided_on'])} ({first['rollout']['windows']} ten-step windows; "
         f"step-1 IoU on {first['one_step']['windows']} windows). Machine: "
         f"{_machine(first['machine'])}.",
     ]
@@ -98,8 +99,8 @@ def drawing_table() -> list[str]:
     if r is None:
         return ["(not run yet)"]
     rows = [
-        f"Run `{Path(r['run']).name}`, {r['windows']} ten-step windows of {r['decided_on']}; "
-        "IoU cut at 0.5.",
+        f"Run `{Path(r['run']).name}`, {r['windows']} ten-step windows of "
+        f"{_file(r['decided_on'])}; IoU cut at 0.5. Machine: {_machine(r['machine'])}.",
         "",
         "| drawing | mode | IoU step 1 | step 3 | step 5 | step 10 | Chamfer px step 1 | step 10 |",
         "|---|---|---|---|---|---|---|---|",
@@ -116,12 +117,32 @@ def drawing_table() -> list[str]:
 
 
 def _machine(m: dict) -> str:
-    return f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores"
+    load = m.get("load_average_at_start") or [None]
+    return (
+        f"{m.get('cpu', '?')}, {m.get('cores_available', '?')} cores, torch "
+        f"{m.get('torch_threads', '?')} thread(s), load {_f(load[0], 1)} at the start"
+    )
+
+
+def _file(decided_on: str) -> str:
+    """'/path/to/train20k.h5, val split' -> 'train20k.h5, val split'."""
+    path, _, rest = decided_on.partition(",")
+    return f"{Path(path).name},{rest}" if rest else Path(path).name
 
 
 def sealed_tables() -> list[str]:
     """Prediction on the sealed file, both modes, every run beside copy, with intervals."""
     out: list[str] = []
+    seen = _load(SEALED / "perception-sealed.json")
+    if seen is not None:
+        c = seen["classical"]
+        out += [
+            f"Perception (classical) on {c['frames']} frames of `sealed2k.h5`: mean vertex "
+            f"error {c['vertex_error_mm']:.2f} mm (frame median {c['frame_median_mm']:.2f}, 90th "
+            f"percentile {c['frame_p90_mm']:.2f}); drawn again, IoU {c['redraw_iou']:.3f} "
+            "with the mask it was read from.",
+            "",
+        ]
     for mode in ("image", "latent"):
         m = _load(SEALED / f"evaluate-sealed-{mode}" / "metrics.json")
         if m is None:
@@ -169,16 +190,24 @@ def plan_table(plan: dict) -> list[str]:
     ]
     for name, r in entries.items():
         c = r.get("closed_loop")
-        cells = ["-", "-"] if c is None else [
-            _f(c["iou"]["mean"]),
-            _f(100 * c["centreline_m"]["mean"], 2),
-        ]
+        cells = (
+            ["-", "-"]
+            if c is None
+            else [
+                _f(c["iou"]["mean"]),
+                _f(100 * c["centreline_m"]["mean"], 2),
+            ]
+        )
         for k in ks:
             g = (r.get("goals") or {}).get(k)
-            cells += ["-", "-"] if g is None else [
-                _f(g["success_rate"], 2),
-                _f(100 * g["centreline_m"]["mean"], 2),
-            ]
+            cells += (
+                ["-", "-"]
+                if g is None
+                else [
+                    _f(g["success_rate"], 2),
+                    _f(100 * g["centreline_m"]["mean"], 2),
+                ]
+            )
         rows.append(f"| `{name}` | " + " | ".join(cells) + " |")
     return rows
 
@@ -214,8 +243,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     want_page, want_readme = page(), updated_readme(README.read_text())
     if args.check:
-        stale = [p.name for p, t in ((PAGE, want_page), (README, want_readme)) if
-                 not p.exists() or p.read_text() != t]
+        stale = [
+            p.name
+            for p, t in ((PAGE, want_page), (README, want_readme))
+            if not p.exists() or p.read_text() != t
+        ]
         if stale:
             print(f"out of date with the results: {', '.join(stale)}", file=sys.stderr)
             return 1

@@ -289,3 +289,25 @@ def test_training_refuses_a_file_of_another_camera(tmp_path) -> None:
     path = _saved(tmp_path, hand_made_ropes(30, seed=5), camera=other)
     with pytest.raises(ValueError, match="camera is not the centreline model's"):
         train(preset_for("tiny", "centreline"), path, tmp_path / "run")
+
+
+def test_a_file_of_masks_only_trains_the_dynamics_on_perceived_centrelines(tmp_path) -> None:
+    from ropedyn.data.format import save_dataset
+    from ropedyn.training.run import load_run, train
+
+    full = _windows(hand_made_ropes(30, seed=6))
+    masks_only = RopeData(full.masks, full.actions, full.valid, full.episode_starts)
+    path = save_dataset(tmp_path / "masks.h5", masks_only)
+    config = preset_for("tiny", "centreline").with_overrides({"train.epochs_dynamics": 2})
+    history = train(config, path, tmp_path / "run")
+    assert [row["stage"] for row in history] == ["dynamics", "dynamics"]
+    assert all(np.isfinite(row["val_pred"]) and row["val_pred"] > 0 for row in history)
+    model, _ = load_run(tmp_path / "run")
+    windows = RopeWindows(masks_only, k=2, split="all")
+    masks, actions, _ = windows.keyed_batch(np.array([0, 1]))
+    seen = model.perceive(masks.flatten(0, 1)).view(2, 3, -1)
+    # the kept (cached) perceived centrelines give the loss that perceiving again gives
+    with torch.no_grad():
+        cached = model.loss(masks, actions, "dynamics", latents=seen)["pred"]
+        fresh = model.loss(masks, actions, "dynamics")["pred"]
+    torch.testing.assert_close(cached, fresh)

@@ -47,6 +47,8 @@ class CentrelineModel(LatentDynamicsModel):
 
     has_action_autoencoder = False
     accepts_cached_latents = False
+    """True only on a file without centrelines (`check_data`): the dynamics then learn from
+    the frozen perception's centrelines, which the trainer keeps by frame."""
     AUTOENCODER_PARTS = ("perception",)
     DYNAMICS_PARTS = ("dynamics",)
     extra_targets = TARGETS
@@ -133,6 +135,7 @@ class CentrelineModel(LatentDynamicsModel):
     def check_data(self, data: Any) -> None:
         """A file taken with another camera than the model's cannot be perceived or drawn
         with it (its camera is `model_config.centreline`'s)."""
+        self.accepts_cached_latents = data.centrelines is None
         if data.camera is None:
             return  # an imported folder records none: the masks are taken as the model's
         try:
@@ -177,10 +180,17 @@ class CentrelineModel(LatentDynamicsModel):
         window whose frames have none."""
         if stage not in STAGES:
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
-        if latents is not None or motion is not None:
-            raise ValueError("the centreline model takes neither cached latents nor motion")
+        if motion is not None:
+            raise ValueError("the centreline model takes no motion")
         masks, actions = check_windows(masks, actions)
         b, k1 = masks.shape[:2]
+        if latents is not None and (
+            stage != "dynamics" or latents.shape != (b, k1, 2 * self.n_vertices)
+        ):
+            raise ValueError(
+                f"latents are the perceived centrelines of the dynamics stage's windows, "
+                f"{(b, k1, 2 * self.n_vertices)}; got {tuple(latents.shape)} in stage {stage!r}"
+            )
         truth = None
         if targets is not None and targets.get("centrelines") is not None:
             given = targets["centrelines"]
@@ -204,19 +214,28 @@ class CentrelineModel(LatentDynamicsModel):
             seen = self.perception(masks[known, 0])
             terms["state"] = MM * vertex_distances(seen, truth[known, 0]).sum()
         if stage in ("dynamics", "joint"):
-            terms["pred"] = self._rollout_error(masks, actions, truth, known)
+            terms["pred"] = self._rollout_error(masks, actions, truth, known, latents)
         terms["total"] = sum(terms.values())
         return terms
 
     def _rollout_error(
-        self, masks: Tensor, actions: Tensor, truth: Tensor | None, known: Tensor | None
+        self,
+        masks: Tensor,
+        actions: Tensor,
+        truth: Tensor | None,
+        known: Tensor | None,
+        latents: Tensor | None = None,
     ) -> Tensor:
         """Summed over windows, the mean over steps of the mean vertex error (mm) of the
-        dynamics rolled along each window on their own predictions."""
+        dynamics rolled along each window on their own predictions. latents: the perceived
+        centrelines of the windows' masks (B x (k+1) x 2V), kept by the trainer."""
         b, k1 = masks.shape[:2]
         if truth is None or not known.all():
             with torch.no_grad():  # what the frozen perception sees stands in for the truth
-                seen = self.perception(masks.flatten(0, 1)).view(b, k1, self.n_vertices, 2)
+                if latents is not None:
+                    seen = latents.detach().view(b, k1, self.n_vertices, 2).clone()
+                else:
+                    seen = self.perception(masks.flatten(0, 1)).view(b, k1, self.n_vertices, 2)
             for t in range(1, k1):  # one ordering along the window, as the file's is
                 seen[:, t] = align_to(seen[:, t - 1], seen[:, t])
             truth = seen if truth is None else torch.where(known[:, None, None, None], truth, seen)
