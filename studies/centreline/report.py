@@ -168,46 +168,52 @@ def sealed_tables() -> list[str]:
         out.append("")
     plan = _load(SEALED / "plan-sealed" / "plan.json")
     if plan is not None:
-        out += plan_table(plan)
+        out += plan_table(plan, _load(SEALED / "plan-sealed" / "intervals.json"))
     return out or ["(not run yet)"]
 
 
-def plan_table(plan: dict) -> list[str]:
+def _with_ci(value: float, stat: dict | None, digits: int) -> str:
+    ci = None if stat is None else stat.get("ci")
+    return _f(value, digits) + ("" if ci is None else f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]")
+
+
+def plan_table(plan: dict, intervals: dict | None) -> list[str]:
     s = plan["settings"]
     entries = {**plan["runs"], **plan["baselines"]}
-    ks = [k for k in next(iter(plan["runs"].values()))["goals"]]
+    ks = list(next(iter(plan["runs"].values()))["goals"])
     head = "| policy | one-step IoU | centreline cm | " + " | ".join(
-        f"k = {k}: success | cm" for k in ks
+        f"k = {k}: success | cm | actions" for k in ks
     )
     rows = [
-        f"Closed loop in MuJoCo on `{Path(plan['data']['path']).name}`: {s['trials']} one-step "
-        f"goals, {max(s['goal_trials'].values())} goals per k (k true actions away, up to "
-        f"{s['max_actions']} actions, success within {100 * s['success_m']:.0f} cm), CEM cost "
-        f"`{s['cost']}`, H = {s['horizon']}:",
+        f"Closed loop in MuJoCo on `{Path(s['data']).name}`: {s['trials']} one-step goals, "
+        f"{max(s['goal_trials'].values())} goals per k (k true actions away, up to "
+        f"{s['max_actions']} actions, success: the centreline within {100 * s['success_m']:.0f}"
+        f" cm of the goal's), CEM cost `{s['cost']}`, H = {s['horizon']}, N = "
+        f"{s['cem']['population']}; 95% intervals resample whole episodes "
+        "(`studies/centreline/plan_intervals.py`):",
         "",
         head + " |",
-        "|---|---|---|" + "---|---|" * len(ks),
+        "|---|---|---|" + "---|---|---|" * len(ks),
     ]
     for name, r in entries.items():
+        ci = ((intervals or {}).get("runs") or {}).get(name, {})
         c = r.get("closed_loop")
-        cells = (
-            ["-", "-"]
-            if c is None
-            else [
-                _f(c["iou"]["mean"]),
+        cells = ["-", "-"]
+        if c is not None:
+            cells = [
+                _with_ci(c["iou"]["mean"], ci.get("one_step_iou"), 3),
                 _f(100 * c["centreline_m"]["mean"], 2),
             ]
-        )
         for k in ks:
             g = (r.get("goals") or {}).get(k)
-            cells += (
-                ["-", "-"]
-                if g is None
-                else [
-                    _f(g["success_rate"], 2),
-                    _f(100 * g["centreline_m"]["mean"], 2),
-                ]
-            )
+            if g is None:
+                cells += ["-", "-", "-"]
+                continue
+            cells += [
+                _with_ci(g["success_rate"], ci.get(f"goal_{k}_success"), 2),
+                _f(100 * g["centreline_m"]["mean"], 2),
+                _f(g["actions_taken"]["mean"], 1),
+            ]
         rows.append(f"| `{name}` | " + " | ".join(cells) + " |")
     return rows
 

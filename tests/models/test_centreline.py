@@ -311,3 +311,18 @@ def test_a_file_of_masks_only_trains_the_dynamics_on_perceived_centrelines(tmp_p
         cached = model.loss(masks, actions, "dynamics", latents=seen)["pred"]
         fresh = model.loss(masks, actions, "dynamics")["pred"]
     torch.testing.assert_close(cached, fresh)
+
+
+def test_drags_just_either_side_of_theta_zero_are_the_same_drag(model) -> None:
+    ropes = torch.from_numpy(hand_made_ropes(4, seed=7)[..., :2]).float()
+    grasp = model.plane.to_image(ropes[:, 4])
+    lo = torch.cat([grasp, torch.full((4, 1), 0.08), torch.full((4, 1), 1e-4)], dim=1)
+    hi = lo.clone()
+    hi[:, 3] = 2 * math.pi - 1e-4
+    other = lo.clone()
+    other[:, 3] = 2.0
+    with torch.no_grad():
+        g = ropes.flatten(1)
+        seam = (model.transition(g, lo) - model.transition(g, hi)).norm(dim=1)
+        apart = (model.transition(g, lo) - model.transition(g, other)).norm(dim=1)
+    assert (seam < 1e-2 * apart).all()

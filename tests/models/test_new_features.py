@@ -29,6 +29,11 @@ from ropedyn.training.checkpoint import (
 
 from .conftest import TINY, TINY_IMAGE, random_actions, random_masks
 
+# the models whose action networks take the action's numbers as input (theta_as_trig applies);
+# the centreline model turns theta into a direction on the table itself (tests/models/
+# test_centreline.py checks its continuity across theta = 0)
+ACTION_INPUT_MODELS = [name for name in MODEL_NAMES if name != "centreline"]
+
 TWO_PI = 2 * math.pi
 TRIG = replace(TINY, theta_as_trig=True)
 
@@ -79,7 +84,7 @@ def test_without_trig_action_input_stays_four_columns() -> None:
     torch.testing.assert_close(model.action_from_input(model.action_input(u)), u)
 
 
-@pytest.mark.parametrize("name", MODEL_NAMES)
+@pytest.mark.parametrize("name", ACTION_INPUT_MODELS)
 def test_every_model_runs_with_trig_theta(name: str) -> None:
     model = seeded(name, TRIG)
     assert model.action_input(random_actions(1)).shape == (1, 5)
@@ -109,7 +114,7 @@ def test_trig_image_dynamics_and_noact_round_trip() -> None:
     torch.testing.assert_close(back, u, rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("name", MODEL_NAMES)
+@pytest.mark.parametrize("name", ACTION_INPUT_MODELS)
 def test_trig_makes_transitions_continuous_across_theta_zero(name: str) -> None:
     """theta just above 0 and just below 2 pi are almost the same drag: with (cos, sin) the
     latent step is almost the same; fed theta itself, the networks see 0 vs 1 (or 2 pi) and
