@@ -218,6 +218,33 @@ def plan_table(plan: dict, intervals: dict | None) -> list[str]:
     return rows
 
 
+def cost_lines() -> list[str]:
+    """Training and planning cost of the shipped model, from the study and the benchmark."""
+    out = []
+    study = _load(RESULTS / "dynamics_network-transformer-s0.json")
+    if study is not None:
+        out.append(
+            f"- Training (the shipped run, the study's `transformer` candidate): "
+            f"{study['train_seconds']:.0f} s for {study['epochs']} epochs at one thread, beside "
+            "one to three other jobs on the two cores; the target, 10 minutes with the command's "
+            "default flags on an idle machine, was not benchmarked."
+        )
+    bench = _load(ROOT / "benchmarks" / "results" / "plan_centreline.json")
+    if bench is not None:
+        latent = bench["modes"]["batched, cost latent"]
+        mpc = bench["mpc_episode"]
+        out.append(
+            f"- Planning (`python benchmarks/plan.py --run pretrained:centreline`, "
+            f"`benchmarks/results/plan_centreline.json`): one converged CEM step with the "
+            f"default cost {latent['median_s']:.2f} s median ({latent['iterations_median']} "
+            f"iterations, {latent['seconds_per_iteration']:.3f} s each); a 10-action MPC "
+            f"episode {mpc['total_s']:.1f} s. The target, 0.02 s a step, is missed: each "
+            "iteration runs 100 candidates through the four symmetric copies of a four-layer "
+            "transformer over 21 vertices."
+        )
+    return out or ["(not run yet)"]
+
+
 def page() -> str:
     text = (HERE / "page.md").read_text()
     blocks = {
@@ -225,6 +252,7 @@ def page() -> str:
         "NETWORK": network_table(),
         "DRAWING": drawing_table(),
         "SEALED": sealed_tables(),
+        "COST": cost_lines(),
     }
     for key, lines in blocks.items():
         text = text.replace("{{" + key + "}}", "\n".join(lines))
