@@ -221,8 +221,19 @@ def plan_table(plan: dict, intervals: dict | None) -> list[str]:
 def cost_lines() -> list[str]:
     """Training and planning cost of the shipped model, from the study and the benchmark."""
     out = []
+    bench_train = _load(ROOT / "benchmarks" / "results" / "train_centreline.json")
+    if bench_train is not None:
+        for r in bench_train["runs"]:
+            out.append(
+                f"- Training with `ropedyn train --data train20k.h5 --out RUN --model "
+                f"centreline` {r['flags']} (`python benchmarks/train_command.py`, "
+                f"`benchmarks/results/train_centreline.json`): {r['wall_s']:.0f} s in all, "
+                f"{r['epochs']} epochs of {min(r['epoch_seconds']):.0f}-"
+                f"{max(r['epoch_seconds']):.0f} s, the mask threshold's calibration included; "
+                f"{_machine(bench_train['machine'])}. Target: at most 10 minutes."
+            )
     study = _load(RESULTS / "dynamics_network-transformer-s0.json")
-    if study is not None:
+    if study is not None and bench_train is None:
         out.append(
             f"- Training (the shipped run, the study's `transformer` candidate): "
             f"{study['train_seconds']:.0f} s for {study['epochs']} epochs at one thread, beside "
