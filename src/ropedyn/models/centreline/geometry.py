@@ -2,7 +2,7 @@
 
 A centreline is V ordered points (x, y) on the table, metres, in the world frame of
 `ropedyn.camera`. Its two ends look alike in a mask, so distances between centrelines take the
-better of the two orderings (`vertex_error`).
+better of the two orderings (`vertex_distances`).
 """
 
 from __future__ import annotations
@@ -80,18 +80,22 @@ class TablePlane(torch.nn.Module):
         )
 
 
+def _both_orderings(a: Tensor, b: Tensor) -> tuple[Tensor, Tensor]:
+    """Mean vertex distances (...,) of centrelines a to b (..., V, 2), and to b reversed."""
+    same = (a - b).norm(dim=-1).mean(dim=-1)
+    flipped = (a - b.flip(-2)).norm(dim=-1).mean(dim=-1)
+    return same, flipped
+
+
 def vertex_distances(a: Tensor, b: Tensor) -> Tensor:
     """Mean distance (..., ) between corresponding vertices of centrelines (..., V, 2), in the
     better of b's two orderings."""
-    same = (a - b).norm(dim=-1).mean(dim=-1)
-    flipped = (a - b.flip(-2)).norm(dim=-1).mean(dim=-1)
-    return torch.minimum(same, flipped)
+    return torch.minimum(*_both_orderings(a, b))
 
 
 def align_to(reference: Tensor, lines: Tensor) -> Tensor:
     """`lines` (..., V, 2), each reversed where the reversed order is closer to `reference`."""
-    same = (reference - lines).norm(dim=-1).mean(dim=-1)
-    flipped = (reference - lines.flip(-2)).norm(dim=-1).mean(dim=-1)
+    same, flipped = _both_orderings(reference, lines)
     return torch.where((flipped < same)[..., None, None], lines.flip(-2), lines)
 
 
@@ -122,27 +126,12 @@ def point_segment_distance(points: Tensor, a: Tensor, b: Tensor) -> Tensor:
     return closest.norm(dim=-1)
 
 
-def drag_frame(grasp: Tensor, theta: Tensor) -> tuple[Tensor, Tensor]:
-    """Rotation matrices (B, 2, 2) from the world to a frame whose x axis is the drag
-    direction theta, and the grasp point (B, 2) as that frame's origin."""
-    c, s = torch.cos(theta), torch.sin(theta)
-    rot = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], dim=-2)
-    return rot, grasp
-
-
-def rope_spacing(config: CentrelineConfig) -> float:
-    """Arc length (m) between neighbouring vertices of the rope at rest."""
-    return config.rope_length / (config.n_vertices - 1)
-
-
 __all__ = [
     "TablePlane",
     "align_to",
     "camera_mismatch",
     "camera_of",
-    "drag_frame",
     "point_segment_distance",
     "resample",
-    "rope_spacing",
     "vertex_distances",
 ]

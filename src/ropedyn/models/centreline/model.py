@@ -249,15 +249,5 @@ class CentrelineModel(LatentDynamicsModel):
             errors.append(vertex_distances(lines, truth[:, t + 1]))
         return MM * torch.stack(errors, dim=1).mean(dim=1).sum()
 
-    def trainable_parameters(self, stage: str) -> list[torch.nn.Parameter]:
-        if stage not in STAGES:
-            raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
-        parts = {
-            "autoencoder": [self.perception],
-            "dynamics": [self.dynamics],
-            "joint": [self.perception, self.dynamics],
-        }[stage]
-        return [p for part in parts for p in part.parameters()]
-
     def module_groups(self) -> dict[str, torch.nn.Module]:
         return {"perception": self.perception, "dynamics": self.dynamics}
