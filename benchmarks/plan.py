@@ -4,16 +4,16 @@ reference, and one full 10-action MPC episode in the simulator.
     python benchmarks/plan.py                   # an untrained `default`-preset lld model
     python benchmarks/plan.py --run runs/lld    # a trained run folder
 
-One plan step is a whole `RopePlanner.plan` call: CEM iterations until the KL stop (SPEC
-section 6), from a uniform start. The current and goal masks are one simulated transition
-(a random rope and a random on-rope drag, seeded). Each mode is timed over --reps steps
+One plan step is a whole `RopePlanner.plan` call: CEM iterations until the KL stop
+(docs/design.md, Planner), from a uniform start. The current and goal masks are one simulated
+transition (a random rope and a random on-rope drag, seeded). Each mode is timed over --reps steps
 after two warm-up steps, each step with its own seed; the reference mode (`plan_unbatched`,
 one model call per candidate) over fewer. The batched mode runs twice: with torch's native
 CPU kernels (the planner's default) and with oneDNN, and once per planning cost. The MPC
 episode plans towards a rope five random drags away and executes ten planned actions in MuJoCo
 (no early stop), timing planning and simulation apart. Results go to
-benchmarks/results/plan.json with the machine they were measured on. Target (SPEC section 8):
-under 0.1 s per converged step on the CPU.
+benchmarks/results/plan.json with the machine they were measured on. Target (docs/design.md,
+Targets): under 0.1 s per converged step on the CPU.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Prediction speed: 1,000 candidate ten-step rollouts on the CPU (SPEC section 8: < 0.1 s).
+"""Prediction speed: 1,000 candidate ten-step rollouts on the CPU (docs/design.md, Targets:
+< 0.1 s).
 
     python benchmarks/predict.py [--run RUN_DIR] [--candidates 1000] [--steps 10]
 

@@ -6,9 +6,9 @@
 Each worker count collects --transitions transitions with `ropedyn.sim.collect` into a
 temporary folder, timed from the call to the finished file (process pool start-up and the
 final HDF5 write included). Per action per core = wall time x workers / transitions, the
-figure SPEC section 5 budgets at 0.09 s. A direct in-process measurement (CPU seconds per
-executed `RopeSim.execute`, retried actions included) is given beside it. The target
-(SPEC section 8) is 20,000 transitions in under 15 minutes on 2 cores; the projection
+figure the simulation target budgets at 0.09 s. A direct in-process measurement (CPU seconds
+per executed `RopeSim.execute`, retried actions included) is given beside it. The target
+(docs/design.md, Targets) is 20,000 transitions in under 15 minutes on 2 cores; the projection
 scales the 2-worker rate. Results go to benchmarks/results/simulate.json with the machine.
 Measure on a quiet machine: other load on the cores slows the parallel run first.
 """

@@ -1,4 +1,4 @@
-"""Pick-and-drag actions and their bounds (SPEC section 2).
+"""Pick-and-drag actions and their bounds (docs/design.md, Actions).
 
 An action is u = (x, y, l, theta), the canonical order of this project:
 
@@ -27,7 +27,7 @@ if TYPE_CHECKING:  # torch is imported when a tensor is checked, so numpy users 
     import torch
 
 IMAGE_SIZE = 50
-"""Side of the square rope masks, pixels (SPEC section 4): the project's one image size."""
+"""Side of the square rope masks, pixels (docs/design.md, Masks): the project's one image size."""
 ACTION_DIM = 4
 ACTION_NAMES = ("x", "y", "l", "theta")
 ACTION_LOW = np.array([0.0, 0.0, 0.01, 0.0], dtype=np.float64)

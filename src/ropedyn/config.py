@@ -1,8 +1,9 @@
 """Typed run configuration: model, training, and the named presets.
 
-Defaults are the paper's values (Zhang et al. ICRA 2021, as SPEC sections 1 and 3 state them);
-each field says where its value comes from. `paper` reproduces the reference design exactly,
-`default` is this project's fast CPU design (docs/models.md), `tiny` is for tests.
+Defaults are the paper's values (Zhang et al. ICRA 2021; docs/design.md, The method and
+Architecture); each field says where its value comes from. `paper` reproduces the reference
+design exactly, `default` is this project's fast CPU design (docs/models.md), `tiny` is for
+tests.
 A config round-trips through JSON with `to_dict` / `from_dict`; `with_overrides` applies the
 command line's `section.field=value` changes and validates again.
 """
@@ -125,7 +126,7 @@ class E2CConfig:
     w_kl_prior: float = 1.0
     """Weight of KL(q(z | x) || N(0, I)): 1, the variational bound itself."""
     w_kl_trans: float = 0.25
-    """lambda, weight of KL(Q_pred || q(z | x')); SPEC fixes none: 0.25, the value a common
+    """lambda, weight of KL(Q_pred || q(z | x')); the paper fixes none: 0.25, the value a common
     public E2C re-implementation uses."""
     cov_jitter: float = 1e-6
     """Added to the diagonal of A Sigma A^T before its Cholesky factorisation."""
@@ -143,9 +144,9 @@ class ImageDynamicsConfig:
     """The paper's dynamics network, K and L from the image (`ModelConfig.dynamics` 'image')."""
 
     channels: tuple[int, ...] = (32, 64, 128, 256, 512, 512, 512)
-    """Widths of the dynamics image branch's seven 3x3 convs (SPEC 3)."""
+    """Widths of the dynamics image branch's seven 3x3 convs (the paper's)."""
     action_hidden: int = 80
-    """Width of the dynamics model's own action branch (SPEC 3: FC 4->80->80)."""
+    """Width of the dynamics model's own action branch (the paper's: FC 4->80->80)."""
 
     def __post_init__(self) -> None:
         owner = "model_config.image_dynamics"
@@ -328,42 +329,42 @@ class CentrelineConfig:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Architecture and loss of a latent dynamics model (SPEC sections 1 and 3)."""
+    """Architecture and loss of a latent dynamics model (docs/design.md, Architecture)."""
 
     latent_state: int = 80
-    """p, size of the latent state g (SPEC 1/3: 80; the paper's ablation: below 50 fails)."""
+    """p, size of the latent state g (the paper: 80; its ablation: below 50 fails)."""
     latent_action: int = 80
-    """q, size of the latent action a (SPEC 1/3: 80; below 10 fails)."""
+    """q, size of the latent action a (the paper: 80; below 10 fails)."""
     latent_activation: str = "relu"
-    """Activation of the state encoder's last FC layer: 'relu' (SPEC 3: 'FC 1152->80 ReLU');
+    """Activation of the state encoder's last FC layer: 'relu' (the paper's 'FC 1152->80 ReLU');
     'none', a linear latent (ours: with ReLU most of the 80 units were zero on every frame,
     docs/models.md)."""
     encoder_channels: tuple[int, ...] = (32, 64, 128, 128, 128)
-    """Widths of the state encoder's five 3x3 convs (SPEC 3); the pooling pattern is fixed."""
+    """Widths of the state encoder's five 3x3 convs (the paper's); the pooling pattern is fixed."""
     decoder_channels: tuple[int, ...] = (128, 128, 128, 64, 32)
-    """State decoder: channels of the reshaped 3x3 map, then of four transposed convs (SPEC 3)."""
+    """State decoder: channels of the reshaped 3x3 map, then of its four transposed convs."""
     encoder_coords: bool = False
     """Give the state encoder two more input planes, each pixel's column and row scaled to
     [-1, 1] ("CoordConv", Liu et al. 2018; ours). Max-pooling keeps how strongly a feature
     fires, not where inside its window: with the coordinates as inputs, where the rope lies
     can travel through the pools as a value."""
     decoder_refine: int = 0
-    """0: the decoder's last transposed conv draws the mask (SPEC 3). n > 0: it outputs n
+    """0: the decoder's last transposed conv draws the mask (the paper's). n > 0: it outputs n
     channels instead, and a ReLU and one 3x3 conv at 50 x 50 draw the mask from them (ours)."""
     decoder_start: int = 3
-    """Side of the map that the state decoder's FC layer writes: 3 (SPEC 3: 80 -> 1152, reshape
+    """Side of the map that the state decoder's FC layer writes: 3 (the paper's: 80 -> 1152, reshape
     128 x 3 x 3), or 5, 9, 15, 27, where a larger map enters the transposed convs further on
     (the widths of the maps before it go unused). The FC then places the rope on a finer grid
     itself, instead of leaving it to the upsampling convs (ours; docs/models.md)."""
     action_hidden: int = 80
-    """Hidden width of the action encoder and decoder MLPs (SPEC 3: FC 4->80->80, 80->80->4)."""
+    """Hidden width of the action encoder and decoder MLPs (the paper: FC 4->80->80, 80->80->4)."""
     dynamics: str = "image"
-    """'image': K, L from the image through a conv branch (SPEC 1 and 3, the paper's); 'latent':
+    """'image': K, L from the image through a conv branch (the paper's); 'latent':
     K(g) = K0 + U(g) V^T and L(g, a) = L0 + P(g, a) Q^T, low rank, from the latent (ours)."""
     head_hidden: int = 6400
-    """Hidden width of the K and L heads (SPEC 3: 6400); of the trunks for 'latent' dynamics."""
+    """Hidden width of the K and L heads (the paper: 6400); of the trunks for 'latent' dynamics."""
     head_output_relu: bool = True
-    """The K and L heads end in ReLU, so K, L >= 0 (SPEC 3: 'FC 6400->6400 ReLU, reshape')."""
+    """The K and L heads end in ReLU, so K, L >= 0 (the paper's 'FC 6400->6400 ReLU, reshape')."""
     normalize_action_input: bool = True
     """Feed (u - ACTION_LOW) / ACTION_SCALE, in [0, 1], to the action networks instead of raw
     units (ours: keeps l, metres, from vanishing beside x, y, pixels; see docs/models.md)."""
@@ -371,16 +372,16 @@ class ModelConfig:
     """Feed theta to the action networks as (cos theta, sin theta) instead of one number, so
     that directions just above 0 and just below 2 pi look alike (ours; the paper feeds u)."""
     action_loss_units: str = "canonical"
-    """'canonical': L_action in the action's own units (SPEC 3: pixels, metres, radians, so an
-    error of the whole l range costs as much as 0.14 px of x); 'normalized': each component
-    divided by its range, theta's error wrapped to [-pi, pi] (ours)."""
+    """'canonical': L_action in the action's own units (the reference code's: pixels, metres,
+    radians, so an error of the whole l range costs as much as 0.14 px of x); 'normalized':
+    each component divided by its range, theta's error wrapped to [-pi, pi] (ours)."""
     pred_rollout: str = "one-step"
     """How the dynamics stage predicts along a training window of k transitions: 'one-step'
     from every true x(t) (the paper's); 'latent': from x(0) only, each step from the model's
     own previous latent state, as latent rollouts run at test time (ours)."""
     image_loss: str = "bce"
-    """'bce': summed binary cross-entropy (the reference code, SPEC 3); 'mse': summed squared
-    error (as the paper writes L_state and L_pred, SPEC 1)."""
+    """'bce': summed binary cross-entropy (the reference code's); 'mse': summed squared
+    error (as the paper writes L_state and L_pred)."""
     dice_weight: float = 0.0
     """Weight of a soft Dice loss per mask added to every image term (ours; 0: the paper's
     image loss alone). Summed BCE lets an uncertain prediction fade below 0.5 everywhere."""
@@ -388,11 +389,11 @@ class ModelConfig:
     """How many times a rope pixel's term counts in every image loss, a background pixel's
     once (ours; 1: the reference code's plain sum). The masks are about 97% background."""
     w_action: float = 450.0
-    """lambda_1, weight of L_action (SPEC 1: 450)."""
+    """lambda_1, weight of L_action (the paper: 450)."""
     w_dyn: float = 900.0
-    """lambda_2, weight of L_dyn, the L2 norm of the batch's latent residual (SPEC 1: 900)."""
+    """lambda_2, weight of L_dyn, the L2 norm of the batch's latent residual (the paper: 900)."""
     w_pred: float = 10.0
-    """lambda_3, weight of L_pred, the image loss of the predicted next mask (SPEC 1: 10)."""
+    """lambda_3, weight of L_pred, the image loss of the predicted next mask (the paper: 10)."""
     image_dynamics: ImageDynamicsConfig = field(default_factory=ImageDynamicsConfig)
     """Settings of 'image' dynamics only (the paper's)."""
     latent_dynamics: LatentDynamicsConfig = field(default_factory=LatentDynamicsConfig)
@@ -433,14 +434,14 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimisation schedule (SPEC 1 training order, SPEC 3 hyperparameters)."""
+    """Optimisation schedule (the paper's training order and hyperparameters, docs/design.md)."""
 
     order: str = "two-stage"
     """'two-stage': autoencoders, then dynamics with them frozen (paper's choice); 'joint'."""
     epochs_autoencoder: int = 500
-    """Maximum epochs of the autoencoder stage (SPEC 3: 500)."""
+    """Maximum epochs of the autoencoder stage (the paper: 500)."""
     epochs_dynamics: int = 500
-    """Maximum epochs of the dynamics stage (SPEC 3: 500)."""
+    """Maximum epochs of the dynamics stage (the paper: 500)."""
     epochs_joint: int = 500
     """Maximum epochs of joint training (ablation; the paper gives no number, ours)."""
     epochs_finetune: int = 0
@@ -455,9 +456,9 @@ class TrainConfig:
     min_delta: float = 0.0
     """Relative improvement of the validation loss that counts as improving."""
     batch_size: int = 32
-    """SPEC 3: 32."""
+    """Windows per batch (the paper: 32)."""
     lr: float = 1e-3
-    """Adam learning rate (SPEC 3: 1e-3)."""
+    """Adam learning rate (the paper: 1e-3)."""
     lr_dynamics: float = 0.0
     """Adam learning rate of the two-stage dynamics stage; 0: `lr` (the paper uses one)."""
     lr_schedule: str = "constant"
@@ -470,11 +471,11 @@ class TrainConfig:
     window: int = 1
     """Transitions per training sample; each is a one-step prediction from the true mask."""
     augment: bool = True
-    """Random translations and flips of training windows (SPEC 4, as the paper)."""
+    """Random translations and flips of training windows, as the paper's (docs/design.md, Data)."""
     augment_shift: int = 10
-    """Largest translation in pixels on each axis (SPEC 4: +-10); 0: none."""
+    """Largest translation in pixels on each axis (the paper: +-10); 0: none."""
     augment_vflip: bool = True
-    """Vertical flips as well as horizontal ones (SPEC 4: both). Under this project's oblique
+    """Vertical flips as well as horizontal ones (the paper: both). Under this project's oblique
     camera only the horizontal flip is exact (docs/models.md)."""
     augment_world: int = 0
     """Rigid copies per training episode (`ropedyn.data.rigid`): each episode turned and moved on
@@ -694,7 +695,7 @@ def config_differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -
 
 
 def get_preset(name: str) -> RunConfig:
-    """The named preset: 'paper' (SPEC 3 exactly), 'default' (fast on a CPU), 'tiny' (tests)."""
+    """The named preset: 'paper' (the paper's design), 'default' (fast on a CPU), 'tiny' (tests)."""
     if name == "paper":
         return RunConfig(preset="paper")
     if name == "default":

@@ -1,4 +1,7 @@
-"""The `paper` preset's parameter counts equal what SPEC section 3's table implies."""
+"""The `paper` preset's parameter counts equal what the paper's architecture implies.
+
+The architecture: docs/design.md, Architecture.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ def fc(n_in: int, n_out: int) -> int:
 
 
 def paper_counts() -> dict[str, int]:
-    """Hand arithmetic from the architecture table (SPEC section 3)."""
+    """Hand arithmetic from the architecture (docs/design.md, Architecture)."""
     encoder = conv(1, 32) + conv(32, 64) + conv(64, 128) + 2 * conv(128, 128) + fc(1152, 80)
     decoder = (
         fc(80, 1152)
@@ -54,7 +57,7 @@ def test_paper_parameter_counts_match_the_table() -> None:
         model = build_model("lld", get_preset("paper").model_config)
     counts = parameter_counts(model)
     expected = paper_counts()
-    assert expected["dynamics"] == 114_966_496  # SPEC 3's measured figure
+    assert expected["dynamics"] == 114_966_496  # the figure docs/design.md, Architecture gives
     for part, n in expected.items():
         assert counts[part] == n, part
     assert counts["total"] == sum(expected.values())

@@ -27,7 +27,7 @@ def test_paper_state_autoencoder_shapes() -> None:
 
 
 def test_paper_intermediate_sizes() -> None:
-    # SPEC 3: flatten 1152 = 128 x 3 x 3 in the state encoder, 2048 = 512 x 2 x 2 in the branch
+    # the paper's: flatten 1152 = 128 x 3 x 3 in the state encoder, 2048 = 512 x 2 x 2 in the branch
     enc = StateEncoder(PAPER.encoder_channels, 80)
     assert enc.convs(random_masks(1)).shape == (1, 128, 3, 3)
     assert ImageFeatures(PAPER.image_dynamics.channels).out_features == 2048

@@ -1,7 +1,7 @@
 """Mirrored and shifted situations give mirrored and shifted outcomes (the augmentations' basis).
 
-The data augmentation (SPEC section 4) assumes that flipping or shifting a mask together with
-its action gives another plausible transition. In this simulator:
+The data augmentation (docs/design.md, Actions) assumes that flipping or shifting a mask
+together with its action gives another plausible transition. In this simulator:
 
 - a left-right mirror of the world (x -> -x) is exactly a left-right mirror of the image
   (the camera sits in the world y-z plane), and the physics is mirror symmetric, so

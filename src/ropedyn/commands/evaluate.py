@@ -1,4 +1,6 @@
-"""`ropedyn evaluate`: per-step multi-step prediction metrics of trained runs (SPEC section 7).
+"""`ropedyn evaluate`: per-step multi-step prediction metrics of trained runs.
+
+What is measured: docs/design.md, Evaluation.
 
     ropedyn evaluate --runs runs/lld runs/e2c++ runs/e2c --data rope.h5 --split test \\
         --steps 10 --out eval/

@@ -1,4 +1,4 @@
-"""Data augmentation by translation and flips (SPEC section 4), vectorised over a batch.
+"""Data augmentation by translation and flips (docs/design.md, Actions), vectorised over a batch.
 
 Masks and actions move together: a mask shifted by (dx, dy) pixels gets its grasp point shifted
 by the same amount (`ropedyn.actions.translate`); a mirrored mask gets the mirrored action

@@ -1,4 +1,6 @@
-"""Read the reference dataset layout (SPEC 4; `ropedyn import-reference DIR --out FILE.h5`).
+"""Read the reference dataset layout (`ropedyn import-reference DIR --out FILE.h5`).
+
+The layout itself: docs/design.md, Data.
 
 The layout is a folder of 50x50 grey images `img_00000.jpg`, `img_00001.jpg`, ... and
 `simplified_clean_actions_all_size50.npy` with rows (x, y, theta, l, valid); row i is the

@@ -1,7 +1,7 @@
 """Training windows: k consecutive valid transitions of one episode, and the train/val/test split.
 
 A window starting at frame t holds masks t..t+k and actions t..t+k-1. Splits are in time order
-(SPEC section 4: the paper split its data 80/20 in time order) and share no frame:
+(the paper split its data 80/20 in time order) and share no frame:
 
 - by episode, when the file has enough episodes that every split with a non-zero fraction
   gets one (8 or more for 80/10/10): no episode is shared between train, val and test;

@@ -1,4 +1,6 @@
-"""ropedyn.evaluation: metrics, batched rollouts and the centreline error (SPEC section 7).
+"""ropedyn.evaluation: metrics, batched rollouts and the centreline error.
+
+What is measured, and why: docs/design.md, Evaluation.
 
 from ropedyn.evaluation import predict_windows, iou
 pred = predict_windows(model, masks, actions, mode="image")  # B x k x 1 x 50 x 50

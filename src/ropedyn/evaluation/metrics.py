@@ -1,4 +1,4 @@
-"""Per-mask metrics between predicted and true rope masks (SPEC section 7).
+"""Per-mask metrics between predicted and true rope masks (docs/design.md, Evaluation).
 
 Every metric takes a prediction and a target of shape B x 50 x 50, B x 1 x 50 x 50 or 50 x 50
 (a single mask counts as B = 1) and returns one value per sample, shape B. Predictions are

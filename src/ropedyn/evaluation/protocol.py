@@ -1,7 +1,7 @@
-"""The ten-step evaluation protocol's pieces (SPEC section 7), as functions on data: which
-windows, per-step summaries, the baseline entries, metrics.json / metrics.csv and the figures
-drawn from them. `ropedyn evaluate` (`ropedyn.commands.evaluate`) strings them together; the
-files are described there and in docs/evaluation.md.
+"""The ten-step evaluation protocol's pieces (docs/design.md, Evaluation), as functions on
+data: which windows, per-step summaries, the baseline entries, metrics.json / metrics.csv and
+the figures drawn from them. `ropedyn evaluate` (`ropedyn.commands.evaluate`) strings them
+together; the files are described there and in docs/evaluation.md.
 """
 
 from __future__ import annotations
@@ -351,7 +351,7 @@ def evaluate_runs(
     data_path: Any = None,
     progress: Any = None,
 ) -> Evaluation:
-    """The ten-step evaluation (SPEC section 7) of every run and baseline on the same windows.
+    """The ten-step evaluation of every run and baseline on the same windows.
 
     runs: name -> (model in eval mode, its RunConfig, its run folder); windows: the split's
     `RopeWindows` of settings.steps transitions. progress(name, entry) is called after each run.

@@ -237,7 +237,7 @@ class LatentDynamicsModel(nn.Module):
         motion: torch.Tensor | None = None,
         targets: dict[str, torch.Tensor] | None = None,
     ) -> dict[str, torch.Tensor]:
-        """Loss terms (SPEC 1) of windows: masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
+        """Loss terms of windows: masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
 
         'autoencoder': state and action terms of each window's x(0) and u(0); 'dynamics': dyn
         and pred terms along the window (ModelConfig.pred_rollout), with the autoencoders run

@@ -1,4 +1,4 @@
-"""Dynamics modules: g(t+1) = K(t) g(t) + L(t) a(t) in three forms (SPEC section 1).
+"""Dynamics modules: g(t+1) = K(t) g(t) + L(t) a(t) in three forms (docs/design.md, The method).
 
 Each takes the latent state g (B x p), the latent action a (B x q), the normalised action
 u_n (B x 4, in [0, 1]) and, when `needs_image`, the current mask x (B x 1 x 50 x 50), and
@@ -18,7 +18,7 @@ from ropedyn.models.networks import ImageFeatures, action_input_dim, mlp
 
 
 class ImageDynamics(nn.Module):
-    """The paper's dynamics model (SPEC 3): K = psi_s(x), L = psi_c(x, u), full p x p and p x q
+    """The paper's dynamics model: K = psi_s(x), L = psi_c(x, u), full p x p and p x q
     matrices from a conv branch on the image and a small MLP on the action.
 
     Paper sizes: 114,966,496 parameters, nearly all in the two 6400 x 6400 layers."""
@@ -109,7 +109,7 @@ class LatentDynamics(nn.Module):
 
 
 class GlobalDynamics(nn.Module):
-    """The globally linear ablation (SPEC 1): constant learned K (p x p) and L (p x q).
+    """The globally linear ablation (the paper's): constant learned K (p x p) and L (p x q).
 
     K starts at the identity and L at zero (ours; the paper does not say): "nothing moves"."""
 

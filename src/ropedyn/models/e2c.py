@@ -1,4 +1,4 @@
-"""The baselines E2C (Watter et al. 2015) and E2C++ (SPEC 1, Baselines) behind the one interface.
+"""The baselines E2C (Watter et al. 2015) and E2C++ (docs/design.md, The method), one interface.
 
     q(z | x) = N(mu, diag sigma^2)     Gaussian encoder: our conv stack, one FC layer to 2p
     v, r, o, B = h(z)                  transition MLP; A = I + v r^T (p x p), B (p x 4)
@@ -53,8 +53,9 @@ LOGVAR_BOUND = 10.0
 class GaussianStateEncoder(nn.Module):
     """q(z | x): masks B x 1 x 50 x 50 -> mean and log-variance, B x p each.
 
-    The conv stack of our StateEncoder (SPEC 3, widths from the preset), then FC -> 2p with no
-    ReLU: a Gaussian's mean must be free to go negative (our g ends in ReLU)."""
+    The conv stack of our StateEncoder (docs/design.md, Architecture; widths from the preset),
+    then FC -> 2p with no ReLU: a Gaussian's mean must be free to go negative (our g ends in
+    ReLU)."""
 
     def __init__(self, channels: tuple[int, ...], latent: int, coords: bool = False) -> None:
         super().__init__()

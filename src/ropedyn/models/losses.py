@@ -1,4 +1,5 @@
-"""The loss terms of SPEC section 1, reduced as the reference code reduces them.
+"""The paper's loss terms (docs/design.md, The method), reduced as the reference code reduces
+them.
 
 Every term is summed over the batch (not averaged), so with the reference batch of 32 the
 weights l1=450, l2=900, l3=10 mean what they meant there. The dynamics term is the L2 norm
@@ -27,7 +28,7 @@ def image_loss(
 
     'bce': binary cross-entropy of sigmoid(logits), computed from the logits for numerical
     stability (same value as the reference's BCE on probabilities, without its log clamp).
-    'mse': squared error of sigmoid(logits), as the paper writes it (SPEC 1).
+    'mse': squared error of sigmoid(logits), as the paper writes it.
     pos_weight: each rope pixel's term (target 1) counts that many times, a background
     pixel's once (1: the plain sum; the masks are about 97% background).
     dice_weight > 0 adds that many times the soft Dice loss of each mask, summed

@@ -1,4 +1,5 @@
-"""The building blocks of SPEC section 3: state and action autoencoders, the image branch.
+"""The paper's building blocks (docs/design.md, Architecture): state and action autoencoders,
+the image branch.
 
 Layer order and pooling follow the paper's appendix figures; only the widths are parameters,
 so the `paper` preset is the reference network and smaller presets are the same network,
@@ -163,7 +164,7 @@ class ActionEncoder(nn.Module):
 
 class ActionDecoder(nn.Module):
     """vphi_d: latent action a, B x q -> action B x 4 in canonical units, always in bounds:
-    Sigmoid, times [50, 50, 0.14, 2 pi], plus [0, 0, 0.01, 0] (SPEC section 2)."""
+    Sigmoid, times [50, 50, 0.14, 2 pi], plus [0, 0, 0.01, 0] (docs/design.md, Actions)."""
 
     def __init__(self, hidden: int, latent: int) -> None:
         super().__init__()
@@ -182,7 +183,7 @@ class ActionDecoder(nn.Module):
 class ImageFeatures(nn.Module):
     """The dynamics model's own image branch: mask B x 1 x 50 x 50 -> features B x F.
 
-    Paper widths give F = 512 x 2 x 2 = 2048 (SPEC 3)."""
+    Paper widths give F = 512 x 2 x 2 = 2048."""
 
     def __init__(self, channels: tuple[int, ...]) -> None:
         super().__init__()

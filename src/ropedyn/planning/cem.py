@@ -1,4 +1,4 @@
-"""A generic batched cross-entropy method over boxed action sequences (SPEC section 6).
+"""A generic batched cross-entropy method over boxed action sequences (docs/design.md, Planner).
 
 This module knows nothing of ropes: it minimises any cost over sequences of shape H x A inside
 [lower, upper], some of whose dimensions may be angles (`periodic`: wrapped, never clipped). The
@@ -55,7 +55,7 @@ class CEMConfig:
     """Settings of the cross-entropy method; defaults are the paper's where it gives them."""
 
     population: int = 100
-    """Candidates N sampled per iteration (SPEC section 6, Algorithm 1: N = 100)."""
+    """Candidates N sampled per iteration (the paper's Algorithm 1: N = 100)."""
     elites: int = 50
     """Lowest-cost candidates K the next Gaussian is fitted to (Algorithm 1: K = 50)."""
     max_iterations: int = 20

@@ -1,4 +1,6 @@
-"""Executing actions in the simulator from the exact state a goal came from (SPEC sections 6, 7).
+"""Executing actions in the simulator from the exact state a goal came from.
+
+Why: docs/design.md, Planner.
 
 The honest test of a planner: restore x(t)'s simulator state, execute the planned action,
 observe, and compare the resulting rope with the goal, beside the ground-truth action (replayed

@@ -1,4 +1,4 @@
-"""The trajectory and agent layers of the planner (SPEC section 6, Algorithm 1).
+"""The trajectory and agent layers of the planner (docs/design.md, Planner: Algorithm 1).
 
 Three layers, as in mbrl-lib: `cem.CEMOptimizer` minimises any cost over boxed H x A sequences;
 `RopePlanner` owns the horizon, the action bounds (`ropedyn.actions`, shape H x 4) and the

@@ -1,4 +1,6 @@
-"""The rope-specific half of the planner (SPEC section 6): grasp points on the rope, goal costs.
+"""The rope-specific half of the planner: grasp points on the rope, goal costs.
+
+The planner as a whole: docs/design.md, Planner.
 
 The generic optimiser in `cem` sees only two things from here: `GraspOnRope`, its
 `SampleConstraint`, and a cost from `make_goal_cost`, its `cost_fn`. No model code is imported;

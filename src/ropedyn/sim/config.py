@@ -1,4 +1,4 @@
-"""Simulator settings (SPEC section 5), one validated dataclass.
+"""Simulator settings (docs/design.md, Simulator), one validated dataclass.
 
 Defaults were chosen by measurement on a 2-core CPU (see benchmarks/simulate.py): a 20-segment
 cable at a 6 ms timestep, rope-table contacts only, and settling that stops once the rope is at
@@ -63,7 +63,7 @@ class SimConfig:
     settle_speed: float = 0.003
     """Settling stops once every rope body is slower than this (m/s), checked every 10 steps."""
 
-    # --- camera (oblique pinhole, SPEC section 5) ---
+    # --- camera (oblique pinhole, docs/design.md, Camera and frames) ---
     image_size: int = IMAGE_SIZE
     camera_tilt_deg: float = 30.0
     """Angle between the optical axis and the table normal; 0 would look straight down."""
@@ -147,9 +147,7 @@ class SimConfig:
                 f"SimConfig.coverage_threshold must be in (0, 1), got {self.coverage_threshold}"
             )
         if self.image_size != IMAGE_SIZE:
-            raise ValueError(
-                f"SimConfig.image_size must be {IMAGE_SIZE} (SPEC section 4), got {self.image_size}"
-            )
+            raise ValueError(f"SimConfig.image_size must be {IMAGE_SIZE}, got {self.image_size}")
         for name in ("supersample", "max_episode_actions"):
             if getattr(self, name) < 1:
                 raise ValueError(f"SimConfig.{name} must be >= 1, got {getattr(self, name)}")

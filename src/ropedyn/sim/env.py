@@ -1,8 +1,8 @@
 """A gymnasium environment around `RopeSim`: observe a 50x50 mask, act with u = (x, y, l, theta).
 
-Episode logic follows the data collection (SPEC section 5): an episode starts from a random
-smooth rope without loops and ends (`terminated`) when the rope leaves the view, crosses itself
-or the simulation goes unstable; it is cut (`truncated`) after `max_episode_actions` actions
+Episode logic follows the data collection (docs/design.md, Simulator): an episode starts from a
+random smooth rope without loops and ends (`terminated`) when the rope leaves the view, crosses
+itself or the simulation goes unstable; it is cut (`truncated`) after `max_episode_actions` actions
 (only when it did not also terminate on that step).
 
 Reward: the IoU of the new mask with the goal mask passed as `options["goal_mask"]` to `reset`

@@ -1,4 +1,4 @@
-"""One episode of random pick-and-drag actions, as arrays (SPEC section 5).
+"""One episode of random pick-and-drag actions, as arrays (docs/design.md, Simulator).
 
 An episode starts from a random smooth rope and runs for `max_episode_actions` actions. The data
 is the no-loop subset: an action that drives the rope out of view or makes it cross itself is

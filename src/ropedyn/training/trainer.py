@@ -1,8 +1,9 @@
 """The training loop: stages, per-epoch validation, early stopping, checkpoints, resume.
 
-Two-stage training (SPEC 1, the paper's order) runs the "autoencoder" stage (state and action
-losses), keeps its best validation weights, freezes them and runs the "dynamics" stage
-(dynamics and prediction losses). Joint training runs one "joint" stage with all four losses.
+Two-stage training (the paper's order; docs/design.md, The method) runs the "autoencoder"
+stage (state and action losses), keeps its best validation weights, freezes them and runs the
+"dynamics" stage (dynamics and prediction losses). Joint training runs one "joint" stage with
+all four losses.
 A stage ends after its maximum epochs or `patience` epochs without validation improvement, where
 an epoch improves when any of the stage's loss terms improves on its best validation value by
 the relative `min_delta`. (Watching the weighted total alone let the action term, weighted 450
