@@ -47,20 +47,66 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+DESCRIPTION = (
+    "Learn how a rope moves from 50 x 50 binary masks of it, and plan the pick-and-drag "
+    "actions that bring it to a goal shape: simulate rope data in MuJoCo, train a dynamics "
+    "model, evaluate its multi-step predictions beside the copy baseline, and plan with the "
+    "cross-entropy method in closed loop."
+)
+EPILOG = (
+    "Run 'ropedyn COMMAND --help' for a command's options and their defaults. "
+    "'ropedyn demo' runs the shipped models end to end in a few minutes."
+)
+
+
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Adds "(default: VALUE)" to an option's help where the default says something: not for
+    on/off switches, unset (None) or empty defaults, nor where the help already names its
+    default in its own words."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        help_ = action.help
+        if not help_ or help_ is argparse.SUPPRESS or "default" in help_.lower():
+            return help_
+        shown = _shown_default(action)
+        if shown is None:
+            return help_
+        return f"{help_} (default: {shown.replace('%', '%%')})"
+
+
+def _shown_default(action: argparse.Action) -> str | None:
+    """The default of `action` as its help shows it, or None when there is nothing to show."""
+    default = action.default
+    if default is None or default is argparse.SUPPRESS or isinstance(default, bool):
+        return None
+    if not action.option_strings and action.nargs not in (argparse.OPTIONAL, argparse.ZERO_OR_MORE):
+        return None  # a required positional argument has no default
+    if isinstance(default, (list, tuple)):
+        return " ".join(str(v) for v in default) if default else None
+    return str(default)
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="ropedyn", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="ropedyn",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=DefaultsHelpFormatter,
+    )
     from ropedyn import __version__
 
     parser.add_argument("--version", action="version", version=f"ropedyn {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
+        p = sub.add_parser(
+            name, help=help_, description=help_, formatter_class=DefaultsHelpFormatter
+        )
         if name == command:  # only the chosen command's module is imported
             importlib.import_module(module).add_arguments(p)
     return parser
 
 
-__all__ = ["COMMANDS", "CommandError", "build_parser", "main"]
+__all__ = ["COMMANDS", "CommandError", "DefaultsHelpFormatter", "build_parser", "main"]
 
 
 def main(argv: list[str] | None = None) -> int:

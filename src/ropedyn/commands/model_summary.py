@@ -10,8 +10,8 @@ from ropedyn.models.registry import MODEL_NAMES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", default="default", choices=PRESET_NAMES)
-    parser.add_argument("--model", default="lld", choices=MODEL_NAMES)
+    parser.add_argument("--preset", default="default", choices=PRESET_NAMES, help="config preset")
+    parser.add_argument("--model", default="lld", choices=MODEL_NAMES, help="model name")
     parser.add_argument("--latent-state", type=int, help="p (paper: 80)")
     parser.add_argument("--latent-action", type=int, help="q (paper: 80)")
 

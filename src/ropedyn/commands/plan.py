@@ -67,7 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--success-m",
         type=float,
         default=goals.SUCCESS_M,
-        help="success: mean centreline distance to the goal at most this, in m (0.02)",
+        help="success: mean centreline distance to the goal at most this, in m",
     )
     options.add_checkpoint(parser, "--which")  # --which: its older spelling
     options.add_device(parser)
@@ -77,7 +77,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     defaults = CEMConfig()
     add("--population", type=int, default=defaults.population, help="CEM samples N")
     add("--elites", type=int, default=defaults.elites, help="CEM elites K")
-    add("--max-iterations", type=int, default=defaults.max_iterations)
+    add(
+        "--max-iterations",
+        type=int,
+        default=defaults.max_iterations,
+        help="CEM iteration cap (the KL stop usually ends a plan sooner)",
+    )
     add("--kl-threshold", type=float, default=defaults.kl_threshold, help="CEM KL stop (nats)")
     options.add_set(
         parser, "the CEM's CEMConfig, as cem.field (cem.alpha=0.1, cem.max_resamples=5)"

@@ -23,7 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--test", help="held-out data file: evaluate every run beside copy")
     options.add_out(p, "sweep folder: one run folder per grid point, sweep.json, sweep.md")
     p.add_argument("--model", default="lld", help="model of every run unless the grid varies it")
-    p.add_argument("--preset", default="default", choices=PRESET_NAMES)
+    p.add_argument(
+        "--preset", default="default", choices=PRESET_NAMES, help="config preset of every run"
+    )
     p.add_argument(
         "--grid",
         action="append",

@@ -79,7 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = (
         "Launched by torchrun with several processes (torchrun --nproc-per-node N -m ropedyn "
         "train ...), train runs with DistributedDataParallel by itself: --batch-size stays the "
-        "global batch, split across the processes; rank 0 writes the run folder."
+        "global batch, split across the processes; rank 0 writes the run folder. "
+        "A flag without a default shown takes the value of --preset."
     )
     add("--data", required=True, help="HDF5 dataset file")
     options.add_out(parser, "run folder (created; resumed when it holds a run)")
@@ -96,7 +97,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="two-stage: epochs of joint fine-tuning after the dynamics stage (0: none)",
     )
     add("--patience", type=int, help="epochs without improvement before a stage stops (0: off)")
-    add("--batch-size", type=int)
+    add("--batch-size", type=int, help="windows per optimiser step")
     add("--lr", type=float, help="Adam learning rate")
     add("--lr-dynamics", type=float, help="learning rate of the dynamics stage (0: --lr)")
     add("--lr-finetune", type=float, help="learning rate of fine-tuning (0: --lr-dynamics)")
