@@ -38,7 +38,7 @@ def dead_pid() -> int:
 @pytest.fixture(scope="session")
 def small_rope_file(tmp_path_factory: pytest.TempPathFactory):
     """30 simulated transitions (seed 4), shared read-only by the tests that need the rope's
-    centrelines and true motion (tests/data/test_flow.py, tests/experiments/test_field_study.py)."""
+    centrelines and true motion (tests/data/test_flow.py, tests/studies/)."""
     from ropedyn.sim.collect import collect
 
     return collect(tmp_path_factory.mktemp("ropes") / "ropes.h5", 30, seed=4, progress=False)

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from ropedyn.cli import main
-from ropedyn.experiments import demo
+from ropedyn.pipelines import demo
 
 
 @pytest.mark.slow

@@ -26,9 +26,6 @@ BRIEF_REFERENCE = re.compile(rb"\b" + BRIEF_WORD.encode() + rb"\b")
 BEING_MIGRATED = (
     "README.md",
     "docs/models.md",
-    "src/ropedyn/experiments/",
-    "tests/experiments/",
-    "tests/test_experiments.py",
 )
 
 

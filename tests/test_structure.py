@@ -69,6 +69,20 @@ def test_every_command_module_is_in_the_table() -> None:
     assert modules == on_disk
 
 
+def test_library_code_imports_no_study() -> None:
+    """The study scripts (studies/) may import ropedyn; ropedyn never imports them."""
+    bad = {
+        str(path.relative_to(SRC)): hits
+        for path in sorted(SRC.rglob("*.py"))
+        if (
+            hits := sorted(
+                n for n in imported_modules(path) if n == "studies" or n.startswith("studies.")
+            )
+        )
+    }
+    assert not bad, f"library modules that import a study: {bad}"
+
+
 def test_the_scan_sees_absolute_and_relative_imports(tmp_path) -> None:
     probe = tmp_path / "ropedyn" / "data" / "probe.py"
     probe.parent.mkdir(parents=True)
@@ -77,9 +91,8 @@ def test_the_scan_sees_absolute_and_relative_imports(tmp_path) -> None:
     assert {"ropedyn.cli", "ropedyn.commands.plan", "ropedyn.data.format"} <= names
 
 
-# Study scripts with their own argparse `main`: their messages may name their own flags.
-SCRIPTS = {"experiments/planning.py", "experiments/autoencoder.py", "experiments/rope_shape.py"}
-SCRIPTS |= {"pretrained/export.py"}
+# Scripts with their own argparse `main`: their messages may name their own flags.
+SCRIPTS = {"pretrained/export.py"}
 
 
 def test_library_errors_name_arguments_not_flags() -> None:

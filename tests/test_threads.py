@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from ropedyn.cli import main
-from ropedyn.experiments import demo, reproduce
+from ropedyn.pipelines import demo, reproduce, scales
 from ropedyn.threads import torch_threads
 
 
@@ -43,7 +43,7 @@ def test_demo_and_reproduce_evaluate_and_plan_at_their_thread_count(
     monkeypatch.setattr(reproduce, "_reproduce", record("reproduce"))
     torch.set_num_threads(2)
     demo.run_demo(demo.DemoSettings(threads=threads), tmp_path / "demo")
-    reproduce.run_reproduce(reproduce.SCALES["tiny"], tmp_path / "repro", threads=threads)
+    reproduce.run_reproduce(scales.SCALES["tiny"], tmp_path / "repro", threads=threads)
     assert seen == {"demo": inside, "reproduce": inside}
     assert torch.get_num_threads() == 2
 

@@ -84,7 +84,7 @@ def test_concat_offsets_episodes(make_rope):
     assert RopeData.concat([a, b], seed=7).seed == 7
 
 
-def test_first_episodes_is_the_files_prefix(tmp_path, make_rope):
+def test_first_episodes_is_the_files_prefix(make_rope):
     a, b = make_rope((5, 4), seed=1), make_rope((3,), invalid=(), seed=2)
     both = RopeData.concat([a, b], seed=3)
     assert_same(both.first_episodes(2), dataclasses.replace(a, seed=3, settings=both.settings))
@@ -95,15 +95,6 @@ def test_first_episodes_is_the_files_prefix(tmp_path, make_rope):
     for bad in (0, 4, 1.5, True):
         with pytest.raises(DatasetError, match=r"first_episodes: n must be an integer in \[1, 3\]"):
             both.first_episodes(bad)
-    from ropedyn.experiments.subset import main
-
-    out = tmp_path / "half.h5"
-    save_dataset(tmp_path / "all.h5", both)
-    assert main(["--data", str(tmp_path / "all.h5"), "--episodes", "2", "--out", str(out)]) == 0
-    assert_same(load_dataset(out), both.first_episodes(2))
-    with pytest.raises(SystemExit):  # an existing file is never overwritten
-        main(["--data", str(tmp_path / "all.h5"), "--episodes", "1", "--out", str(out)])
-    assert_same(load_dataset(out), both.first_episodes(2))
 
 
 def test_atomic_write_keeps_old_file(tmp_path, data, make_rope, monkeypatch):

@@ -208,37 +208,55 @@ def test_arrows_follow_the_camera() -> None:
     assert dx == pytest.approx(0.0, abs=1e-9) and dy == pytest.approx(-0.1 * ppm)
 
 
-def test_planning_study_matches_plan_and_resumes(run_dir, data_file, tmp_path, capsys) -> None:
-    """The study script plans each cost on the same trials as `ropedyn plan`, and resumes."""
-    from ropedyn.experiments.planning import main as study
+def test_plan_each_matches_plan_and_resumes(run_dir, data_file, tmp_path) -> None:
+    """`pipelines.planning.plan_each` (the reproduction's plan stage) plans each candidate on
+    the same trials as `ropedyn plan`, and resumes."""
+    from ropedyn.pipelines.planning import plan_each
+    from ropedyn.planning.cem import CEMConfig
+    from ropedyn.planning.protocol import PlanStudy
 
+    study = PlanStudy(
+        trials=3,
+        split="test",
+        seed=0,
+        goal_steps=(2,),
+        goal_trials=1,
+        max_actions=2,
+        cem=CEMConfig(population=100, elites=50),
+    )
+    candidates = {
+        f"tiny-{cost}-H1": (str(run_dir), {"cost": cost, "horizon": 1})
+        for cost in ("bce", "latent")
+    }
+    out, messages = tmp_path / "study", []
+
+    def plan() -> None:
+        messages.clear()
+        plan_each(study, load_dataset(data_file), data_file, candidates, out, log=messages.append)
+
+    plan()
     common = ["--trials", "3", "--goal-steps", "2", "--goal-trials", "1", "--max-actions", "2"]
-    args = ["--data", str(data_file), "--run", f"tiny={run_dir}", "--costs", "bce", "latent"]
-    assert study(args + common + ["--out", str(tmp_path / "study")]) == 0
     planned = [*common, "--random-draws", "10", "--cost", "latent"]
     base = ["plan", "--runs", str(run_dir), "--data", str(data_file), "--seed", "0"]
     assert main(base + planned + ["--out", str(tmp_path / "plan")]) == 0
     report = json.loads((tmp_path / "plan" / "plan.json").read_text())
-    entry = json.loads((tmp_path / "study" / "tiny-latent-H1.json").read_text())
-    refs = json.loads((tmp_path / "study" / "baselines.json").read_text())
+    entry = json.loads((out / "tiny-latent-H1.json").read_text())
+    refs = json.loads((out / "baselines.json").read_text())
     assert entry["closed_loop"] == report["runs"]["tiny-lld"]["closed_loop"]
     assert entry["goals"] == report["runs"]["tiny-lld"]["goals"]
     assert refs["baselines"] == report["baselines"]
     assert entry["cost"] == "latent" and entry["horizon"] == 1 and "machine" in entry
-    summary = (tmp_path / "study" / "summary.md").read_text()
-    assert "tiny-bce-H1" in summary and "tiny-latent-H1" in summary and "no_op" in summary
 
-    capsys.readouterr()
-    before = (tmp_path / "study" / "tiny-bce-H1.json").stat().st_mtime_ns
-    assert study(args + common + ["--out", str(tmp_path / "study")]) == 0
-    assert "every candidate was planned before, kept" in capsys.readouterr().out
-    assert (tmp_path / "study" / "tiny-bce-H1.json").stat().st_mtime_ns == before
+    before = (out / "tiny-bce-H1.json").stat().st_mtime_ns
+    plan()
+    assert "plan: every candidate was planned before, kept" in messages
+    assert (out / "tiny-bce-H1.json").stat().st_mtime_ns == before
     # one candidate lost: only it is planned again, on the same trials
-    (tmp_path / "study" / "tiny-latent-H1.json").unlink()
-    assert study(args + common + ["--out", str(tmp_path / "study")]) == 0
-    out = capsys.readouterr().out
-    assert "plan tiny-bce-H1: done before, kept" in out and "plan tiny-latent-H1: planning" in out
-    again = json.loads((tmp_path / "study" / "tiny-latent-H1.json").read_text())
+    (out / "tiny-latent-H1.json").unlink()
+    plan()
+    assert "plan tiny-bce-H1: done before, kept" in messages
+    assert "plan tiny-latent-H1: planning ..." in messages
+    again = json.loads((out / "tiny-latent-H1.json").read_text())
     assert again["closed_loop"] == entry["closed_loop"]
 
 

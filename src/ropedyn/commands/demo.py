@@ -1,5 +1,5 @@
 """`ropedyn demo`: the whole pipeline at small sizes, in one folder; a thin layer over
-`ropedyn.experiments.demo.run_demo` (which says what it runs)."""
+`ropedyn.pipelines.demo.run_demo` (which says what it runs)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ropedyn.commands import options
 from ropedyn.errors import SettingError
-from ropedyn.experiments.demo import DemoSettings, run_demo, summary_lines
+from ropedyn.pipelines.demo import DemoSettings, run_demo, summary_lines
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -1,5 +1,5 @@
 """`ropedyn reproduce`: simulate, train every compared model and the ablations, evaluate,
-plan and write DIR/report.md; a thin layer over `ropedyn.experiments.reproduce` (which says
+plan and write DIR/report.md; a thin layer over `ropedyn.pipelines.reproduce` (which says
 what each stage does). Rerunning the same command resumes where it stopped."""
 
 from __future__ import annotations
@@ -9,7 +9,8 @@ import time
 
 from ropedyn.commands import options
 from ropedyn.errors import CommandError
-from ropedyn.experiments.reproduce import SCALES, run_reproduce
+from ropedyn.pipelines.reproduce import run_reproduce
+from ropedyn.pipelines.scales import SCALES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -395,7 +395,7 @@ class GraspCrop(nn.Module):
     The rope's motion changes fastest near the grasp, and a field on a 13 grid (4 px cells)
     sees the 1-2 px rope there only averaged: taking the true motion within 10 px of the grasp
     (and a learnt field elsewhere) moves x(t) to IoU 0.598 one step ahead, against 0.380 for
-    the learnt field everywhere (both cut at 0.5; `ropedyn.experiments.field_study`,
+    the learnt field everywhere (both cut at 0.5; `studies/drag_field/field_study.py`,
     docs/models.md). Here a `side` x `side` patch of x(t) centred on the grasp is sampled at
     full resolution (bilinearly, zero outside the image), with planes of each pixel's offset
     from the grasp and of the drag (l, cos and sin theta); four 3x3 convs (dilations 1, 2, 4,
@@ -466,7 +466,7 @@ class FieldUNet(nn.Module):
     predicted latent state and the action) is added at the lowest level; skip connections
     bring the finer levels back, and the 25 x 25 output is upsampled bilinearly to 50 (the
     rope's true motion fitted on a 25 grid moves x(t) to IoU 0.684 against 0.688 at full
-    resolution, `ropedyn.experiments.field_study`). The last 1x1 conv starts at zero, so an
+    resolution, `studies/drag_field/field_study.py`). The last 1x1 conv starts at zero, so an
     untrained field copies x(t). What it adds to the grid field: it sees where the rope is,
     cell by cell, so that it can tell the rope the drag pulls from rope beside it. In 8
     epochs it did no better than the grid field (docs/models.md, "`lld-warp`: where the

@@ -1,6 +1,6 @@
 """How the simulated rope bends: turning angles between neighbouring capsules, per setting.
 
-    python -m ropedyn.experiments.rope_shape --out results/rope-shape --episodes 6
+    python studies/rope_shape/rope_shape.py --out results/rope-shape --episodes 6
 
 For each bending stiffness (with the damping that keeps it stable) it simulates the same
 episodes (seed 0) and measures, on every frame after the first (the shapes drags made), the

@@ -8,9 +8,13 @@ import pytest
 import torch
 
 from ropedyn.config import get_preset
-from ropedyn.experiments.field_study import grid_fit, main
 from ropedyn.models import build_model
 from ropedyn.training.checkpoint import save_checkpoint
+
+from .helpers import load_study
+
+field_study = load_study("drag_field", "field_study")
+grid_fit, main = field_study.grid_fit, field_study.main
 
 
 def test_a_grid_fit_keeps_what_its_grid_can_hold() -> None:
@@ -40,7 +44,7 @@ def test_the_study_scores_the_true_motion_its_grids_and_a_run(small_rope_file, t
         run / "checkpoints" / "best.pt", {"config": config.to_dict(), "model": model.state_dict()}
     )
     out = tmp_path / "f.json"
-    argv = ["--data", str(small_rope_file), "--run", str(run), "--grids", "5", "25"]
+    argv = ["--data", str(small_rope_file), "--run", str(run), "--grids", "5", "13"]
     argv += ["--out", str(out)]
     assert main(argv) == 0
     result = json.loads(out.read_text())
@@ -48,9 +52,9 @@ def test_the_study_scores_the_true_motion_its_grids_and_a_run(small_rope_file, t
     copy, true = result["copy"], result["true_motion"]
     assert true["iou"] > copy["iou"] + 0.1 and true["chamfer_px"] < copy["chamfer_px"]
     grids = result["grid_fit"]
-    assert set(grids) == {"5", "25"}
-    assert grids["25"]["field_error_px2"] < grids["5"]["field_error_px2"]
-    assert grids["25"]["iou"] > copy["iou"]
+    assert set(grids) == {"5", "13"}
+    assert grids["13"]["field_error_px2"] < grids["5"]["field_error_px2"]
+    assert grids["13"]["iou"] > copy["iou"]
     r = result["run"]
     # an untrained field copies x(t): its error is the true motion's size, all of it
     assert r["field"] == pytest.approx(copy)
@@ -73,5 +77,6 @@ def test_bad_arguments_and_runs_without_a_field(small_rope_file, tmp_path) -> No
     save_checkpoint(
         run / "checkpoints" / "best.pt", {"config": config.to_dict(), "model": model.state_dict()}
     )
+    argv = ["--data", str(small_rope_file), "--run", str(run), "--grids", "5"]
     with pytest.raises(SystemExit, match="not an lld-warp run"):
-        main(["--data", str(small_rope_file), "--run", str(run), "--out", str(tmp_path / "y.json")])
+        main([*argv, "--out", str(tmp_path / "y.json")])

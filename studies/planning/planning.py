@@ -1,34 +1,30 @@
 """The planning study: costs, horizons and models, each planned on the same trials.
 
-    python -m ropedyn.experiments.planning --data test2k.h5 --split all \
+    python studies/planning/planning.py --data test2k.h5 --split all \
         --run lld=runs/lld --costs bce blur chamfer latent --horizons 1 \
         --out results/plan-study/costs
 
 Chooses the one-step trials and the goal trials once from the seed, runs the model-free
 references on them once (ground truth, the mean of random on-rope actions, no-op), then plans
 every (run, cost, horizon) combination, with one CEM population, on exactly those trials
-(`protocol.run_model`), so that candidates differ only in what is studied. Each combination
-is written to OUT/NAME-COST-HH[-NN].json as soon as it finishes (the runs.NAME entry of
-plan.json, its wall time and the machine) and skipped when that file exists, so an
-interrupted study resumes.
+(`ropedyn.pipelines.planning.plan_each`), so that candidates differ only in what is studied.
+Each combination is written to OUT/NAME-COST-HH[-NN].json as soon as it finishes (the
+runs.NAME entry of plan.json, its wall time and the machine) and skipped when that file
+exists, so an interrupted study resumes.
 OUT/baselines.json holds the references and the settings, OUT/summary.md one table of all.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-import time
 from pathlib import Path
 
 import torch
 
-from ropedyn.atomic import write_json_atomic, write_text_atomic
-from ropedyn.machine import machine_info
-from ropedyn.planning import report
+from ropedyn.atomic import write_text_atomic
+from ropedyn.pipelines.planning import plan_each
 from ropedyn.planning.cem import CEMConfig
-from ropedyn.planning.protocol import PlanStudy, StudyResult, choose_trials, run_model
+from ropedyn.planning.protocol import PlanStudy
 from ropedyn.planning.rope_cost import COSTS
 
 
@@ -78,75 +74,6 @@ def main(argv: list[str] | None = None) -> int:
     write_text_atomic(Path(args.out) / "summary.md", table + "\n")
     print(table)
     return 0
-
-
-def plan_each(
-    study: PlanStudy,
-    data,
-    data_path: str | Path,
-    candidates: dict[str, tuple[str, dict]],
-    out: str | Path,
-    log=print,
-) -> tuple[dict, dict[str, dict]]:
-    """Plan every candidate on the same trials; returns (OUT/baselines.json's tree, label ->
-    the candidate's entry).
-
-    candidates: label -> (run folder or 'pretrained:NAME', PlanStudy fields to change for it,
-    e.g. {"cost": "bce", "horizon": 2}; "goals": False plans the one-step trials only). The
-    references run once, each candidate's entry is written to OUT/LABEL.json as soon as it is
-    done and read back instead of planned again when it exists."""
-    from ropedyn.planning.closed_loop import ClosedLoop
-    from ropedyn.planning.protocol import run_references
-    from ropedyn.sim.config import SimConfig
-    from ropedyn.sim.rope import RopeSim
-    from ropedyn.training.run import load_run
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    refs_path = out / "baselines.json"
-    if refs_path.is_file() and all((out / f"{label}.json").is_file() for label in candidates):
-        log("plan: every candidate was planned before, kept")
-        read = {label: json.loads((out / f"{label}.json").read_text()) for label in candidates}
-        return json.loads(refs_path.read_text()), read
-    frames, starts = choose_trials(study, data)
-    result = StudyResult(study, frames, starts)
-    loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
-    run_dirs = {label: run_dir for label, (run_dir, _) in candidates.items()}
-    start = time.perf_counter()
-    log("plan: references (ground truth, random, no-op) on every trial ...")
-    run_references(result, data, loop)  # cheap next to planning, and deterministic
-    refs = {
-        "baselines": report.baselines_summary(result, data),
-        "settings": report.settings(result, data_path, run_dirs, "best"),
-        "seconds": time.perf_counter() - start,
-        "machine": machine_info(),
-    }
-    write_json_atomic(refs_path, refs)
-    summaries = {}
-    for label, (run_dir, changes) in candidates.items():
-        path = out / f"{label}.json"
-        if path.exists():
-            summaries[label] = json.loads(path.read_text())
-            log(f"plan {label}: done before, kept")
-            continue
-        log(f"plan {label}: planning ...")
-        changes = dict(changes)
-        with_goals = changes.pop("goals", True)
-        model, config = load_run(run_dir, "best", "cpu")
-        combo = dataclasses.replace(
-            result,
-            study=dataclasses.replace(study, **changes),
-            goal_frames=result.goal_frames if with_goals else {},
-            runs={},
-        )
-        t0 = time.perf_counter()
-        combo.runs[label] = run_model(combo, data, model, loop)
-        entry = report.run_summary(combo, label, run_dir, config)
-        entry.update(seconds=time.perf_counter() - t0, machine=machine_info(), **changes)
-        write_json_atomic(path, entry)
-        summaries[label] = entry
-        log(f"plan {label}: {entry['seconds']:.0f} s")
-    return refs, summaries
 
 
 def summary_table(summaries: dict, baselines: dict) -> str:

@@ -1,6 +1,6 @@
 """The first episodes of a dataset file, for learning curves over the amount of data.
 
-    python -m ropedyn.experiments.subset --data train20k.h5 --episodes 252 --out train50pct.h5
+    python studies/data_amount/subset.py --data train20k.h5 --episodes 252 --out train50pct.h5
 
 A simulated file's episodes depend only on (seed, index), so the result is the file that
 `ropedyn simulate` with the same seed writes for that many episodes (docs/models.md, "How much

@@ -1,6 +1,7 @@
 """The paper's study end to end, in one folder: `ropedyn reproduce --out DIR --scale S`.
 
-    from ropedyn.experiments.reproduce import SCALES, run_reproduce
+    from ropedyn.pipelines.reproduce import run_reproduce
+    from ropedyn.pipelines.scales import SCALES
     run_reproduce(SCALES["small"], "repro-small", workers=2)
 
 Stages, each with a progress line, each skipped when an earlier call finished it:
@@ -14,7 +15,7 @@ Stages, each with a progress line, each skipped when an earlier call finished it
               by model-predictive control for the compared models, beside ground truth,
               random and no-op: DIR/plan/*.json
 5. report     DIR/report.md, DIR/results.json, DIR/*.csv and the figures
-              (`ropedyn.experiments.reproduce_report`)
+              (`ropedyn.pipelines.reproduce_report`)
 
 Rerunning the same call resumes: simulation resumes from its shards, each training run from
 its last checkpoint (a finished run is kept), each planned run is read back from its file.
@@ -26,87 +27,13 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from ropedyn.atomic import write_json_atomic
 from ropedyn.config import DEFAULT_THREADS
-
-STATE_SIZES = (10, 20, 50, 80, 160)
-"""The paper's latent state sizes p (SPEC 3: below 50 fails, 300+ adds cost without gain)."""
-ACTION_SIZES = (2, 5, 10, 20, 80)
-"""The paper's latent action sizes q (SPEC 3: below 10 fails)."""
-COMPARED = ("lld", "global", "lld-noact", "lld-joint", "e2c", "e2c++")
-"""The runs of the main comparison; they are also planned on multi-step goals."""
-
-
-@dataclass(frozen=True)
-class Scale:
-    """How big a reproduction is: data, training budget, ablation grid, planning trials."""
-
-    name: str
-    preset: str
-    transitions: int
-    test_transitions: int
-    epochs: dict[str, int] = field(default_factory=dict)
-    """Maximum epochs per stage ('autoencoder', 'dynamics', 'joint'); absent: the preset's."""
-    e2c_epochs: int = 40
-    """Epochs of E2C and E2C++ (trained jointly, as in their paper)."""
-    augment_world: int | None = None
-    """Rigid copies per training episode (`train.augment_world`); None: the preset's."""
-    state_sizes: tuple[int, ...] = STATE_SIZES
-    action_sizes: tuple[int, ...] = ACTION_SIZES
-    plan_trials: int = 100
-    goal_trials: int = 20
-    max_windows: int | None = None
-    """Evaluation windows (evenly spaced); None: every window of the held-out file."""
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        from ropedyn.config import PRESET_NAMES
-
-        if self.preset not in PRESET_NAMES:
-            raise ValueError(f"scale {self.name}: preset {self.preset!r} is no preset")
-        for name in ("transitions", "test_transitions", "plan_trials", "e2c_epochs"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"scale {self.name}: {name} must be at least 1")
-        if self.augment_world is not None and self.augment_world < 0:
-            raise ValueError(f"scale {self.name}: augment_world must be at least 0")
-        if self.test_transitions < 11:
-            raise ValueError(f"scale {self.name}: ten-step windows need 11+ held-out frames")
-
-
-SCALES = {
-    # The README's results: 20,000 transitions, the default preset's own schedule.
-    "full": Scale("full", "default", 20_000, 2_000),
-    # About 40 minutes on 2 cores with two jobs at a time (docs/results/README.md).
-    "small": Scale(
-        "small",
-        "default",
-        2_000,
-        400,
-        epochs={"autoencoder": 30, "dynamics": 20, "joint": 30},
-        e2c_epochs=30,
-        augment_world=0,  # its time was measured without copies (5 times the windows)
-        plan_trials=30,
-        goal_trials=8,
-    ),
-    # For tests: seconds, not results.
-    "tiny": Scale(
-        "tiny",
-        "tiny",
-        60,
-        40,
-        epochs={"autoencoder": 1, "dynamics": 1, "joint": 1},
-        e2c_epochs=1,
-        state_sizes=(8, 16),
-        action_sizes=(4, 8),
-        plan_trials=2,
-        goal_trials=1,
-        max_windows=8,
-    ),
-}
+from ropedyn.pipelines.scales import COMPARED, Scale
 
 
 def training_jobs(scale: Scale, data: str | Path, runs: str | Path) -> list:
@@ -153,16 +80,6 @@ def training_jobs(scale: Scale, data: str | Path, runs: str | Path) -> list:
         job(f"lld-q{n}", **{"model_config.latent_action": n}) for n in scale.action_sizes if n != q
     ]
     return jobs
-
-
-def ablation_runs(scale: Scale) -> dict[str, dict[int, str]]:
-    """'latent_state' / 'latent_action' -> size -> the run that has it (`lld` at the preset's)."""
-    from ropedyn.config import get_preset
-
-    m = get_preset(scale.preset).model_config
-    state = {n: "lld" if n == m.latent_state else f"lld-p{n}" for n in scale.state_sizes}
-    action = {n: "lld" if n == m.latent_action else f"lld-q{n}" for n in scale.action_sizes}
-    return {"latent_state": state, "latent_action": action}
 
 
 class Stages:
@@ -281,7 +198,7 @@ def _stages(
     scale: Scale, out: Path, workers: int, ray_address: str | None, log, partial: bool = False
 ) -> dict:
     from ropedyn.distributed.jobs import run_jobs
-    from ropedyn.experiments import reproduce_report
+    from ropedyn.pipelines import reproduce_report
 
     stages = Stages(out / "stages.json", log, record=not partial)
     train_h5, test_h5 = out / "data" / "train.h5", out / "data" / "test.h5"
@@ -399,7 +316,7 @@ def _evaluate(scale: Scale, out: Path, data_path: Path, runs: Path, names, mode,
 
 def _plan(scale: Scale, out: Path, data_path: Path, runs: Path, names, log):
     from ropedyn.data.format import load_dataset
-    from ropedyn.experiments.planning import plan_each
+    from ropedyn.pipelines.planning import plan_each
     from ropedyn.planning.protocol import PlanStudy
 
     study = PlanStudy(

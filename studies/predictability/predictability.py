@@ -1,6 +1,6 @@
 """How predictable one drag is from the mask: the same drag from states the mask cannot tell apart.
 
-    python -m ropedyn.experiments.predictability --data test2k.h5 --run runs/lrd6e-4-s0 \
+    python studies/predictability/predictability.py --data test2k.h5 --run runs/lrd6e-4-s0 \
         --out results/predictability.json
 
 A model sees the rope only through its 50x50 mask, a pixel of which spans 14-32 mm of table.

@@ -1,6 +1,6 @@
 """The demo as a function: the whole pipeline at small sizes, in one folder.
 
-    from ropedyn.experiments.demo import DemoSettings, run_demo
+    from ropedyn.pipelines.demo import DemoSettings, run_demo
     summary = run_demo(DemoSettings(), "demo-run")            # the shipped weights
     summary = run_demo(DemoSettings(train=True), "demo-run")  # everything from scratch
 

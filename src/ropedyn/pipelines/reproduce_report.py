@@ -23,6 +23,7 @@ from typing import Any
 
 from ropedyn.atomic import write_json_atomic, write_text_atomic
 from ropedyn.evaluation.tables import fixed, markdown_steps
+from ropedyn.pipelines.scales import COMPARED, ablation_runs
 
 CLAIMS = (
     ("local", "Locally linear dynamics predict better than globally linear ones", "lld", "global"),
@@ -280,7 +281,6 @@ def write(
     finished yet (a partial report says so at its top and leaves them out)."""
     from dataclasses import asdict
 
-    from ropedyn.experiments.reproduce import COMPARED, ablation_runs
     from ropedyn.machine import machine_info, machine_line
 
     pred = {mode: prediction_summary(m) for mode, m in evaluation.items()}

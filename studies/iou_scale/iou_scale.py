@@ -1,6 +1,6 @@
 """What an IoU means on this rope: the IoU and Chamfer distance of the same rope moved a little.
 
-    python -m ropedyn.experiments.iou_scale --data test2k.h5 --run runs/ae \
+    python studies/iou_scale/iou_scale.py --data test2k.h5 --run runs/ae \
         --out results/iou-scale.json
 
 The simulated rope is one to two pixels wide in the 50x50 mask, so IoU falls fast with small

@@ -1,6 +1,6 @@
 """The autoencoder study: held-out reconstruction of candidate state autoencoders at equal time.
 
-    python -m ropedyn.experiments.autoencoder --train train20k.h5 --test test2k.h5 \
+    python studies/autoencoder/autoencoder.py --train train20k.h5 --test test2k.h5 \
         --candidate narrow --budget-s 720 --out results/ae-study/narrow.json --threads 1
 
 Trains the autoencoder stage of the `default` preset with one candidate's changes for a fixed

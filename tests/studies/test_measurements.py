@@ -1,12 +1,15 @@
-"""The study scripts' measurements on inputs whose answer is known."""
+"""The autoencoder and rope-shape studies' measurements on inputs whose answer is known."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from ropedyn.experiments.autoencoder import CANDIDATES
-from ropedyn.experiments.rope_shape import turning_angles
+from .helpers import load_study
+
+autoencoder = load_study("autoencoder", "autoencoder")
+CANDIDATES = autoencoder.CANDIDATES
+turning_angles = load_study("rope_shape", "rope_shape").turning_angles
 
 
 def test_turning_angles_of_known_polylines() -> None:
@@ -37,11 +40,9 @@ def test_autoencoder_study_scores_the_cut_that_validation_frames_choose() -> Non
     import torch
 
     from ropedyn.evaluation.calibration import GRID
-    from ropedyn.experiments.autoencoder import (
-        chosen_cut,
-        iou_by_cut,
-        reconstruction,
-    )
+
+    chosen_cut, iou_by_cut = autoencoder.chosen_cut, autoencoder.iou_by_cut
+    reconstruction = autoencoder.reconstruction
 
     class Faded(torch.nn.Module):
         """Redraws the rope exactly, at probability 0.3 (under the 0.5 cut)."""
@@ -69,8 +70,7 @@ def test_autoencoder_study_scores_the_cut_that_validation_frames_choose() -> Non
 def test_autoencoder_study_stops_at_max_epochs(small_rope_file, tmp_path) -> None:
     import json
 
-    from ropedyn.experiments.autoencoder import main
-
+    main = autoencoder.main
     out = tmp_path / "narrow.json"
     args = ["--train", str(small_rope_file), "--test", str(small_rope_file)]
     assert main([*args, "--candidate", "narrow", "--max-epochs", "2", "--out", str(out)]) == 0

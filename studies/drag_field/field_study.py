@@ -1,6 +1,6 @@
 """Where a drag field loses: the rope's true motion against a run's field, one step ahead.
 
-    python -m ropedyn.experiments.field_study --data test2k.h5 --run runs/warpflow20-s0 \
+    python studies/drag_field/field_study.py --data test2k.h5 --run runs/warpflow20-s0 \
         --out results/field-study/field.json
 
 `lld-warp` predicts x(t+1) as x(t) moved along a field computed on a coarse grid and
@@ -22,6 +22,8 @@ compare fields, not thresholds), IoU and Chamfer distance against the stored x(t
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -29,6 +31,10 @@ import torch
 
 from ropedyn.atomic import write_json_atomic
 from ropedyn.machine import machine_info
+
+# the transitions are drawn as the predictability study draws them (same seed, same frames)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "predictability"))
+from predictability import choose_transitions  # noqa: E402
 
 GRIDS = (7, 13, 25)
 RADII_PX = (3.0, 6.0, 10.0)
@@ -78,7 +84,6 @@ def field_study(
 ) -> dict[str, Any]:
     from ropedyn.data.flow import rope_motion
     from ropedyn.data.format import load_dataset
-    from ropedyn.experiments.predictability import choose_transitions
 
     data = load_dataset(data_path)
     frames = choose_transitions(data, n, seed)

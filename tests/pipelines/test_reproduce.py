@@ -8,8 +8,9 @@ from dataclasses import replace
 
 import pytest
 
-from ropedyn.experiments import reproduce_report
-from ropedyn.experiments.reproduce import COMPARED, SCALES, run_reproduce, training_jobs
+from ropedyn.pipelines import reproduce_report
+from ropedyn.pipelines.reproduce import run_reproduce, training_jobs
+from ropedyn.pipelines.scales import COMPARED, SCALES
 
 pytestmark = pytest.mark.slow
 TINY = SCALES["tiny"]
@@ -215,7 +216,7 @@ def test_a_partial_report_leaves_unfinished_runs_out_and_trains_nothing(done, tm
 def test_stage_time_survives_a_killed_call(tmp_path) -> None:
     import time
 
-    from ropedyn.experiments.reproduce import Stages
+    from ropedyn.pipelines.reproduce import Stages
 
     path = tmp_path / "stages.json"
     first = Stages(path, log=lambda m: None)

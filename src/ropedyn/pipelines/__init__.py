@@ -1,0 +1,1 @@
+"""ropedyn.pipelines: what `ropedyn demo` and `ropedyn reproduce` run, as functions."""
