@@ -1,7 +1,11 @@
 """Fixtures shared by every test folder."""
 
+from pathlib import Path
+
 import pytest
 import torch
+
+from fixtures.make_fixtures import FIXTURES
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -35,10 +39,34 @@ def dead_pid() -> int:
     return proc.pid
 
 
+def simulated(name: str) -> Path:
+    """A simulated file of tests/fixtures/ (read-only: copy it to change it)."""
+    path = FIXTURES[name].path
+    if not path.is_file():
+        pytest.fail(f"{path} is missing; write it with python tests/fixtures/make_fixtures.py")
+    return path
+
+
 @pytest.fixture(scope="session")
-def small_rope_file(tmp_path_factory: pytest.TempPathFactory):
+def small_rope_file() -> Path:
     """30 simulated transitions (seed 4), shared read-only by the tests that need the rope's
     centrelines and true motion (tests/data/test_flow.py, tests/studies/)."""
-    from ropedyn.sim.collect import collect
+    return simulated("small-30")
 
-    return collect(tmp_path_factory.mktemp("ropes") / "ropes.h5", 30, seed=4, progress=False)
+
+@pytest.fixture(scope="session")
+def train_ropes() -> Path:
+    """500 simulated training transitions (seed 0), for the learning tests."""
+    return simulated("train-500")
+
+
+@pytest.fixture(scope="session")
+def held_out_ropes() -> Path:
+    """150 simulated transitions of a seed no training file (and no shipped weights) used."""
+    return simulated("held-out-150")
+
+
+@pytest.fixture(scope="session")
+def short_ropes() -> Path:
+    """120 simulated transitions in episodes of at most 6 actions (seed 3): about 20 episodes."""
+    return simulated("short-120")

@@ -1,7 +1,8 @@
 """A model trained for a minute on simulated ropes beats copying the input on held-out ropes.
 
-The data is simulated here with MuJoCo: 500 training transitions (seed 0) and 150 held-out ones
-(seed 1, another seed than training). `lld-skip` with a tiny autoencoder, whose refiner starts
+The data is simulated with MuJoCo (tests/fixtures/, checked against the simulator by
+tests/test_fixtures.py): 500 training transitions (seed 0) and 150 held-out ones (seed 12345,
+another seed than training). `lld-skip` with a tiny autoencoder, whose refiner starts
 as an exact copy of x(t), is trained for 10 + 25 epochs; it must then predict the next mask
 better than `copy` (x(t+1) = x(t)) in the symmetric Chamfer distance and in the centreline
 error, at step 1. If it learnt nothing about the actions' effect it would score exactly as
@@ -25,17 +26,12 @@ from ropedyn.data.windows import RopeWindows
 from ropedyn.evaluation.baselines import CopyBaseline
 from ropedyn.evaluation.rollouts import evaluate_windows
 from ropedyn.sim.camera import Camera
-from ropedyn.sim.collect import collect
 from ropedyn.training.run import load_run, train
 
 
 @pytest.fixture(scope="module")
-def rope_files(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("ropes")
-    # two workers make the same bytes as one (tests/sim/test_collect.py), in half the time
-    train_file = collect(folder / "train.h5", 500, seed=0, workers=2, progress=False)
-    test_file = collect(folder / "test.h5", 150, seed=1, workers=2, progress=False)
-    return train_file, test_file
+def rope_files(train_ropes, held_out_ropes):
+    return train_ropes, held_out_ropes
 
 
 @pytest.mark.slow

@@ -16,9 +16,9 @@ def test_demo_runs_end_to_end(tmp_path) -> None:
         "--out",
         str(out),
         "--transitions",
-        "150",
-        "--test-transitions",
         "40",
+        "--test-transitions",
+        "20",
         "--epochs",
         "1",
         "--trials",
@@ -75,7 +75,7 @@ def test_bad_arguments_are_refused_before_simulating(
 def test_demo_uses_the_shipped_weights_by_default(tmp_path, capsys) -> None:
     """No training: a fresh held-out set, the shipped lld beside copy and no-op, report.md."""
     out = tmp_path / "demo"
-    argv = ["demo", "--out", str(out), "--test-transitions", "40", "--trials", "2"]
+    argv = ["demo", "--out", str(out), "--test-transitions", "20", "--trials", "2"]
     assert main(argv + ["--workers", "1", "--models", "lld"]) == 0
     assert not (out / "data" / "train.h5").exists() and not (out / "runs").exists()
     metrics = json.loads((out / "evaluate" / "metrics.json").read_text())

@@ -21,13 +21,6 @@ ROOT = Path(__file__).resolve().parents[1]
 BRIEF_WORD = "SP" + "EC"
 BRIEF_REFERENCE = re.compile(rb"\b" + BRIEF_WORD.encode() + rb"\b")
 
-# Being migrated: files and folders other changes are still moving or rewriting. Their
-# references go with that work; empty this list once it is done.
-BEING_MIGRATED = (
-    "README.md",
-    "docs/models.md",
-)
-
 
 def test_version_flag_prints_the_package_version() -> None:
     done = subprocess.run(
@@ -103,8 +96,6 @@ def tracked_files() -> list[str]:
 def test_no_tracked_file_cites_an_outside_brief() -> None:
     found = []
     for path in tracked_files():
-        if any(path == m or (m.endswith("/") and path.startswith(m)) for m in BEING_MIGRATED):
-            continue
         file = ROOT / path
         if not file.is_file():  # deleted in the working tree, not yet committed
             continue

@@ -70,13 +70,9 @@ def test_shipped_weights_carry_their_mask_threshold(tmp_path, monkeypatch) -> No
 
 
 @pytest.fixture(scope="module")
-def held_out(tmp_path_factory):
-    """A small held-out file simulated now, with a seed no shipped run was trained on."""
-    from ropedyn.sim.collect import collect
-
-    path = tmp_path_factory.mktemp("held-out") / "test.h5"
-    collect(path, transitions=120, seed=12345, workers=1, progress=False)
-    return path
+def held_out(held_out_ropes):
+    """A small simulated file of a seed no shipped run was trained on (tests/fixtures/)."""
+    return held_out_ropes
 
 
 def test_shipped_default_beats_copy_on_fresh_held_out_data(held_out, tmp_path) -> None:

@@ -1,10 +1,10 @@
-"""Write the centreline study's page and the README's centreline tables from the results.
+"""Write the centreline study's page from the results.
 
-    python studies/centreline/report.py            # writes docs/studies/centreline.md, README
-    python studies/centreline/report.py --check    # exit 1 if either differs from the results
+    python studies/centreline/report.py            # writes docs/studies/centreline.md
+    python studies/centreline/report.py --check    # exit 1 if it differs from the results
 
-Every number on the page and in the README's block between the `centreline:begin` and
-`centreline:end` markers comes from the JSON files this reads; nothing is typed.
+Every number on the page comes from the JSON files this reads; nothing is typed. (The
+README's results block, written by studies/readme.py, takes its planning table from here.)
 """
 
 from __future__ import annotations
@@ -18,8 +18,6 @@ ROOT = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 PAGE = ROOT / "docs" / "studies" / "centreline.md"
-README = ROOT / "README.md"
-BEGIN, END = "<!-- centreline:begin -->", "<!-- centreline:end -->"
 SEALED = ROOT / "results" / "centreline"
 
 
@@ -272,37 +270,19 @@ def page() -> str:
     return text
 
 
-def readme_block() -> str:
-    return "\n".join([BEGIN, *sealed_tables(), END])
-
-
-def updated_readme(text: str) -> str:
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"README.md has no {BEGIN} ... {END} block")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return head + readme_block() + tail
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="only compare, write nothing")
     args = parser.parse_args(argv)
-    want_page, want_readme = page(), updated_readme(README.read_text())
+    want = page()
     if args.check:
-        stale = [
-            p.name
-            for p, t in ((PAGE, want_page), (README, want_readme))
-            if not p.exists() or p.read_text() != t
-        ]
-        if stale:
-            print(f"out of date with the results: {', '.join(stale)}", file=sys.stderr)
+        if not PAGE.exists() or PAGE.read_text() != want:
+            print(f"{PAGE.name} is out of date with the results", file=sys.stderr)
             return 1
         return 0
     PAGE.parent.mkdir(parents=True, exist_ok=True)
-    PAGE.write_text(want_page)
-    README.write_text(want_readme)
-    print(f"wrote {PAGE.relative_to(ROOT)} and the README's centreline block")
+    PAGE.write_text(want)
+    print(f"wrote {PAGE.relative_to(ROOT)}")
     return 0
 
 

@@ -19,23 +19,15 @@ from ropedyn.data.format import DatasetError, RopeData, load_dataset
 from ropedyn.data.rigid import RigidMotion, rigid_copies, select_episodes, with_rigid_copies
 from ropedyn.data.windows import split_frames
 from ropedyn.errors import Note
-from ropedyn.sim.collect import collect
 from ropedyn.sim.config import SimConfig
 from ropedyn.sim.raster import MaskRasteriser
 from ropedyn.training.run import training_windows
 
 
 @pytest.fixture(scope="module")
-def sim_data(tmp_path_factory) -> RopeData:
+def sim_data(short_ropes) -> RopeData:
     # short episodes, so that the file splits by episode (about 20 of them)
-    path = collect(
-        tmp_path_factory.mktemp("rigid") / "ropes.h5",
-        120,
-        seed=3,
-        config=SimConfig(max_episode_actions=6),
-        progress=False,
-    )
-    return load_dataset(path)
+    return load_dataset(short_ropes)
 
 
 def _pairwise(lines: np.ndarray) -> np.ndarray:

@@ -134,8 +134,8 @@ def test_a_folder_of_another_scale_is_refused(done, tmp_path):
 def test_a_data_file_of_another_seed_is_refused(done, tmp_path):
     out = tmp_path / "seed"
     (out / "data").mkdir(parents=True)
-    shutil.copy(done[0] / "data" / "test.h5", out / "data" / "train.h5")  # seed 1, 40
-    with pytest.raises(ValueError, match="holds 40 transitions of seed 1, not 60 of seed 0"):
+    shutil.copy(done[0] / "data" / "test.h5", out / "data" / "train.h5")  # seed 1, 24
+    with pytest.raises(ValueError, match="holds 24 transitions of seed 1, not 40 of seed 0"):
         run_reproduce(TINY, out, workers=1, log=lambda _: None)
 
 

@@ -199,10 +199,10 @@ def test_init_autoencoder_from_the_shipped_weights(tmp_path, rope_file) -> None:
         init_autoencoder(model, config, "pretrained:nope")
 
 
-def test_warp_learns_its_field_from_the_simulated_motion(tmp_path, rope_file, tiny_config):
-    from ropedyn.sim.collect import collect
-
-    sim = collect(tmp_path / "sim.h5", 60, seed=2, progress=False)
+def test_warp_learns_its_field_from_the_simulated_motion(
+    tmp_path, rope_file, tiny_config, short_ropes
+):
+    sim = short_ropes
     config = tiny_config.with_overrides(
         {"model": "lld-warp", "model_config.lld_warp.flow_weight": 1.0}
     )

@@ -69,8 +69,8 @@ def rank_device(name: str | torch.device) -> torch.device:
 
     'cuda' (and 'auto' where CUDA exists) becomes cuda:LOCAL_RANK, one GPU per process; a
     fixed 'cuda:N' would put every rank on one GPU, which NCCL refuses, so it is a ValueError.
-    Anything else is checked by `ropedyn.training.run.resolve_device`."""
-    from ropedyn.training.run import resolve_device  # run imports this module's users
+    Anything else is checked by `ropedyn.devices.resolve_device`."""
+    from ropedyn.devices import resolve_device
 
     text = str(name)
     if text.startswith("cuda:") and launched():

@@ -238,7 +238,8 @@ def _stages(
     }
     stages.finish("evaluate")
 
-    stages.start(4, "plan", "one-step goals for every run, goals 3 and 5 away for the compared")
+    ks = " and ".join(map(str, scale.goal_steps))
+    stages.start(4, "plan", f"one-step goals for every run, goals {ks} away for the compared")
     refs, planned = _plan(scale, out / "plan", test_h5, out / "runs", names, log)
     stages.finish("plan")
 
@@ -320,7 +321,12 @@ def _plan(scale: Scale, out: Path, data_path: Path, runs: Path, names, log):
     from ropedyn.planning.protocol import PlanStudy
 
     study = PlanStudy(
-        trials=scale.plan_trials, split="all", seed=scale.seed, goal_trials=scale.goal_trials
+        trials=scale.plan_trials,
+        split="all",
+        seed=scale.seed,
+        goal_trials=scale.goal_trials,
+        goal_steps=scale.goal_steps,
+        max_actions=scale.max_actions,
     )
     candidates = {name: (str(runs / name), {"goals": name in COMPARED}) for name in names}
     stale = [

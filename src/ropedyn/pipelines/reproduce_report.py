@@ -392,7 +392,8 @@ def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine) 
         f"{scale.plan_trials} one-step goals (Table I): closed-loop IoU of the executed plan "
         "against x(t+1), its gain over no-op, and scores normalised so that 0 is random (or "
         f"no-op) and 1 the true action. Goals k actions away ({scale.goal_trials} per k, "
-        "the compared runs only): success rate within 10 actions and final centreline error.",
+        f"the compared runs only): success rate within {scale.max_actions} actions and final "
+        "centreline error.",
         "",
     ]
     lines += _planning_table(planned, compared)

@@ -35,6 +35,10 @@ class Scale:
     action_sizes: tuple[int, ...] = ACTION_SIZES
     plan_trials: int = 100
     goal_trials: int = 20
+    goal_steps: tuple[int, ...] = (3, 5)
+    """k of the goals k actions away that the compared runs are planned on."""
+    max_actions: int = 10
+    """Actions the planner may take to reach a goal k actions away."""
     max_windows: int | None = None
     """Evaluation windows (evenly spaced); None: every window of the held-out file."""
     seed: int = 0
@@ -44,7 +48,7 @@ class Scale:
 
         if self.preset not in PRESET_NAMES:
             raise ValueError(f"scale {self.name}: preset {self.preset!r} is no preset")
-        for name in ("transitions", "test_transitions", "plan_trials", "e2c_epochs"):
+        for name in ("transitions", "test_transitions", "plan_trials", "e2c_epochs", "max_actions"):
             if getattr(self, name) < 1:
                 raise ValueError(f"scale {self.name}: {name} must be at least 1")
         if self.augment_world is not None and self.augment_world < 0:
@@ -72,15 +76,17 @@ SCALES = {
     "tiny": Scale(
         "tiny",
         "tiny",
-        60,
         40,
+        24,
         epochs={"autoencoder": 1, "dynamics": 1, "joint": 1},
         e2c_epochs=1,
         state_sizes=(8, 16),
         action_sizes=(4, 8),
         plan_trials=2,
         goal_trials=1,
-        max_windows=8,
+        goal_steps=(2,),
+        max_actions=3,
+        max_windows=4,
     ),
 }
 

@@ -77,7 +77,7 @@ def load(name: str, device: str = "cpu"):
     from ropedyn.config import RunConfig
     from ropedyn.models import build_model
     from ropedyn.training.checkpoint import check_finite_weights, load_model_state
-    from ropedyn.training.run import resolve_device
+    from ropedyn.devices import resolve_device
 
     if is_pretrained(name):
         name = str(name)[len(PREFIX) :]

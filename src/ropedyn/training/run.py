@@ -39,6 +39,7 @@ from ropedyn.atomic import remove_stale_temps, write_json_atomic
 from ropedyn.config import RunConfig, TrainConfig, config_differences
 from ropedyn.data.format import DatasetError, RopeData, load_dataset
 from ropedyn.data.windows import RopeWindows, split_frames
+from ropedyn.devices import resolve_device  # noqa: F401  (re-exported: the run API)
 from ropedyn.distributed import torch_ddp
 from ropedyn.errors import Note
 from ropedyn.lock import LOCK_NAME, exclusive_lock
@@ -61,36 +62,6 @@ class RunFolderError(ValueError):
     checkpoint to resume from, or another data file than the run's."""
 
 
-def resolve_device(name: str | torch.device) -> torch.device:
-    """'auto' -> CUDA when available, else CPU; any other name must be a device this machine
-    has. An unknown name ('tpu') or an unavailable device ('cuda' without CUDA, 'cuda:3' with
-    one GPU, 'mps' off a Mac) is a ValueError naming the device, before any file is read."""
-    text = str(name)
-    if text == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        device = torch.device(text)
-    except (RuntimeError, ValueError):  # torch lists every device type it knows: too long
-        raise ValueError(
-            f"device={text!r} is not a torch device (use cpu, cuda, cuda:N or auto)"
-        ) from None
-    if device.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ValueError(
-                f"device={text!r} was asked for, but this torch build sees no CUDA device"
-            )
-        count = torch.cuda.device_count()
-        if device.index is not None and device.index >= count:
-            raise ValueError(f"device={text!r}: this machine has {count} CUDA device(s)")
-    elif device.type == "meta":
-        raise ValueError("device='meta' holds no weights; use cpu, cuda, cuda:N or auto")
-    elif device.type != "cpu":
-        try:
-            torch.empty(1, device=device)
-        except Exception as err:  # torch raises RuntimeError, AssertionError, ... by backend
-            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise ValueError(f"device={text!r} is not available here: {first}") from None
-    return device
 
 
 def train(

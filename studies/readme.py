@@ -1,0 +1,122 @@
+"""Write the README's results block from the results files.
+
+    python studies/readme.py            # rewrites README.md between the results markers
+    python studies/readme.py --check    # exit 1 if the README differs from the results
+
+Every number between `<!-- results:begin -->` and `<!-- results:end -->` comes from these
+files; nothing is typed:
+
+    results/centreline/evaluate-sealed-image/metrics.json   prediction, sealed test file
+    results/centreline/plan-sealed/{plan,intervals}.json     planning, sealed test file
+    docs/results/full/results.json                           the paper's claims
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "studies" / "centreline"))
+from report import plan_table  # noqa: E402  (the centreline study's planning table)
+
+README = ROOT / "README.md"
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+SEALED = ROOT / "results" / "centreline"
+FULL = ROOT / "docs" / "results" / "full" / "results.json"
+
+
+def _load(path: Path) -> dict:
+    if not path.is_file():
+        raise SystemExit(f"{path.relative_to(ROOT)} is missing: the README's tables need it")
+    return json.loads(path.read_text())
+
+
+def _ci(entry: dict, step: int, scale: float = 1.0, digits: int = 3) -> str:
+    value = f"{scale * entry['mean'][step]:.{digits}f}"
+    ci = entry.get("ci")
+    if ci is None:
+        return value
+    low, high = ci[step]
+    return f"{value} [{scale * low:.{digits}f}, {scale * high:.{digits}f}]"
+
+
+def prediction() -> list[str]:
+    m = _load(SEALED / "evaluate-sealed-image" / "metrics.json")
+    data, ev = m["data"], m["evaluation"]
+    out = [
+        f"**Prediction**, ten steps from one mask and the true actions (the paper's image-feedback "
+        f"mode), on the {data['n_windows']} ten-step windows of the sealed test file "
+        f"`{Path(data['path']).name}` ({ev['intervals']['episodes']} episodes), beside `copy` "
+        "(x(t+k) = x(t)); 95% intervals resample whole episodes:",
+        "",
+        "| model | IoU step 1 | IoU step 10 | Chamfer px step 1 | step 10 | centreline cm step 1 "
+        "| step 10 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, e in {**m["runs"], **m["baselines"]}.items():
+        i, c, cl = e["iou"], e["chamfer_px"], e["centreline_m_all"]
+        out.append(
+            f"| `{name}` | {_ci(i, 0)} | {_ci(i, 9)} | {_ci(c, 0, digits=2)} | "
+            f"{_ci(c, 9, digits=2)} | {_ci(cl, 0, 100, 2)} | {_ci(cl, 9, 100, 2)} |"
+        )
+    return out
+
+
+def planning() -> list[str]:
+    plan = _load(SEALED / "plan-sealed" / "plan.json")
+    intervals = _load(SEALED / "plan-sealed" / "intervals.json")
+    rows = plan_table(plan, intervals)
+    return ["**Planning**, " + rows[0][0].lower() + rows[0][1:], *rows[1:]]
+
+
+def claims() -> list[str]:
+    r = _load(FULL)
+    scale = r["scale"]
+    out = [
+        f"**The paper's claims**, by `ropedyn reproduce --scale {scale['name']}` "
+        f"({scale['transitions']:,} training transitions, every compared model and ablation; "
+        "[its report](docs/results/full/report.md)). It ran the earlier default preset and was "
+        "measured on the development file (seed 1), not the sealed one:",
+        "",
+        "| claim of the paper | verdict here |",
+        "|---|---|",
+    ]
+    for c in r["claims"]:
+        numbers = c["sentence"].split(" here ", 1)[-1].strip().rstrip(".")
+        out.append(f"| {c['text']} | **{c['verdict']}** {numbers} |")
+    return out
+
+
+def block() -> str:
+    lines = [BEGIN, *prediction(), "", *planning(), "", *claims(), END]
+    return "\n".join(lines)
+
+
+def updated(text: str) -> str:
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"README.md has no {BEGIN} ... {END} block")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return head + block() + tail
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only compare, write nothing")
+    args = parser.parse_args(argv)
+    want = updated(README.read_text())
+    if args.check:
+        if README.read_text() != want:
+            print("README.md differs from the results; run studies/readme.py", file=sys.stderr)
+            return 1
+        return 0
+    README.write_text(want)
+    print("wrote the README's results block")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
