@@ -75,9 +75,9 @@ def load(name: str, device: str = "cpu"):
     from safetensors.torch import load_file
 
     from ropedyn.config import RunConfig
+    from ropedyn.devices import resolve_device
     from ropedyn.models import build_model
     from ropedyn.training.checkpoint import check_finite_weights, load_model_state
-    from ropedyn.devices import resolve_device
 
     if is_pretrained(name):
         name = str(name)[len(PREFIX) :]
