@@ -62,8 +62,6 @@ class RunFolderError(ValueError):
     checkpoint to resume from, or another data file than the run's."""
 
 
-
-
 def train(
     config: RunConfig,
     data_path: str | Path,
