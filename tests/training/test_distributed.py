@@ -1,19 +1,29 @@
 """Training with DistributedDataParallel: two gloo processes on this machine against one.
 
-Each distributed run is a real `torchrun --standalone --nproc-per-node 2 -m ropedyn train`
-(three Python processes, a few seconds each), so the module keeps to five launches.
-Two processes with one global batch must follow one process's loss curve: the same windows,
-augmentation and gradients, only float additions in another order. Measured on the tiny
-preset: relative differences up to ~1e-7 in float32; RTOL leaves room for other machines.
+One distributed run is a real `torchrun --standalone --nproc-per-node 2 -m ropedyn train`
+(three Python processes that each import torch, seconds apiece). The other launches go
+through the same elastic agent that torchrun runs (`torch.distributed.launcher`), started
+from this process, with each rank forked from a server that has ropedyn imported already:
+the same rendezvous and rank environment, the same `ropedyn train` command line, without
+the imports. Two processes with one global batch must follow one process's loss curve: the
+same windows, augmentation and gradients, only float additions in another order. Measured on
+the tiny preset: relative differences up to ~1e-7 in float32; RTOL leaves room for other
+machines.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import multiprocessing
+import multiprocessing.forkserver
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -28,6 +38,8 @@ RTOL = 1e-5
 
 LOSS_TIMEOUT_S = 180
 
+TRAIN_FLAGS = ("--preset", "tiny", "--threads", "1", "--device", "cpu")
+
 
 def torchrun(*args: str, nproc: int = 2) -> subprocess.CompletedProcess:
     """`ropedyn train ARGS` under torchrun with `nproc` gloo processes, one thread each."""
@@ -35,9 +47,81 @@ def torchrun(*args: str, nproc: int = 2) -> subprocess.CompletedProcess:
     for key in ("WORLD_SIZE", "RANK", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
         env.pop(key, None)
     command = [sys.executable, "-m", "torch.distributed.run", "--standalone"]
-    command += ["--nproc-per-node", str(nproc), "-m", "ropedyn", "train", *args]
-    command += ["--preset", "tiny", "--threads", "1", "--device", "cpu"]
+    command += ["--nproc-per-node", str(nproc), "-m", "ropedyn", "train", *args, *TRAIN_FLAGS]
     return subprocess.run(command, capture_output=True, text=True, env=env, timeout=LOSS_TIMEOUT_S)
+
+
+@dataclass
+class Launch:
+    status: dict[int, int]
+    """Each rank's exit status of `ropedyn train` (`ropedyn.cli.main`'s return value)."""
+    stdout: str
+    stderr: str
+    """Every rank's output, rank 0's first."""
+
+
+def rank_main(argv: list[str], logs: str) -> int:
+    """One rank (run in the worker process): `ropedyn train ARGV`, its output to LOGS/RANK.*"""
+    rank = os.environ["RANK"]
+    for fd, name in ((1, "stdout"), (2, "stderr")):
+        file = os.open(f"{logs}/{rank}.{name}", os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+        os.dup2(file, fd)
+        os.close(file)
+    from ropedyn.cli import main
+
+    try:
+        return main(argv)
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+
+
+@pytest.fixture(scope="module")
+def launch(tmp_path_factory: pytest.TempPathFactory):
+    """`launch(*ARGS)`: `ropedyn train ARGS` on two gloo ranks from torch's elastic agent, as
+    `torchrun --standalone --nproc-per-node 2` starts them; the ranks fork from a server that
+    imported ropedyn once for the module (then stopped)."""
+    from torch.distributed.launcher.api import LaunchConfig, elastic_launch
+
+    preload = ["ropedyn.cli", "ropedyn.commands.train", "ropedyn.training.run"]
+    multiprocessing.set_forkserver_preload([*preload, "ropedyn.evaluation.calibration"])
+    multiprocessing.forkserver.ensure_running()
+    root = tmp_path_factory.mktemp("launches")
+
+    def timed_out(signum, frame):
+        raise TimeoutError(f"the ranks ran past {LOSS_TIMEOUT_S} s")
+
+    def run(*args: str) -> Launch:
+        logs = root / uuid.uuid4().hex
+        logs.mkdir()
+        config = LaunchConfig(
+            min_nodes=1,
+            max_nodes=1,
+            nproc_per_node=2,
+            run_id=logs.name,
+            rdzv_backend="c10d",
+            rdzv_endpoint="localhost:0",  # torchrun --standalone: a store on a free port
+            max_restarts=0,
+            start_method="forkserver",
+        )
+        # the agent installs its own handlers for these; they are this process's again after
+        kept = [signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT, signal.SIGALRM]
+        handlers = {sig: signal.getsignal(sig) for sig in kept}
+        signal.signal(signal.SIGALRM, timed_out)  # the agent stops the ranks on the way out
+        signal.alarm(LOSS_TIMEOUT_S)
+        try:
+            status = elastic_launch(config, rank_main)(["train", *args, *TRAIN_FLAGS], str(logs))
+        finally:
+            signal.alarm(0)
+            for sig, handler in handlers.items():
+                signal.signal(sig, handler)
+        out = {name: "".join((logs / f"{r}.{name}").read_text() for r in (0, 1))
+               for name in ("stdout", "stderr")}  # fmt: skip
+        return Launch(dict(sorted(status.items())), out["stdout"], out["stderr"])
+
+    yield run
+    with contextlib.suppress(AttributeError):  # the server's private handle (CPython 3.8+)
+        multiprocessing.forkserver._forkserver._stop()
 
 
 def rows(run: Path) -> list[dict[str, str]]:
@@ -65,10 +149,14 @@ def run_ok(result: subprocess.CompletedProcess) -> None:
     assert result.returncode == 0, result.stdout + result.stderr
 
 
+def launch_ok(result: Launch) -> None:
+    assert result.status == {0: 0, 1: 0}, result.stdout + result.stderr
+
+
 @pytest.fixture(scope="module")
 def two_process_run(rope_file: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Two processes, global batch 37 of the 38 training windows: the last batch has one
-    window, so rank 0's slice of it is empty."""
+    """torchrun: two processes, global batch 37 of the 38 training windows: the last batch
+    has one window, so rank 0's slice of it is empty."""
     run = tmp_path_factory.mktemp("ddp") / "run"
     run_ok(torchrun("--data", str(rope_file), "--out", str(run), "--batch-size", "37"))
     return run
@@ -89,25 +177,27 @@ def test_two_processes_follow_one(tmp_path, rope_file, tiny_config, two_process_
     assert len(rows(two_process_run)) == 4
 
 
-def test_two_processes_follow_one_with_augmentation(tmp_path, rope_file, tiny_config) -> None:
+def test_two_processes_follow_one_with_augmentation(
+    tmp_path, rope_file, tiny_config, launch
+) -> None:
     """Every rank draws the whole batch's augmentation: the windows are one process's.
     Batch 5: uneven slices, and the last validation batch (one window) leaves rank 0 none."""
     config = tiny_config.with_overrides({"train.batch_size": 5, "train.augment": True})
     train(config, rope_file, tmp_path / "one")
     run = tmp_path / "two"
-    run_ok(torchrun("--data", str(rope_file), "--out", str(run), "--batch-size", "5", "--augment"))
+    launch_ok(launch("--data", str(rope_file), "--out", str(run), "--batch-size", "5", "--augment"))
     assert_same_curve(tmp_path / "one", run)
 
 
 def test_resumed_distributed_run_ends_where_an_uninterrupted_one_does(
-    tmp_path, rope_file, two_process_run
+    tmp_path, rope_file, two_process_run, launch
 ) -> None:
     run = tmp_path / "cut"
     args = ("--data", str(rope_file), "--out", str(run), "--batch-size", "37")
-    run_ok(torchrun(*args, "--max-epochs-this-call", "3"))  # stops inside the dynamics stage
+    launch_ok(launch(*args, "--max-epochs-this-call", "3"))  # stops inside the dynamics stage
     assert len(rows(run)) == 3
-    result = torchrun(*args)
-    run_ok(result)
+    result = launch(*args)
+    launch_ok(result)
     assert result.stdout.count("run folder:") == 1  # rank 0 alone prints the summary
     for which in ("last", "best"):
         full = load_run(two_process_run, which)[0].state_dict()
@@ -119,12 +209,12 @@ def test_resumed_distributed_run_ends_where_an_uninterrupted_one_does(
     ]
 
 
-def test_refused_run_folder_stops_every_rank(tmp_path, rope_file, two_process_run) -> None:
+def test_refused_run_folder_stops_every_rank(tmp_path, rope_file, two_process_run, launch):
     """Rank 0's verdict reaches the other rank: both stop, none waits forever."""
     run = tmp_path / "copy"
     shutil.copytree(two_process_run, run)
-    result = torchrun("--data", str(rope_file), "--out", str(run), "--lr", "0.5")
-    assert result.returncode != 0
+    result = launch("--data", str(rope_file), "--out", str(run), "--lr", "0.5")
+    assert result.status == {0: 2, 1: 2}  # each rank ends with its one-line error
     assert "another config" in result.stderr and "rank 0 stopped" in result.stderr
     assert "force_new" not in result.stderr  # the hint names the flag, --force-new
 
