@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from ropedyn.threads import MAX_THREADS, check_threads
+
 IMAGE_LOSSES = ("bce", "mse")
 LATENT_ACTIVATIONS = ("relu", "none")
 ACTION_LOSS_UNITS = ("canonical", "normalized")
@@ -26,10 +28,10 @@ LR_SCHEDULES = ("constant", "cosine")
 DECODER_STARTS = (3, 5, 9, 15, 27)
 """Sides the state decoder's FC may write: those of the maps entering its transposed convs
 (models.networks.DECODER_TCONVS)."""
-DEFAULT_THREADS = 1
-"""torch CPU threads of `train`, `evaluate` and `predict` unless told otherwise (`plan` has its
-own default of 1): OpenMP threads that spin while another process holds a core fall off a
-cliff (benchmarks/threads.py; docs/reliability.md, "Threads")."""
+DEFAULT_THREADS: int | str = "auto"
+"""torch CPU threads of every command unless told otherwise: the free cores, decided when the
+work starts (`ropedyn.threads.auto_threads`), so that an idle machine's cores all work and a
+busy one's threads do not spin against another process (docs/reliability.md, "Threads")."""
 PRESET_NAMES = ("paper", "default", "tiny")
 BUILTIN_MODELS = (
     "lld",
@@ -489,11 +491,9 @@ class TrainConfig:
     several dynamics models can share one trained autoencoder. "" trains its own."""
     device: str = "auto"
     """'auto' picks CUDA when available, else CPU."""
-    num_threads: int = DEFAULT_THREADS
-    """torch CPU threads; 0 leaves torch's default (one per core). 1 by default: on a 2-core
-    machine with its cores busy, torch's 2 threads made a tiny epoch up to 80 times slower
-    (7.5 s against 0.09 s), while on a quieter one 2 threads gained at most 2x (the `paper`
-    dynamics stage); docs/reliability.md, "Threads"."""
+    num_threads: int | str = DEFAULT_THREADS
+    """torch CPU threads: 'auto' (the free cores when the run starts, `ropedyn.threads`), a
+    count, or 0 for torch's default (one per core)."""
     progress: bool = True
     """Show a progress bar (only on a terminal)."""
     tensorboard: bool = True
@@ -518,8 +518,10 @@ class TrainConfig:
             value = getattr(self, name)
             if not _integer(value) or value < 0:
                 _fail(owner, name, value, "must be an integer >= 0")
-        if not isinstance(self.num_threads, int) or self.num_threads < 0:
-            _fail(owner, "num_threads", self.num_threads, "must be an integer >= 0")
+        try:
+            check_threads(self.num_threads)
+        except ValueError:
+            _fail(owner, "num_threads", self.num_threads, f"must be 'auto' or 0..{MAX_THREADS}")
         if not 0.0 <= self.min_delta < 1.0:
             _fail(owner, "min_delta", self.min_delta, "must lie in [0, 1)")
         _non_negative(owner, self, ("lr_dynamics", "lr_finetune"))
@@ -759,6 +761,7 @@ def get_preset(name: str) -> RunConfig:
             augment=False,
             progress=False,
             tensorboard=False,
+            num_threads=1,  # a tiny model's epochs are too short for a second thread to pay
         )
         return RunConfig(preset="tiny", model_config=model, train=train)
     raise ValueError(f"preset={name!r}: must be one of {', '.join(PRESET_NAMES)}")

@@ -1,28 +1,107 @@
 """torch CPU threads for the work a command does in its own process.
 
-`ropedyn train`, `evaluate`, `predict` and `plan` each take --threads (default
-`config.DEFAULT_THREADS`, 1); `demo` and `reproduce` run evaluation and planning in their own
-process too, so they set the same count for those stages with `torch_threads`. On a 2-core
-machine two threads made a tiny reproduction's planning ten times slower while another
-process held a core (docs/reliability.md, "Threads on a busy machine")."""
+Every command that computes takes --threads: a count, 0 (torch's own default, one per core),
+or `auto` (the default): the cores this process may use, less the machine's one-minute load,
+at least one. On an idle 2-core machine `auto` takes both cores; beside another busy process it
+takes one, because OpenMP threads that spin while another process holds a core fall off a
+cliff (a tiny epoch 80 times slower on 2 cores; docs/reliability.md, "Threads"). `auto` is
+decided once, when the work starts. On the CPU build measured here one and two threads give
+bit-identical results for these models (tests/test_threads.py), so the choice changes the
+time a run takes, not what it computes.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import os
 from collections.abc import Iterator
+
+AUTO = "auto"
+MAX_THREADS = 1024
+"""Counts above this are refused: torch can crash allocating that many thread pools."""
+
+
+def available_cores() -> int:
+    """The CPU cores this process may run on (its affinity where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
+def machine_load() -> float | None:
+    """The one-minute load average, or None where the OS has none."""
+    try:
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return None
+
+
+def check_threads(threads: int | str) -> None:
+    """ValueError unless `threads` is 'auto' or an integer in [0, MAX_THREADS]."""
+    if threads == AUTO:
+        return
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+        raise ValueError(
+            f"threads must be 'auto' or an integer >= 0 (0: torch's default), got {threads!r}"
+        )
+    if threads > MAX_THREADS:
+        raise ValueError(f"threads must be at most {MAX_THREADS}, got {threads}")
+
+
+def auto_threads(share: int | None = None) -> tuple[int, str]:
+    """(count, why) for `auto`: the free cores, at least one. share: processes that will run
+    side by side and split the cores between them (a job graph's workers); None: torchrun's
+    LOCAL_WORLD_SIZE where it is set, else 1."""
+    if share is None:
+        share = int(os.environ.get("LOCAL_WORLD_SIZE", "1") or 1)
+    cores, load = available_cores(), machine_load()
+    per_process = max(1, cores // max(1, share))
+    if load is None:
+        return per_process, f"auto: {cores} cores, load unknown"
+    free = int(cores - load + 0.5)
+    count = max(1, min(per_process, free))
+    return count, f"auto: {cores} cores, one-minute load {load:.2f}"
+
+
+def resolve_threads(threads: int | str, share: int | None = None) -> tuple[int, str]:
+    """(count, why): `auto` decided now (`auto_threads`); a count as it is (0: torch's)."""
+    check_threads(threads)
+    if threads == AUTO:
+        return auto_threads(share)
+    return int(threads), "asked for"
+
+
+def parse_threads(text: str) -> int | str:
+    """--threads's type: 'auto' or an integer (checked by `check_threads` where it is used)."""
+    if text == AUTO:
+        return AUTO
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"--threads must be 'auto' or an integer, got {text!r}") from None
+
+
+def set_threads(threads: int | str) -> str:
+    """Set torch's CPU threads for this process; returns what was chosen and why, in words."""
+    import torch
+
+    count, why = resolve_threads(threads)
+    if count > 0:
+        torch.set_num_threads(count)
+        return f"{count} ({why})"
+    return f"{torch.get_num_threads()} (torch's default)"
 
 
 @contextlib.contextmanager
-def torch_threads(threads: int) -> Iterator[None]:
-    """Run the block with `threads` torch CPU threads (0: leave torch's count as it is), and
-    restore the count it had afterwards. A negative count is a ValueError."""
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
-        raise ValueError(f"threads must be an integer >= 0 (0: torch's default), got {threads!r}")
+def torch_threads(threads: int | str) -> Iterator[None]:
+    """Run the block with `threads` torch CPU threads ('auto' decided now; 0: leave torch's
+    count as it is), and restore the count it had afterwards. A bad count is a ValueError."""
     import torch
 
+    count, _ = resolve_threads(threads)
     before = torch.get_num_threads()
-    if threads > 0:
-        torch.set_num_threads(threads)
+    if count > 0:
+        torch.set_num_threads(count)
     try:
         yield
     finally:

@@ -230,9 +230,13 @@ def test_select_windows_is_even_and_deterministic() -> None:
     assert select_windows(1, 3).tolist() == [0]
 
 
-def test_evaluate_and_predict_default_to_one_thread(
-    tmp_path, camera_rope_file, tiny_runs, capsys
+def test_evaluate_and_predict_take_the_free_cores_by_default(
+    tmp_path, camera_rope_file, tiny_runs, capsys, monkeypatch
 ) -> None:
+    from ropedyn import threads
+
+    monkeypatch.setattr(threads, "available_cores", lambda: 2)
+    monkeypatch.setattr(threads, "machine_load", lambda: 1.2)  # another process holds a core
     torch.set_num_threads(2)  # torch's default on a 2-core machine: the cliff beside a busy one
     out = tmp_path / "eval"
     assert main(evaluate(tiny_runs[:1], camera_rope_file, out, "--max-windows", "1")) == 0
@@ -245,7 +249,8 @@ def test_evaluate_and_predict_default_to_one_thread(
     assert torch.get_num_threads() == 1  # 0 leaves the count as it was
     capsys.readouterr()
     assert main(evaluate(tiny_runs[:1], camera_rope_file, tmp_path / "e2", "--threads", "-1")) == 2
-    assert "--threads must be >= 0" in capsys.readouterr().err and not (tmp_path / "e2").exists()
+    err = capsys.readouterr().err
+    assert "--threads must be 'auto' or an integer >= 0" in err and not (tmp_path / "e2").exists()
 
 
 def test_evaluation_is_a_function_and_matches_the_command(

@@ -269,7 +269,7 @@ def test_plan_each_matches_plan_and_resumes(run_dir, data_file, tmp_path) -> Non
         (["--max-actions", "0"], "--max-actions must be at least 1"),
         (["--success-m", "0"], "--success-m must be > 0"),
         (["--goal-trials", "-1"], "--goal-trials must be >= 0"),
-        (["--threads", "-2"], "--threads must be >= 0"),
+        (["--threads", "-2"], "--threads must be 'auto' or an integer >= 0"),
     ],
 )
 def test_goal_flags_are_checked(run_dir, data_file, tmp_path, capsys, extra, message) -> None:

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ropedyn.cli import main
-from ropedyn.config import PRESET_NAMES, RunConfig, TrainConfig, get_preset
+from ropedyn.config import RunConfig, TrainConfig, get_preset
 from ropedyn.models import build_model
 from ropedyn.training import CheckpointError, load_run, read_run_config, train
 from ropedyn.training.run import init_autoencoder
@@ -302,14 +302,21 @@ def test_cosine_schedule_sets_each_epochs_rate_and_resumes(
     assert RunConfig.from_dict(saved).train.lr_schedule == "constant"  # what it trained with
 
 
-def test_train_defaults_to_one_thread(tmp_path, rope_file) -> None:
-    assert TrainConfig().num_threads == 1
-    assert {get_preset(name).train.num_threads for name in PRESET_NAMES} == {1}
+def test_train_threads_default_to_the_free_cores_and_the_run_records_them(
+    tmp_path, rope_file, monkeypatch, capsys
+) -> None:
+    from ropedyn import threads
+
+    assert TrainConfig().num_threads == "auto"
+    assert {get_preset(name).train.num_threads for name in ("paper", "default")} == {"auto"}
+    monkeypatch.setattr(threads, "available_cores", lambda: 2)
+    monkeypatch.setattr(threads, "machine_load", lambda: 1.3)  # another process holds a core
     torch.set_num_threads(2)  # torch's default on a 2-core machine: the cliff beside a busy one
     argv = ["train", "--data", str(rope_file), "--out", str(tmp_path / "run"), "--preset", "tiny"]
-    assert main([*argv, "--epochs", "1", "--device", "cpu"]) == 0
+    assert main([*argv, "--epochs", "1", "--device", "cpu", "--threads", "auto"]) == 0
     assert torch.get_num_threads() == 1
-    assert read_run_config(tmp_path / "run").train.num_threads == 1
+    assert read_run_config(tmp_path / "run").train.num_threads == 1  # the count it ran with
+    assert "threads: 1 (auto: 2 cores, one-minute load 1.30)" in capsys.readouterr().err
 
 
 def test_finetune_stage_trains_every_part_from_the_two_stages(

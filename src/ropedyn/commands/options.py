@@ -3,7 +3,7 @@
 --runs RUN_DIR ... [--names NAME ...]   trained run folders (evaluate, plan)
 --checkpoint {best,last}                which checkpoint of a run (predict, evaluate, plan)
 --device DEVICE                         auto (CUDA when available, else CPU), cpu, cuda, ...
---threads N                             torch CPU threads (docs/reliability.md, "Threads")
+--threads auto|N                        torch CPU threads (docs/reliability.md, "Threads")
 --seed N                                the one seed of a command
 --out PATH                              what a command writes
 --set KEY=VALUE ...                     any config field (train, simulate, plan), `set_values`
@@ -17,6 +17,8 @@ from typing import Any
 
 from ropedyn.config import DEFAULT_THREADS
 from ropedyn.errors import CommandError, SettingError
+from ropedyn.threads import check_threads as threads_ok
+from ropedyn.threads import parse_threads, resolve_threads
 
 CHECKPOINTS = ("best", "last")
 
@@ -59,11 +61,18 @@ def add_device(parser: argparse.ArgumentParser) -> None:
 def add_threads(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--threads",
-        type=int,
+        type=_threads,
         default=DEFAULT_THREADS,
-        help=f"torch CPU threads (default {DEFAULT_THREADS}, safe on a busy machine; 0: torch's "
-        "default, one per core)",
+        help="torch CPU threads: auto (the cores the machine's load leaves free, at least one), "
+        f"a count, or 0 for torch's default of one per core (default: {DEFAULT_THREADS})",
     )
+
+
+def _threads(text: str) -> int | str:
+    try:
+        return parse_threads(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix("--threads ")) from None
 
 
 def add_seed(parser: argparse.ArgumentParser, default: int | None = 0, help: str = "") -> None:
@@ -78,18 +87,23 @@ def add_out(parser: argparse.ArgumentParser, help: str, default: Path | None = N
     parser.add_argument("--out", type=Path, required=default is None, default=default, help=help)
 
 
-def set_threads(threads: int) -> None:
-    """Apply --threads (0 leaves torch's default); a negative count is a CommandError."""
+def set_threads(threads: int | str) -> int:
+    """Apply --threads ('auto' decided now; 0 leaves torch's default); returns the count.
+    A bad count is a CommandError."""
     import torch
 
     check_threads(threads)
-    if threads > 0:
-        torch.set_num_threads(threads)
+    count, _ = resolve_threads(threads)
+    if count > 0:
+        torch.set_num_threads(count)
+    return count or torch.get_num_threads()
 
 
-def check_threads(threads: int) -> None:
-    if threads < 0:
-        raise CommandError(f"--threads must be >= 0 (0: torch's default), got {threads}")
+def check_threads(threads: int | str) -> None:
+    try:
+        threads_ok(threads)
+    except ValueError as err:
+        raise CommandError("--" + str(err)) from None
 
 
 def check_out_folder(out: Path) -> None:

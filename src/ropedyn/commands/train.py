@@ -13,6 +13,7 @@ needed (docs/scale-out.md):
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ from ropedyn.config import (
     preset_for,
 )
 from ropedyn.errors import CommandError
+from ropedyn.threads import resolve_threads
 
 # flag -> config key; a flag left at None keeps the preset's value
 OVERRIDES = {
@@ -190,6 +192,10 @@ def run(args: argparse.Namespace) -> int:
         if value is not None and value < 1:
             raise CommandError(f"--{flag.replace('_', '-')} must be at least 1, got {value}")
     config = config_from_args(args)  # validated: no folder exists before the config is good
+    if config.train.num_threads == "auto":  # decided now, and the run records the count
+        count, why = resolve_threads("auto")
+        print(f"threads: {count} ({why})", file=sys.stderr)
+        config = config.with_overrides({"train.num_threads": count})
     try:
         history = train(config, args.data, args.out, args.force_new, args.max_epochs_this_call)
     except TrainingError as err:

@@ -10,19 +10,20 @@ and keeps a finished one: rerunning a graph redoes nothing that is done. A job s
 the jobs it comes `after` have finished (a dynamics model after the autoencoder it starts
 from). A failed job does not stop the others; the jobs that needed it are not started, and
 `JobsFailed` lists both once everything else is done. Every process trains with the run's own
-`train.num_threads` (1 by default: two processes with two threads each on two cores fall off
-a cliff, docs/reliability.md).
+`train.num_threads`; 'auto' there becomes the cores split between the jobs that run side by
+side (two processes with two threads each on two cores fall off a cliff, docs/reliability.md).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from ropedyn.errors import CommandError
+from ropedyn.threads import AUTO, auto_threads
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,7 @@ def run_jobs(
     check_graph(jobs)
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
+    jobs = [_threads_shared(job, workers) for job in jobs]
     if ray_address is not None:
         from ropedyn.distributed.ray_cluster import connect
 
@@ -160,6 +162,15 @@ def run_jobs(
     if workers == 1:
         return _schedule(jobs, _InlinePool(), log)
     return _schedule(jobs, _ProcessPool(workers), log)
+
+
+def _threads_shared(job: TrainJob, workers: int) -> TrainJob:
+    """The job with 'auto' threads made a count: the free cores split between `workers` jobs."""
+    train = job.config.get("train", {})
+    if train.get("num_threads") != AUTO:
+        return job
+    count, _ = auto_threads(share=workers)
+    return replace(job, config={**job.config, "train": {**train, "num_threads": count}})
 
 
 class _InlinePool:

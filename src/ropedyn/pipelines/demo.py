@@ -24,6 +24,7 @@ from typing import Any
 
 from ropedyn.config import DEFAULT_THREADS
 from ropedyn.errors import SettingError
+from ropedyn.threads import check_threads
 
 STEPS = 10
 """Prediction steps of `predict` and `evaluate` in the demo."""
@@ -47,9 +48,10 @@ class DemoSettings:
     """Models: with `train`, trained from scratch; else the shipped weights of these models."""
     train: bool = False
     """Train from scratch (at this small size) instead of using the shipped weights."""
-    threads: int = DEFAULT_THREADS
+    threads: int | str = DEFAULT_THREADS
     """torch CPU threads of the demo's own process (prediction, evaluation, planning; the
-    training runs have their own, `TrainConfig.num_threads`); 0: torch's default."""
+    training runs have their own, `TrainConfig.num_threads`): 'auto' (the free cores), a
+    count, or 0 for torch's default."""
 
     def check(self) -> None:
         """SettingError naming the first bad setting (before anything is simulated)."""
@@ -59,9 +61,10 @@ class DemoSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise SettingError(name, f" must be at least 1, got {value!r}")
-        threads = self.threads
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
-            raise SettingError("threads", f" must be >= 0 (0: torch's default), got {threads!r}")
+        try:
+            check_threads(self.threads)
+        except ValueError as err:
+            raise SettingError("threads", " " + str(err).removeprefix("threads ")) from None
         if self.test_transitions < STEPS:
             raise SettingError(
                 "test_transitions",

@@ -124,7 +124,7 @@ def run_reproduce(
     ray_address: str | None = None,
     log: Callable[[str], None] = print,
     partial: bool = False,
-    threads: int = DEFAULT_THREADS,
+    threads: int | str = DEFAULT_THREADS,
 ) -> dict[str, Any]:
     """Run (or resume) every stage into `out`; returns results.json's tree.
 

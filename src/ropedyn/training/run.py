@@ -44,6 +44,7 @@ from ropedyn.distributed import torch_ddp
 from ropedyn.errors import Note
 from ropedyn.lock import LOCK_NAME, exclusive_lock
 from ropedyn.models import LatentDynamicsModel, build_model
+from ropedyn.threads import set_threads
 from ropedyn.training.checkpoint import (
     CheckpointError,
     check_same_config,
@@ -152,8 +153,7 @@ def _build_trainer(
     """Model, data and Trainer of a run, resumed from `resume` when given.
 
     run_dir None: a rank other than 0, which writes nothing (data_file is then unused)."""
-    if config.train.num_threads > 0:
-        torch.set_num_threads(config.train.num_threads)
+    set_threads(config.train.num_threads)  # 'auto': the free cores, decided now
     torch.manual_seed(config.train.seed)  # initialisation; the trainer owns later randomness
     model = build_model(config.model, config.model_config).to(device)
     if config.train.init_autoencoder and resume is None:
