@@ -32,6 +32,8 @@ ACTION_DIM = 4
 ACTION_NAMES = ("x", "y", "l", "theta")
 ACTION_LOW = np.array([0.0, 0.0, 0.01, 0.0], dtype=np.float64)
 ACTION_HIGH = np.array([50.0, 50.0, 0.15, 2 * np.pi], dtype=np.float64)
+MODEL_LOW = np.array([0.0, 0.0, 0.0, 0.0]) - 1e-4
+"""The lowest action a model takes: the box's, but with l from 0 (an episode's padded last row)."""
 ACTION_SCALE = (
     ACTION_HIGH - ACTION_LOW
 )  # [50, 50, 0.14, 2 pi]; the decoder's Sigmoid is scaled by it
@@ -49,7 +51,10 @@ def validate_actions(u: np.ndarray, name: str = "action", atol: float = 1e-6) ->
     Raises ActionError naming the bad element and value for wrong shapes, non-finite values
     and values outside [ACTION_LOW, ACTION_HIGH] (theta may equal 2 pi within atol).
     """
-    u = np.asarray(u, dtype=np.float64)
+    raw = np.asarray(u)
+    if not (np.issubdtype(raw.dtype, np.number) or raw.dtype == bool) or np.iscomplexobj(raw):
+        raise ActionError(f"{name} must hold real numbers, got dtype {raw.dtype}")
+    u = raw.astype(np.float64)
     if u.ndim == 0 or u.shape[-1] != ACTION_DIM:
         raise ActionError(f"{name} must have shape (..., 4) as (x, y, l, theta), got {u.shape}")
     bad = ~np.isfinite(u)
@@ -83,9 +88,9 @@ def actions_in_bounds(u: np.ndarray, atol: float = 1e-6) -> np.ndarray:
 
 
 def check_action_tensor(u: torch.Tensor, name: str, lead: int) -> torch.Tensor:
-    """u must be a finite tensor of shape (lead dims..., 4) in canonical units; returns it as a
-    float tensor. The models' input check; it leaves the bounds to `validate_actions` (data and
-    simulator inputs are checked there)."""
+    """u must be a finite tensor of shape (lead dims..., 4) in canonical units, within the
+    action box (l from 0: a padded "no drag" row is allowed); returns it as a float tensor. The
+    models' input check; data and simulator inputs get `validate_actions`' strict bounds."""
     import torch
 
     if not isinstance(u, torch.Tensor):
@@ -97,6 +102,18 @@ def check_action_tensor(u: torch.Tensor, name: str, lead: int) -> torch.Tensor:
     if bad.any():
         idx = tuple(int(i) for i in bad.nonzero()[0])
         raise ValueError(f"{name} has a non-finite value {u[idx].item()} at index {idx}")
+    if u.is_complex():
+        raise TypeError(f"{name} must be real, got {u.dtype}")
+    low = torch.tensor(MODEL_LOW, dtype=torch.float64, device=u.device)
+    high = torch.tensor(ACTION_HIGH + 1e-4, dtype=torch.float64, device=u.device)
+    outside = (u.double() < low) | (u.double() > high)
+    if outside.any():
+        idx = tuple(int(i) for i in outside.nonzero()[0])
+        j = idx[-1]
+        raise ValueError(
+            f"{name} {ACTION_NAMES[j]}={u[idx].item():.6g} at index {idx[:-1]} is outside "
+            f"[{max(MODEL_LOW[j], 0.0):.6g}, {ACTION_HIGH[j]:.6g}]"
+        )
     return u if u.is_floating_point() else u.float()
 
 

@@ -23,13 +23,23 @@ _SIDE = (IMAGE_SIZE, IMAGE_SIZE)
 
 
 def check_masks(x: Tensor, name: str, lead: int) -> Tensor:
-    """x must be a tensor of shape (lead dims..., 1, 50, 50); returns it as a float tensor."""
+    """x must be a tensor of shape (lead dims..., 1, 50, 50) of masks or probabilities, every
+    value in [0, 1]; returns it as a float tensor."""
     if not isinstance(x, Tensor):
         raise TypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
     if x.ndim != lead + 3 or tuple(x.shape[-3:]) != MASK_SHAPE:
         want = " x ".join(["B", "k+1"][:lead] + ["1", "50", "50"])
         raise ValueError(f"{name} must have shape {want}, got {tuple(x.shape)}")
-    return x if x.is_floating_point() else x.float()
+    if x.is_complex():
+        raise TypeError(f"{name} must be real, got {x.dtype}")
+    x = x if x.is_floating_point() else x.float()
+    if x.numel() and not bool(((x >= 0) & (x <= 1)).all()):  # NaN fails both
+        bad = ~((x >= 0) & (x <= 1))
+        idx = tuple(int(i) for i in bad.nonzero()[0])
+        raise ValueError(
+            f"{name} must hold masks or probabilities in [0, 1]; {x[idx].item()} at index {idx}"
+        )
+    return x
 
 
 def as_mask(mask: Tensor, name: str = "mask") -> Tensor:

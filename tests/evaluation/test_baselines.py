@@ -15,7 +15,7 @@ from ropedyn.evaluation.baselines import BASELINES, CopyBaseline
 def test_copy_rollout_repeats_the_first_mask() -> None:
     g = torch.Generator().manual_seed(0)
     x0 = (torch.rand(3, 1, 50, 50, generator=g) > 0.8).to(torch.uint8)
-    u = torch.rand(3, 4, 4, generator=g)
+    u = torch.rand(3, 4, 4, generator=g) * torch.tensor([50.0, 50.0, 0.15, 6.28])
     pred = CopyBaseline().rollout(x0, u)
     assert pred.shape == (3, 4, 1, 50, 50) and pred.dtype == torch.float32
     for t in range(4):
