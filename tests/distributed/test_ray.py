@@ -1,8 +1,9 @@
-"""`collect` and `ropedyn simulate --ray` on a local two-CPU Ray cluster, started once here.
+"""Work on a local two-CPU Ray cluster, started once here (a start takes seconds): `collect`
+and `ropedyn simulate --ray`, and a sweep's training jobs as Ray tasks.
 
-The reference is an uninterrupted single-process run (the local pool with one worker); every
-Ray run must give the same data and the same file bytes, also when a worker is killed mid-task
-or the collection is interrupted and resumed.
+The collection's reference is an uninterrupted single-process run (the local pool with one
+worker); every Ray run must give the same data and the same file bytes, also when a worker is
+killed mid-task or the collection is interrupted and resumed.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from ropedyn.distributed.ray_cluster import INSTALL_HINT, RayNotInstalled, conne
 from ropedyn.sim import SimConfig, collect
 from ropedyn.sim.collect import EpisodeFailed, shard_dir
 
-CONFIG = SimConfig(max_episode_actions=8)
-TRANSITIONS = 24  # three or four short episodes
+CONFIG = SimConfig(max_episode_actions=3)
+TRANSITIONS = 12  # four short episodes
 SEED = 3
 ARRAYS = ("masks", "actions", "valid", "episode_starts", "centrelines", "sim_states")
 
@@ -148,3 +149,22 @@ def test_importing_ropedyn_does_not_import_ray() -> None:
         "assert 'ray' not in sys.modules, 'ray was imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_sweep_on_a_local_ray_cluster_completes_and_resumes(cluster, tiny_h5, tmp_path):
+    """Two tiny training jobs as Ray tasks: run folders as `train` writes them, kept on a
+    rerun. (`run_sweep` asked for a local cluster uses the one this process is connected to.)"""
+    from ropedyn.config import get_preset
+    from ropedyn.distributed.sweep import grid_jobs, run_sweep
+
+    grid = {"model": ["lld", "global"]}
+    tiny = {"train.epochs_autoencoder": 1, "train.epochs_dynamics": 1, "train.progress": False}
+    jobs = grid_jobs(get_preset("tiny").with_overrides(tiny), grid, tiny_h5, tmp_path / "ray")
+    log: list[str] = []
+    first = run_sweep(jobs, tmp_path / "ray", grid, 2, "local", log.append)
+    assert [r["result"]["epochs_now"] for r in first["runs"]] == [2, 2]
+    for job in jobs:
+        assert (tmp_path / "ray" / job.name / "checkpoints" / "last.pt").is_file()
+        assert (tmp_path / "ray" / job.name / "metrics.csv").read_text().count("\n") == 3
+    again = run_sweep(jobs, tmp_path / "ray", grid, 2, "local", log.append)
+    assert [r["result"]["epochs_now"] for r in again["runs"]] == [0, 0]

@@ -75,7 +75,9 @@ def test_a_sweep_of_two_jobs_completes_and_resumes(tiny_h5, long_h5, tmp_path, c
     table = (out / "sweep.md").read_text()
     assert "| `copy` |" in table and "| global |" in table
     capsys.readouterr()
-    assert main(argv) == 0  # the rerun keeps both runs
+    # the rerun keeps both runs (in this process: a finished run needs no worker of its own)
+    argv[argv.index("--workers") + 1] = "1"
+    assert main(argv) == 0
     text = capsys.readouterr().out
     assert text.count("finished before, kept") == 2
     again = json.loads((out / "sweep.json").read_text())
@@ -86,33 +88,6 @@ def test_sweep_flags_are_checked_before_anything_runs(tiny_h5, tmp_path):
     base = ["sweep", "--data", str(tiny_h5), "--out", str(tmp_path / "s"), "--preset", "tiny"]
     assert main([*base, "--grid", "train.sede=0,1"]) != 0
     assert not (tmp_path / "s").exists()
-
-
-def test_a_sweep_on_a_local_ray_cluster_completes_and_resumes(tiny_h5, tmp_path):
-    """The same two jobs as Ray tasks: run folders as `train` writes them, kept on a rerun."""
-    pytest.importorskip("ray")
-    import time
-
-    from ropedyn.distributed.ray_cluster import connect
-    from ropedyn.distributed.sweep import run_sweep
-
-    grid = {"model": ["lld", "global"]}
-    base = get_preset("tiny").with_overrides(TINY)
-    jobs = grid_jobs(base, grid, tiny_h5, tmp_path / "ray")
-    log: list[str] = []
-    t0 = time.perf_counter()
-    with connect(None, num_cpus=2):  # one cluster for both calls (each would reuse it)
-        t1 = time.perf_counter()
-        first = run_sweep(jobs, tmp_path / "ray", grid, 2, "local", log.append)
-        t2 = time.perf_counter()
-        again = run_sweep(jobs, tmp_path / "ray", grid, 2, "local", log.append)
-        t3 = time.perf_counter()
-    print(f"cluster {t1 - t0:.1f} s, first {t2 - t1:.1f} s, again {t3 - t2:.1f} s")
-    assert [r["result"]["epochs_now"] for r in first["runs"]] == [2, 2]
-    for job in jobs:
-        assert (tmp_path / "ray" / job.name / "checkpoints" / "last.pt").is_file()
-        assert (tmp_path / "ray" / job.name / "metrics.csv").read_text().count("\n") == 3
-    assert [r["result"]["epochs_now"] for r in again["runs"]] == [0, 0]
 
 
 @pytest.mark.parametrize("command", ["sweep", "reproduce"])
@@ -132,16 +107,23 @@ def test_ray_missing_is_one_line_before_anything_runs(
     assert not out.exists()
 
 
-def test_grid_keys_by_their_old_names_are_recorded_as_given(tiny_h5, tmp_path):
-    """A key the config moved into a section (model_config.rank) names its runs and rows."""
+def test_grid_keys_by_their_old_names_are_recorded_as_given(tmp_path):
+    """A key the config moved into a section (model_config.rank) names its runs and rows.
+    (The rows are what a sweep records whether its jobs finish or fail: here they fail at
+    once, on a data file that is not there.)"""
+    from ropedyn.distributed.jobs import JobsFailed
     from ropedyn.distributed.sweep import run_sweep
 
     grid = {"model_config.rank": [2, 3]}
-    jobs = grid_jobs(get_preset("tiny").with_overrides(TINY), grid, tiny_h5, tmp_path / "s")
+    base = get_preset("tiny").with_overrides(TINY)
+    jobs = grid_jobs(base, grid, tmp_path / "missing.h5", tmp_path / "s")
     assert [j.config["model_config"]["latent_dynamics"]["rank"] for j in jobs] == [2, 3]
-    summary = run_sweep(jobs, tmp_path / "s", grid, workers=1, log=lambda _: None)
+    with pytest.raises(JobsFailed, match="data file not found"):
+        run_sweep(jobs, tmp_path / "s", grid, workers=1, log=lambda _: None)
+    summary = json.loads((tmp_path / "s" / "sweep.json").read_text())
     assert [r["values"] for r in summary["runs"]] == [
         {"model_config.rank": 2},
         {"model_config.rank": 3},
     ]
     assert [r["run"] for r in summary["runs"]] == ["rank-2", "rank-3"]
+    assert (tmp_path / "s" / "sweep.md").read_text().startswith("| model_config.rank |")

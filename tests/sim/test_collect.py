@@ -1,6 +1,7 @@
 """Parallel, resumable dataset collection and the `ropedyn simulate` / `info` commands.
 
-Episodes are kept short (max_episode_actions=8) so that 30 transitions cost about 32 actions.
+Episodes are kept short (max_episode_actions=3), so that 12 transitions are four episodes and
+cost 12 actions (a second or so each episode).
 One uninterrupted single-worker run is the reference every other run must match byte for byte.
 """
 
@@ -23,8 +24,8 @@ from ropedyn.data.format import RopeData, load_dataset
 from ropedyn.sim import SimConfig, collect
 from ropedyn.sim.collect import SHARD_FORMAT, shard_dir
 
-CONFIG = SimConfig(max_episode_actions=8)
-TRANSITIONS = 30
+CONFIG = SimConfig(max_episode_actions=3)
+TRANSITIONS = 12
 SEED = 1
 ARRAYS = ("masks", "actions", "valid", "episode_starts", "centrelines", "sim_states")
 
@@ -62,11 +63,11 @@ def test_two_workers_give_the_same_bytes(reference: Path, tmp_path: Path) -> Non
 
 
 def test_another_seed_gives_other_data(reference: Path, tmp_path: Path) -> None:
-    out = collect(tmp_path / "s2.h5", 5, seed=SEED + 1, workers=1, config=CONFIG, progress=False)
+    out = collect(tmp_path / "s2.h5", 3, seed=SEED + 1, workers=1, config=CONFIG, progress=False)
     other, ref = load_dataset(out), load_dataset(reference)
-    assert other.n_frames - other.n_episodes == 5
+    assert other.n_frames - other.n_episodes == 3
     assert not np.array_equal(other.masks[0], ref.masks[0])
-    assert not np.array_equal(other.actions[:5], ref.actions[:5])
+    assert not np.array_equal(other.actions[:3], ref.actions[:3])
 
 
 def test_resume_after_a_stop(reference: Path, tmp_path: Path) -> None:
@@ -296,7 +297,7 @@ def test_ctrl_c_is_a_message_and_the_shards_stay(tmp_path: Path) -> None:
     parts = shard_dir(out)
     proc = subprocess.Popen(
         # ten times the file, so that no run can end between the first shard and the signal
-        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out, "--transitions", "300")],
+        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out, "--transitions", "120")],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         start_new_session=True,
