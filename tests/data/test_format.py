@@ -201,6 +201,43 @@ def test_missing_dataset_and_wrong_shape(tmp_path, data):
         load_dataset(p)
 
 
+def test_datasets_stored_outside_the_file_are_refused(tmp_path, data):
+    """External links, soft links, external raw storage and virtual datasets would read other
+    files (or /dev/zero) on this machine: refused by name, before any array is read."""
+    other = save_dataset(tmp_path / "other.h5", data)
+    raw = tmp_path / "raw.bin"
+    raw.write_bytes(b"x" * 4096)
+
+    def external_link(f):
+        del f["actions"]
+        f["actions"] = h5py.ExternalLink(str(other), "/actions")
+
+    def soft_link(f):
+        f.move("actions", "stored_actions")
+        f["actions"] = h5py.SoftLink("/stored_actions")
+
+    def external_storage(f):
+        del f["valid"]
+        f.create_dataset("valid", shape=(9,), dtype=np.uint8, external=[(str(raw), 0, 9)])
+
+    def virtual(f):
+        layout = h5py.VirtualLayout(shape=f["valid"].shape, dtype=f["valid"].dtype)
+        layout[:] = h5py.VirtualSource(str(other), "valid", shape=f["valid"].shape)
+        del f["valid"]
+        f.create_virtual_dataset("valid", layout)
+
+    for change, message in (
+        (external_link, "'actions' is an external link"),
+        (soft_link, "'actions' is a soft link"),
+        (external_storage, "'valid' is stored in another file"),
+        (virtual, "'valid' is a virtual dataset"),
+    ):
+        p = rewrite(save_dataset(tmp_path / "d.h5", data), change)
+        for read in (load_dataset, read_attrs):
+            with pytest.raises(DatasetError, match=message):
+                read(p)
+
+
 def replaced(data, **kw):
     return dataclasses.replace(data, **kw)
 

@@ -307,10 +307,33 @@ def _reading(path: Path) -> Iterator[h5py.File]:
             for name in REQUIRED_DATASETS:
                 if not isinstance(f.get(name), h5py.Dataset):
                     raise DatasetError(f"{path} has no '{name}' dataset")
+            for name in (*REQUIRED_DATASETS, *OPTIONAL_DATASETS):
+                _check_stored_here(path, f, name)
             yield f
     except OSError as err:
         msg = f"{path} is not a readable HDF5 file (corrupt or truncated?): {err}"
         raise DatasetError(msg) from err
+
+
+OPTIONAL_DATASETS = ("centrelines", "sim_states")
+
+
+def _check_stored_here(path: Path, f: h5py.File, name: str) -> None:
+    """A dataset must be stored in the file itself: HDF5 soft and external links, external
+    raw storage and virtual datasets would read other files (or devices) on this machine."""
+    link = f.get(name, getlink=True)
+    if link is None:
+        return
+    if not isinstance(link, h5py.HardLink):
+        kind = "an external link" if isinstance(link, h5py.ExternalLink) else "a soft link"
+        raise DatasetError(f"{path}: '{name}' is {kind}; datasets must be stored in the file")
+    ds = f[name]
+    if not isinstance(ds, h5py.Dataset):
+        raise DatasetError(f"{path}: '{name}' is not a dataset")
+    if ds.external:
+        raise DatasetError(f"{path}: '{name}' is stored in another file ({ds.external[0][0]!r})")
+    if ds.is_virtual:
+        raise DatasetError(f"{path}: '{name}' is a virtual dataset of other files")
 
 
 def _text(value: Any) -> str | None:
