@@ -2,7 +2,7 @@
 
     from ropedyn import pretrained
     model, config = pretrained.load("default")      # the README's `lld` (default preset)
-    pretrained.names()                              # ('default', 'global')
+    pretrained.names()                              # ('default', 'global', 'centreline')
 
 and `--run pretrained:NAME` / `--runs pretrained:NAME` wherever a command takes a run folder.
 Each entry of `manifest.json` holds its file (safetensors: tensors only, nothing executable),
