@@ -223,6 +223,7 @@ def test_plan_each_matches_plan_and_resumes(run_dir, data_file, tmp_path) -> Non
         goal_trials=1,
         max_actions=2,
         cem=CEMConfig(population=100, elites=50),
+        random_draws=2,
     )
     candidates = {
         f"tiny-{cost}-H1": (str(run_dir), {"cost": cost, "horizon": 1})
@@ -236,7 +237,7 @@ def test_plan_each_matches_plan_and_resumes(run_dir, data_file, tmp_path) -> Non
 
     plan()
     common = ["--trials", "3", "--goal-steps", "2", "--goal-trials", "1", "--max-actions", "2"]
-    planned = [*common, "--random-draws", "10", "--cost", "latent"]
+    planned = [*common, "--random-draws", "2", "--cost", "latent"]
     base = ["plan", "--runs", str(run_dir), "--data", str(data_file), "--seed", "0"]
     assert main(base + planned + ["--out", str(tmp_path / "plan")]) == 0
     report = json.loads((tmp_path / "plan" / "plan.json").read_text())
