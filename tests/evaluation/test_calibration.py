@@ -47,9 +47,18 @@ def test_threshold_is_the_grid_value_of_best_one_step_iou(camera_rope_file) -> N
         calibrate_threshold(FaintCopy(0.9), windows, grid=(0.5, 1.0))
 
 
+def without_figures(monkeypatch) -> None:
+    """`evaluate` skips drawing its PNGs (seconds a call; tests/evaluation/test_command.py
+    draws and checks them): these tests read metrics.json, written before the figures."""
+    from ropedyn.evaluation import protocol
+
+    monkeypatch.setattr(protocol, "draw_figures", lambda out: None)
+
+
 def test_calibrate_then_evaluate_uses_the_runs_threshold(
-    tmp_path, camera_rope_file, tiny_runs, capsys
+    tmp_path, camera_rope_file, tiny_runs, capsys, monkeypatch
 ) -> None:
+    without_figures(monkeypatch)
     run = tmp_path / "lld"
     shutil.copytree(tiny_runs[0], run)
     assert read_threshold(run) == (0.5, "default")
@@ -98,13 +107,14 @@ def test_a_broken_calibration_file_is_named(
 
 
 def test_threshold_flag_overrides_and_is_checked(
-    tmp_path, camera_rope_file, tiny_runs, capsys
+    tmp_path, camera_rope_file, tiny_runs, capsys, monkeypatch
 ) -> None:
+    without_figures(monkeypatch)
     args = ["evaluate", "--runs", str(tiny_runs[0]), "--data", str(camera_rope_file)]
     assert main([*args, "--out", str(tmp_path / "bad"), "--threshold", "1.5"]) == 2
     assert "--threshold: the threshold must lie in (0, 1)" in capsys.readouterr().err
     out = tmp_path / "fixed"
-    fixed = ["--split", "all", "--steps", "2", "--threshold", "0.3"]
+    fixed = ["--split", "all", "--steps", "2", "--max-windows", "2", "--threshold", "0.3"]
     assert main([*args, "--out", str(out), *fixed]) == 0
     entry = json.loads((out / "metrics.json").read_text())["runs"][tiny_runs[0].name]
     assert entry["threshold"] == {"value": 0.3, "source": "--threshold"}

@@ -27,7 +27,20 @@ def evaluate(runs, data, out, *extra: str) -> list[str]:
     return [*args, *extra]
 
 
-def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_runs, capsys) -> None:
+def without_figures(monkeypatch) -> None:
+    """`evaluate` and `predict` skip drawing their PNGs (seconds a call), for the tests about
+    something else; the tests of the commands' own output draw and check them."""
+    from pathlib import Path
+
+    from ropedyn.evaluation import figures, protocol
+
+    monkeypatch.setattr(protocol, "draw_figures", lambda out: None)
+    monkeypatch.setattr(figures, "draw_rollout", lambda *args: Path(args[3]))
+
+
+def test_evaluate_writes_results_and_figures(
+    tmp_path, camera_rope_file, tiny_runs, capsys, monkeypatch
+) -> None:
     out = tmp_path / "eval"
     args = evaluate(tiny_runs, camera_rope_file, out, "--split", "all", "--max-windows", "5")
     assert main([*args, "--names", "ours", "global"]) == 0
@@ -118,7 +131,9 @@ def test_evaluate_writes_results_and_figures(tmp_path, camera_rope_file, tiny_ru
         assert z["baseline_names"].tolist() == ["copy"]
         copied = np.repeat(z["truth"][None, :, :1], 10, axis=2)  # x(0) for each step
         np.testing.assert_array_equal(z["baseline_predictions"], copied)
-    # same inputs, same results (no randomness anywhere)
+    # same inputs, same results (no randomness anywhere; metrics.json is written before the
+    # figures, which are left out this time)
+    without_figures(monkeypatch)
     again = tmp_path / "again"
     assert main([*evaluate(tiny_runs, camera_rope_file, again, "--split", "all",
                            "--max-windows", "5"), "--names", "ours", "global"]) == 0  # fmt: skip
@@ -237,6 +252,7 @@ def test_evaluate_and_predict_take_the_free_cores_by_default(
 
     monkeypatch.setattr(threads, "available_cores", lambda: 2)
     monkeypatch.setattr(threads, "machine_load", lambda: 1.2)  # another process holds a core
+    without_figures(monkeypatch)
     torch.set_num_threads(2)  # torch's default on a 2-core machine: the cliff beside a busy one
     out = tmp_path / "eval"
     assert main(evaluate(tiny_runs[:1], camera_rope_file, out, "--max-windows", "1")) == 0
@@ -254,9 +270,10 @@ def test_evaluate_and_predict_take_the_free_cores_by_default(
 
 
 def test_evaluation_is_a_function_and_matches_the_command(
-    tmp_path, camera_rope_file, tiny_runs
+    tmp_path, camera_rope_file, tiny_runs, monkeypatch
 ) -> None:
     """`evaluate_runs` needs no command line and gives what `ropedyn evaluate` writes."""
+    without_figures(monkeypatch)
     from ropedyn.data.format import load_dataset
     from ropedyn.data.windows import RopeWindows
     from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_runs
