@@ -54,7 +54,8 @@ def test_tiny_model_fits_a_small_batch() -> None:
     assert last["action"] < 0.2 * first["action"]
     with torch.no_grad():
         assert iou(model.decode(model.encode(masks[:, 0])), masks[:, 0]) > 0.4
-    first, last = fit(model, "dynamics", masks, u, steps=300)
+    # both losses are under their bounds from about step 175 on
+    first, last = fit(model, "dynamics", masks, u, steps=200)
     assert last["total"] < 0.7 * first["total"]
     assert last["dyn"] < 0.3 * first["dyn"]
     assert last["pred"] < first["pred"]
