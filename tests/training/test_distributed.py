@@ -84,7 +84,10 @@ def launch(tmp_path_factory: pytest.TempPathFactory):
     from torch.distributed.launcher.api import LaunchConfig, elastic_launch
 
     preload = ["ropedyn.cli", "ropedyn.commands.train", "ropedyn.training.run"]
-    multiprocessing.set_forkserver_preload([*preload, "ropedyn.evaluation.calibration"])
+    # torch._dynamo: building a model first counts its parameters on the meta device, whose
+    # torch.eye imports it (seconds)
+    preload += ["ropedyn.evaluation.calibration", "torch._dynamo"]
+    multiprocessing.set_forkserver_preload(preload)
     multiprocessing.forkserver.ensure_running()
     root = tmp_path_factory.mktemp("launches")
 
