@@ -178,6 +178,17 @@ def _study(args: argparse.Namespace, data, device: torch.device):
         longest = max(args.goal_steps, default=1)
         available = len(candidate_frames(data, args.split, longest))
         goal_trials = min(goals.DEFAULT_GOAL_TRIALS, available)
+        if closed and args.goal_steps and available == 0:
+            raise CommandError(
+                f"--goal-steps {longest}: split {args.split!r} has no run of {longest} consecutive "
+                "valid transitions to take a goal from; ask for a smaller k (or --goal-steps "
+                "with no value for none)"
+            )
+        if closed and args.goal_steps and goal_trials < goals.DEFAULT_GOAL_TRIALS:
+            print(
+                f"note: {goal_trials} goal trials per k, not {goals.DEFAULT_GOAL_TRIALS}: split "
+                f"{args.split!r} holds only {available} runs of {longest} valid transitions"
+            )
     return PlanStudy(
         trials=args.trials,
         split=args.split,

@@ -58,6 +58,12 @@ class PlanStudy:
             raise SettingError("goal_steps", f" must be distinct integers >= 1, got {steps}")
         if not self.success_m > 0:
             raise SettingError("success_m", f" must be > 0, got {self.success_m}")
+        if self.closed_loop and self.goal_trials > 0 and steps and self.max_actions < max(steps):
+            raise SettingError(
+                "max_actions",
+                f" {self.max_actions} is less than the goal distance k = {max(steps)}: even the "
+                "true actions could not reach such a goal; allow at least k actions",
+            )
 
 
 @dataclass
