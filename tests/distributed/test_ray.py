@@ -22,8 +22,9 @@ from ropedyn.distributed.ray_cluster import INSTALL_HINT, RayNotInstalled, conne
 from ropedyn.sim import SimConfig, collect
 from ropedyn.sim.collect import EpisodeFailed, shard_dir
 
-CONFIG = SimConfig(max_episode_actions=3)
-TRANSITIONS = 12  # four short episodes
+# four short episodes, the rope settling for at most 0.15 s after an action (default 1 s)
+CONFIG = SimConfig(max_episode_actions=3, settle_max_time=0.15)
+TRANSITIONS = 12
 SEED = 3
 ARRAYS = ("masks", "actions", "valid", "episode_starts", "centrelines", "sim_states")
 
@@ -113,6 +114,7 @@ def test_ray_resumed_by_the_command_gives_the_single_process_file(
     assert sorted(p.name for p in shard_dir(out).iterdir()) == names
     args = ["simulate", "--out", str(out), "--transitions", str(TRANSITIONS), "--seed", str(SEED)]
     args += ["--max-episode-actions", str(CONFIG.max_episode_actions), "--no-progress", "--ray"]
+    args += ["--set", f"settle_max_time={CONFIG.settle_max_time}"]
     assert main(args) == 0
     assert capsys.readouterr().out == f"wrote {out}\n"
     assert_same_file(out, reference)

@@ -1,7 +1,8 @@
 """Parallel, resumable dataset collection and the `ropedyn simulate` / `info` commands.
 
 Episodes are kept short (max_episode_actions=3), so that 12 transitions are four episodes and
-cost 12 actions (a second or so each episode).
+cost 12 actions, and the rope settles for at most 0.15 s of simulated time after each action (the
+default allows 1 s): a third of the simulation's cost, and nothing here depends on it.
 One uninterrupted single-worker run is the reference every other run must match byte for byte.
 """
 
@@ -24,7 +25,7 @@ from ropedyn.data.format import RopeData, load_dataset
 from ropedyn.sim import SimConfig, collect
 from ropedyn.sim.collect import SHARD_FORMAT, shard_dir
 
-CONFIG = SimConfig(max_episode_actions=3)
+CONFIG = SimConfig(max_episode_actions=3, settle_max_time=0.15)
 TRANSITIONS = 12
 SEED = 1
 ARRAYS = ("masks", "actions", "valid", "episode_starts", "centrelines", "sim_states")
@@ -103,6 +104,8 @@ def simulate_args(out: Path, *extra: str) -> list[str]:
         "1",
         "--max-episode-actions",
         str(CONFIG.max_episode_actions),
+        "--set",
+        f"settle_max_time={CONFIG.settle_max_time}",
         "--no-progress",
         *extra,
     ]
