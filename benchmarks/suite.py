@@ -1,0 +1,114 @@
+"""The test suite's time as CI takes it: a clean clone, the README's set-up and test command.
+
+    python benchmarks/suite.py                       # clone this checkout's HEAD, set up, test
+    python benchmarks/suite.py --log LOG --setup-s S --tests-s T   # record a run made already
+
+Records the set-up and test wall times, the pytest summary and the 20 slowest test phases,
+with the machine, in benchmarks/results/suite.json, and writes them into docs/architecture.md
+between the `suite:begin` and `suite:end` markers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from machine import machine_info  # benchmarks/machine.py, beside this script
+from ropedyn.atomic import write_json_atomic
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results" / "suite.json"
+PAGE = ROOT / "docs" / "architecture.md"
+BEGIN, END = "<!-- suite:begin -->", "<!-- suite:end -->"
+DURATION = re.compile(r"^(\d+\.\d+)s (setup|call|teardown)\s+(\S+)$")
+SUMMARY = re.compile(r"^=*\s*(.*(passed|failed).* in [\d.]+s.*?)\s*=*$")
+
+
+def parse(log: str) -> dict:
+    slowest = []
+    summary = None
+    for line in log.splitlines():
+        m = DURATION.match(line.strip())
+        if m:
+            slowest.append({"seconds": float(m[1]), "phase": m[2], "test": m[3]})
+        s = SUMMARY.match(line.strip())
+        if s:
+            summary = s[1]
+    return {"summary": summary, "slowest": sorted(slowest, key=lambda r: -r["seconds"])[:20]}
+
+
+def clean_run() -> tuple[str, float, float]:
+    with tempfile.TemporaryDirectory(prefix="ropedyn-suite-") as tmp:
+        clone = Path(tmp) / "clone"
+        subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "venv", ".venv"], cwd=clone, check=True)
+        pip = [".venv/bin/pip", "install", "-q", "-e", ".[dev]"]
+        subprocess.run(pip, cwd=clone, check=True)
+        setup = time.perf_counter() - start
+        test = [
+            ".venv/bin/python",
+            "-m",
+            "pytest",
+            "-q",
+            "--durations=20",
+            "-p",
+            "no:cacheprovider",
+        ]
+        done = subprocess.run(test, cwd=clone, capture_output=True, text=True)
+        return done.stdout + done.stderr, setup, time.perf_counter() - start - setup
+
+
+def block(result: dict) -> str:
+    m = result["machine"]
+    lines = [
+        BEGIN,
+        f"Measured by `python benchmarks/suite.py` ({m.get('cpu', '?')}, "
+        f"{m.get('cores_available', '?')} cores, one-minute load "
+        f"{m['load_average_at_start'][0]:.2f} when recorded, {m['date'][:10]}): set-up "
+        f"{result['setup_s']:.0f} s, tests {result['tests_s']:.0f} s "
+        f"({result['summary']}). The 20 slowest phases:",
+        "",
+        "| seconds | phase | test |",
+        "|---|---|---|",
+    ]
+    lines += [f"| {r['seconds']:.1f} | {r['phase']} | `{r['test']}` |" for r in result["slowest"]]
+    return "\n".join([*lines, END])
+
+
+def write_page(result: dict) -> None:
+    text = PAGE.read_text()
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{PAGE} has no {BEGIN} ... {END} block")
+    head, rest = text.split(BEGIN, 1)
+    PAGE.write_text(head + block(result) + rest.split(END, 1)[1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--log", type=Path, help="the output of a run made already")
+    parser.add_argument("--setup-s", type=float, help="its set-up seconds")
+    parser.add_argument("--tests-s", type=float, help="its test seconds")
+    args = parser.parse_args(argv)
+    if args.log is not None:
+        if args.setup_s is None or args.tests_s is None:
+            parser.error("--log needs --setup-s and --tests-s")
+        log, setup, tests = args.log.read_text(), args.setup_s, args.tests_s
+    else:
+        log, setup, tests = clean_run()
+    result = {"setup_s": setup, "tests_s": tests, **parse(log), "machine": machine_info()}
+    if result["summary"] is None:
+        raise SystemExit("no pytest summary line in the log")
+    write_json_atomic(OUT, result)
+    write_page(result)
+    print(f"setup {setup:.0f} s, tests {tests:.0f} s: {result['summary']}; wrote {OUT.name}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
