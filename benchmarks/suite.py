@@ -30,16 +30,19 @@ SUMMARY = re.compile(r"^=*\s*(.*(passed|failed).* in [\d.]+s.*?)\s*=*$")
 
 
 def parse(log: str) -> dict:
-    slowest = []
+    slowest, failed = [], []
     summary = None
     for line in log.splitlines():
+        if line.startswith(("FAILED ", "ERROR ")):
+            failed.append(line)
         m = DURATION.match(line.strip())
         if m:
             slowest.append({"seconds": float(m[1]), "phase": m[2], "test": m[3]})
         s = SUMMARY.match(line.strip())
         if s:
             summary = s[1]
-    return {"summary": summary, "slowest": sorted(slowest, key=lambda r: -r["seconds"])[:20]}
+    slowest = sorted(slowest, key=lambda r: -r["seconds"])[:20]
+    return {"summary": summary, "failed": failed, "slowest": slowest}
 
 
 def clean_run() -> tuple[str, float, float]:

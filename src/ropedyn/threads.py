@@ -78,7 +78,7 @@ def parse_threads(text: str) -> int | str:
     try:
         return int(text)
     except ValueError:
-        raise ValueError(f"--threads must be 'auto' or an integer, got {text!r}") from None
+        raise ValueError(f"threads must be 'auto' or an integer, got {text!r}") from None
 
 
 def set_threads(threads: int | str) -> str:

@@ -72,7 +72,7 @@ def _threads(text: str) -> int | str:
     try:
         return parse_threads(text)
     except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err).removeprefix("--threads ")) from None
+        raise argparse.ArgumentTypeError(str(err).removeprefix("threads ")) from None
 
 
 def add_seed(parser: argparse.ArgumentParser, default: int | None = 0, help: str = "") -> None:
