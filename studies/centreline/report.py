@@ -228,9 +228,9 @@ def cost_lines() -> list[str]:
                 f"`benchmarks/results/train_centreline.json`): {r['wall_s']:.0f} s in all, "
                 f"{r['epochs']} epochs of {min(r['epoch_seconds']):.0f}-"
                 f"{max(r['epoch_seconds']):.0f} s, the mask threshold's calibration included; "
-                f"{_machine(bench_train['machine'])} (the train command at its default of one "
-                "torch thread). Target: at most 10 minutes: "
-                + ("met." if r["wall_s"] <= 600 else "missed.")
+                f"{_machine(bench_train['machine'])} (measured when the command's default was "
+                "one torch thread; the default is now `--threads auto`, not yet benchmarked). "
+                "Target: at most 10 minutes: " + ("met." if r["wall_s"] <= 600 else "missed.")
             )
     study = _load(RESULTS / "dynamics_network-transformer-s0.json")
     if study is not None and bench_train is None:
