@@ -20,7 +20,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "studies" / "centreline"))
-from report import plan_table  # noqa: E402  (the centreline study's planning table)
+from report import _ci as interval  # noqa: E402  (the centreline study's table pieces)
+from report import plan_table  # noqa: E402
 
 README = ROOT / "README.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
@@ -35,12 +36,8 @@ def _load(path: Path) -> dict:
 
 
 def _ci(entry: dict, step: int, scale: float = 1.0, digits: int = 3) -> str:
-    value = f"{scale * entry['mean'][step]:.{digits}f}"
-    ci = entry.get("ci")
-    if ci is None:
-        return value
-    low, high = ci[step]
-    return f"{value} [{scale * low:.{digits}f}, {scale * high:.{digits}f}]"
+    """The step's mean and its interval: '0.609 [0.596, 0.621]'."""
+    return f"{scale * entry['mean'][step]:.{digits}f}" + interval(entry, step, digits, scale)
 
 
 def prediction() -> list[str]:

@@ -13,6 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ropedyn.threads import available_cores
+
 
 def cpu_model() -> str:
     """The CPU's model name from /proc/cpuinfo, else platform's processor or machine."""
@@ -28,11 +30,10 @@ def cpu_model() -> str:
 def machine_info(**versions: str) -> dict[str, Any]:
     """Platform, CPU model, cores, load, Python, torch (when imported) and the given package
     versions, and the date (UTC)."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     info: dict[str, Any] = {
         "platform": platform.platform(),
         "cpu": cpu_model(),
-        "cores_available": cores,
+        "cores_available": available_cores(),
         "cpu_count": os.cpu_count(),
         "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "python": platform.python_version(),

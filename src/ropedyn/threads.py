@@ -81,15 +81,15 @@ def parse_threads(text: str) -> int | str:
         raise ValueError(f"threads must be 'auto' or an integer, got {text!r}") from None
 
 
-def set_threads(threads: int | str) -> str:
-    """Set torch's CPU threads for this process; returns what was chosen and why, in words."""
+def set_threads(threads: int | str) -> int:
+    """Set torch's CPU threads for this process ('auto' decided now; 0 leaves torch's count);
+    returns the count it now runs with. A bad count is a ValueError."""
     import torch
 
-    count, why = resolve_threads(threads)
+    count, _ = resolve_threads(threads)
     if count > 0:
         torch.set_num_threads(count)
-        return f"{count} ({why})"
-    return f"{torch.get_num_threads()} (torch's default)"
+    return torch.get_num_threads()
 
 
 @contextlib.contextmanager
@@ -98,10 +98,8 @@ def torch_threads(threads: int | str) -> Iterator[None]:
     count as it is), and restore the count it had afterwards. A bad count is a ValueError."""
     import torch
 
-    count, _ = resolve_threads(threads)
     before = torch.get_num_threads()
-    if count > 0:
-        torch.set_num_threads(count)
+    set_threads(threads)
     try:
         yield
     finally:

@@ -18,7 +18,8 @@ from typing import Any
 from ropedyn.config import DEFAULT_THREADS
 from ropedyn.errors import CommandError, SettingError
 from ropedyn.threads import check_threads as threads_ok
-from ropedyn.threads import parse_threads, resolve_threads
+from ropedyn.threads import parse_threads
+from ropedyn.threads import set_threads as apply_threads
 
 CHECKPOINTS = ("best", "last")
 
@@ -88,15 +89,9 @@ def add_out(parser: argparse.ArgumentParser, help: str, default: Path | None = N
 
 
 def set_threads(threads: int | str) -> int:
-    """Apply --threads ('auto' decided now; 0 leaves torch's default); returns the count.
-    A bad count is a CommandError."""
-    import torch
-
+    """Apply --threads (`ropedyn.threads.set_threads`); a bad count is a CommandError."""
     check_threads(threads)
-    count, _ = resolve_threads(threads)
-    if count > 0:
-        torch.set_num_threads(count)
-    return count or torch.get_num_threads()
+    return apply_threads(threads)
 
 
 def check_threads(threads: int | str) -> None:
