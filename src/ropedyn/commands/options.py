@@ -24,15 +24,16 @@ from ropedyn.threads import set_threads as apply_threads
 CHECKPOINTS = ("best", "last")
 
 
-def add_runs(parser: argparse.ArgumentParser) -> None:
+def add_runs(parser: argparse.ArgumentParser, required: bool = True, help: str = "") -> None:
     """--runs (one or more run folders) and --names (one name per run)."""
     add = parser.add_argument
     add(
         "--runs",
         nargs="+",
-        required=True,
+        required=required,
+        default=[],
         metavar="RUN_DIR",
-        help="trained run folders, in the order to report them",
+        help=help or "trained run folders, in the order to report them",
     )
     add("--names", nargs="+", help="one name per run (default: the run folders' names)")
 

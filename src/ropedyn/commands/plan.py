@@ -1,6 +1,7 @@
 """`ropedyn plan`: the planning study of trained runs (paper Table I, and multi-step goals).
 
     ropedyn plan --runs runs/lld runs/e2c --data rope.h5 --trials 100 --out results/plan
+    ropedyn plan --runs runs/lld --oracle --data rope.h5 --out results/plan   # + upper bound
 
 Parses and checks the flags, loads the runs, and hands over to `protocol.run_study`; `report`
 writes OUT/plan.json (docs/planning.md), OUT/trials.csv, OUT/overlay.png and, with goals,
@@ -20,13 +21,19 @@ from ropedyn.errors import CommandError, SettingError
 from ropedyn.models.base import MODES
 from ropedyn.planning import goals
 from ropedyn.planning.cem import CEMConfig
+from ropedyn.planning.oracle import ORACLE_MAX_ITERATIONS, ORACLE_POPULATION
 from ropedyn.planning.rope_cost import COSTS, DEFAULT_COST
 from ropedyn.planning.trials import RANDOM_DRAWS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add = parser.add_argument
-    options.add_runs(parser)
+    options.add_runs(
+        parser,
+        required=False,
+        help="trained run folders, in the order to report them (none: only the references, "
+        "with --oracle)",
+    )
     add("--data", required=True, help="HDF5 dataset the trials come from")
     options.add_out(parser, "output folder")
     add("--trials", type=int, default=100, help="one-step trials (paper: 100)")
@@ -84,6 +91,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="CEM iteration cap (the KL stop usually ends a plan sooner)",
     )
     add("--kl-threshold", type=float, default=defaults.kl_threshold, help="CEM KL stop (nats)")
+    add(
+        "--oracle",
+        action="store_true",
+        help="also plan with the simulator as the model, each candidate simulated from the "
+        "exact state: the planning upper bound, baselines.oracle (needs simulator states)",
+    )
+    add(
+        "--oracle-population",
+        type=int,
+        default=ORACLE_POPULATION,
+        help=f"the oracle's CEM samples per iteration, half of them elites, at most "
+        f"{ORACLE_MAX_ITERATIONS} iterations (each sample is one simulated drag)",
+    )
     options.add_set(
         parser, "the CEM's CEMConfig, as cem.field (cem.alpha=0.1, cem.max_resamples=5)"
     )
@@ -133,9 +153,13 @@ def _check_args(args: argparse.Namespace) -> list[str]:
             goal_steps=tuple(args.goal_steps),
             goal_trials=0 if args.goal_trials is None else args.goal_trials,
             success_m=args.success_m,
+            oracle=args.oracle,
+            oracle_population=args.oracle_population,
         )
     except SettingError as err:
         raise options.as_flag(err) from None
+    if not args.runs and not args.oracle:
+        raise CommandError("nothing to plan with: give --runs, or --oracle for the upper bound")
     options.check_threads(args.threads)
     for run_dir in args.runs:
         options.check_run(run_dir, args.checkpoint)
@@ -173,6 +197,11 @@ def _study(args: argparse.Namespace, data, device: torch.device):
     except ValueError as exc:
         raise CommandError(str(exc)) from exc
     closed = _closed_loop_wanted(args, data)
+    if args.oracle and not closed:
+        raise CommandError(
+            "--oracle simulates every candidate from the trial's stored simulator state, so "
+            "it needs the closed loop (a file simulated by ropedyn, without --no-closed-loop)"
+        )
     goal_trials = args.goal_trials
     if goal_trials is None:  # the default, capped by what the split holds for the longest k
         longest = max(args.goal_steps, default=1)
@@ -204,6 +233,8 @@ def _study(args: argparse.Namespace, data, device: torch.device):
         max_actions=args.max_actions,
         success_m=args.success_m,
         device=str(device),
+        oracle=args.oracle,
+        oracle_population=args.oracle_population,
     )
 
 

@@ -50,7 +50,7 @@ def plan_each(
         read = {label: json.loads((out / f"{label}.json").read_text()) for label in candidates}
         return json.loads(refs_path.read_text()), read
     frames, starts = choose_trials(study, data)
-    result = StudyResult(study, frames, starts)
+    result = StudyResult(study, frames, starts, data.episode_of_frame())
     loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
     run_dirs = {label: run_dir for label, (run_dir, _) in candidates.items()}
     start = time.perf_counter()

@@ -109,14 +109,14 @@ def random_policy(rng: np.random.Generator) -> Policy:
 
     def policy(mask: np.ndarray, _j: int) -> np.ndarray:
         if not mask.any():
-            return _IDLE.copy()
+            return IDLE.copy()
         return sample_action(rng, mask, p_off_rope=0.0)
 
     return policy
 
 
 # Executed when the rope has left the view: nothing can be grasped, and a miss moves nothing.
-_IDLE = np.array([0.5, 0.5, 0.01, 0.0])
+IDLE = np.array([0.5, 0.5, 0.01, 0.0])
 
 
 def mpc_policy(planner, goal_mask: np.ndarray) -> Policy:
@@ -128,7 +128,7 @@ def mpc_policy(planner, goal_mask: np.ndarray) -> Policy:
 
     def policy(mask: np.ndarray, _j: int) -> np.ndarray:
         if not mask.any():
-            return _IDLE.copy()
+            return IDLE.copy()
         current = torch.as_tensor(mask, device=planner.device).float()
         return planner.plan(current, goal).action.double().cpu().numpy()
 

@@ -20,6 +20,13 @@ from ropedyn.planning import goals
 from ropedyn.planning import trials as table1
 from ropedyn.planning.cem import CEMConfig
 from ropedyn.planning.closed_loop import ClosedLoop
+from ropedyn.planning.oracle import (
+    ORACLE_POPULATION,
+    OraclePlanner,
+    oracle_cem,
+    oracle_policy,
+    run_oracle_one_step,
+)
 from ropedyn.planning.planner import RopePlanner
 from ropedyn.planning.rope_cost import DEFAULT_COST
 
@@ -44,6 +51,10 @@ class PlanStudy:
     max_actions: int = goals.MAX_ACTIONS
     success_m: float = goals.SUCCESS_M
     device: str = "cpu"
+    oracle: bool = False
+    """Also plan with the simulator as the model (`oracle`): the planning upper bound."""
+    oracle_population: int = ORACLE_POPULATION
+    """The oracle's CEM samples per iteration (`oracle.oracle_cem`)."""
 
     def __post_init__(self) -> None:
         """SettingError naming the first bad field (`ropedyn plan` says it of the flag)."""
@@ -56,6 +67,14 @@ class PlanStudy:
         steps = list(self.goal_steps)
         if any(k < 1 for k in steps) or len(set(steps)) != len(steps):
             raise SettingError("goal_steps", f" must be distinct integers >= 1, got {steps}")
+        if self.oracle and not self.closed_loop:
+            raise SettingError(
+                "oracle",
+                ": the oracle simulates from stored simulator states, so it needs the closed loop",
+            )
+        pop = self.oracle_population
+        if isinstance(pop, bool) or not isinstance(pop, int) or pop < 2:
+            raise SettingError("oracle_population", f" must be an integer >= 2, got {pop!r}")
         if not self.success_m > 0:
             raise SettingError("success_m", f" must be > 0, got {self.success_m}")
         if self.closed_loop and self.goal_trials > 0 and steps and self.max_actions < max(steps):
@@ -77,10 +96,15 @@ class StudyResult:
     study: PlanStudy
     frames: np.ndarray
     goal_frames: dict[int, np.ndarray]
+    episode_of: np.ndarray | None = None
+    """The episode of every frame of the data (`RopeData.episode_of_frame`): the clusters the
+    report's intervals resample; None gives no intervals."""
     runs: dict[str, RunResult] = field(default_factory=dict)
     baselines: table1.Baselines | None = None
     goal_baselines: dict[str, dict[int, list[goals.Episode]]] = field(default_factory=dict)
     """'ground_truth', 'random', 'no_op' -> k -> one episode per trial."""
+    oracle: RunResult | None = None
+    """The simulator-as-model planner's trials, when the study asks for it."""
 
 
 def choose_trials(study: PlanStudy, data: RopeData) -> tuple[np.ndarray, dict[int, np.ndarray]]:
@@ -145,13 +169,33 @@ def run_model(result: StudyResult, data: RopeData, model, loop: ClosedLoop | Non
     return out
 
 
+def run_oracle(result: StudyResult, data: RopeData, loop: ClosedLoop) -> RunResult:
+    """The oracle on the study's trials: one-step, then every goal episode, seeded as a run."""
+    from ropedyn.sim.rope import RopeSim
+
+    study = result.study
+    generator = torch.Generator().manual_seed(study.seed)
+    cem = oracle_cem(study.oracle_population, study.cem)
+    oracle = OraclePlanner(RopeSim(loop.sim.config), cem, study.horizon, generator)
+    out = RunResult(run_oracle_one_step(oracle, data, result.frames, study.seed, loop))
+    for k, starts in result.goal_frames.items():
+        out.goals[k] = []
+        for i, s in enumerate(starts):
+            oracle.reset(_goal_seed(study, table1.GOAL, k, i))
+            policy = oracle_policy(oracle, loop, data.centrelines[s + k])
+            out.goals[k].append(
+                goals.run_episode(loop, data, s, k, policy, study.max_actions, study.success_m)
+            )
+    return out
+
+
 def run_study(study: PlanStudy, data: RopeData, models: dict, progress=None) -> StudyResult:
     """Every trial of `study` on `data` for each model in `models` (name -> model, eval mode).
 
     progress(message) is called before each stage, if given.
     """
     frames, starts = choose_trials(study, data)
-    result = StudyResult(study, frames, starts)
+    result = StudyResult(study, frames, starts, data.episode_of_frame())
     loop = None
     if study.closed_loop:
         from ropedyn.sim.config import SimConfig
@@ -161,6 +205,11 @@ def run_study(study: PlanStudy, data: RopeData, models: dict, progress=None) -> 
         if progress:
             progress("references: ground truth, random, no-op")
         run_references(result, data, loop)
+        if study.oracle:
+            if progress:
+                pop = study.oracle_population
+                progress(f"oracle: the simulator as the model, population {pop}")
+            result.oracle = run_oracle(result, data, loop)
     for name, model in models.items():
         if progress:
             progress(f"planning with {name}")

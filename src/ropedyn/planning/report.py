@@ -15,10 +15,12 @@ import numpy as np
 import torch
 
 from ropedyn.atomic import write_json_atomic, write_text_atomic
+from ropedyn.evaluation.intervals import RESAMPLES, SEED, episode_intervals
 from ropedyn.evaluation.metrics import summarise
 from ropedyn.planning.closed_loop import normalised_scores
 from ropedyn.planning.goals import summarise_episodes
-from ropedyn.planning.protocol import StudyResult
+from ropedyn.planning.oracle import oracle_cem
+from ropedyn.planning.protocol import RunResult, StudyResult
 from ropedyn.planning.trials import action_scores
 
 METRICS = ("iou", "chamfer_px", "centreline_m")
@@ -31,22 +33,63 @@ def _stats(values) -> dict[str, float]:
     return summarise(torch.tensor(np.asarray(values, dtype=np.float64)))
 
 
-def _goals(episodes_by_k: dict[int, list], max_actions: int) -> dict[str, dict] | None:
+def _ci(values, frames, result: StudyResult) -> list[float] | None:
+    """The 95% interval of the mean of per-trial `values` (trials at `frames`), resampling
+    whole episodes; None without episode ids or with fewer than two episodes."""
+    if result.episode_of is None:
+        return None
+    episodes = result.episode_of[np.asarray(frames, dtype=np.int64)]
+    return episode_intervals(np.asarray(values, dtype=np.float64), episodes)[0]
+
+
+def _with_ci(values, frames, result: StudyResult) -> dict:
+    return {**_stats(values), "ci": _ci(values, frames, result)}
+
+
+def _goals(result: StudyResult, episodes_by_k: dict[int, list]) -> dict[str, dict] | None:
     if not episodes_by_k:
         return None
-    return {str(k): summarise_episodes(eps, max_actions) for k, eps in episodes_by_k.items()}
+    out = {}
+    for k, episodes in episodes_by_k.items():
+        entry = summarise_episodes(episodes, result.study.max_actions)
+        frames = [e.frame for e in episodes]
+        reached = [float(e.success_at is not None) for e in episodes]
+        entry["success_rate_ci"] = _ci(reached, frames, result)
+        out[str(k)] = entry
+    return out
 
 
 def run_summary(result: StudyResult, name: str, run_dir, config) -> dict:
     """plan.json's runs.NAME."""
-    rows = result.runs[name].one_step.rows
     out = {"run_dir": str(run_dir), "model": config.model, "preset": config.preset}
-    out.update({k: _stats([r[k] for r in rows]) for k in _ONE_STEP_KEYS})
+    out.update(_planner_summary(result, result.runs[name]))
+    return out
+
+
+def oracle_summary(result: StudyResult) -> dict | None:
+    """plan.json's baselines.oracle: the fields of a run, with the oracle's search settings."""
+    if result.oracle is None:
+        return None
+    cem = oracle_cem(result.study.oracle_population, result.study.cem)
+    out = {
+        "model": "simulator",
+        "population": cem.population,
+        "elites": cem.elites,
+        "max_iterations": cem.max_iterations,
+        "simulated_per_plan": _stats([r["simulated"] for r in result.oracle.one_step.rows]),
+    }
+    out.update(_planner_summary(result, result.oracle))
+    return out
+
+
+def _planner_summary(result: StudyResult, run: RunResult) -> dict:
+    rows = run.one_step.rows
+    out = {k: _stats([r[k] for r in rows]) for k in _ONE_STEP_KEYS}
     out["closed_loop"] = None
     base = result.baselines
     if base is not None:
         planned = {m: [r[f"sim_{m}"] for r in rows] for m in METRICS}
-        closed = {m: _stats(planned[m]) for m in METRICS}
+        closed = {m: _with_ci(planned[m], result.frames, result) for m in METRICS}
         closed["valid_fraction"] = float(np.mean([r["sim_valid"] for r in rows]))
         truth = base.per_trial("truth", "iou")
         closed["normalised"] = normalised_scores(
@@ -55,22 +98,22 @@ def run_summary(result: StudyResult, name: str, run_dir, config) -> dict:
         closed["normalised_vs_no_op"] = normalised_scores(
             planned["iou"], base.per_trial("no_op", "iou"), truth
         )
-        closed["iou_minus_no_op"] = _stats(
-            np.asarray(planned["iou"]) - base.per_trial("no_op", "iou")
+        closed["iou_minus_no_op"] = _with_ci(
+            np.asarray(planned["iou"]) - base.per_trial("no_op", "iou"), result.frames, result
         )
         out["closed_loop"] = closed
-    out["goals"] = _goals(result.runs[name].goals, result.study.max_actions)
+    out["goals"] = _goals(result, run.goals)
     return out
 
 
 def baselines_summary(result: StudyResult, data) -> dict:
     """plan.json's baselines: ground_truth, random (mean of its draws per trial), no_op."""
-    base, max_actions = result.baselines, result.study.max_actions
+    base = result.baselines
     out = {w: {"closed_loop": None} for w in ("ground_truth", "random", "no_op")}
     out["random"].update({"action_score": None, "action_score_wrapped": None})
     if base is not None:
         for which, key in (("ground_truth", "truth"), ("random", "random"), ("no_op", "no_op")):
-            closed = {m: _stats(base.per_trial(key, m)) for m in METRICS}
+            closed = {m: _with_ci(base.per_trial(key, m), result.frames, result) for m in METRICS}
             if key != "no_op":
                 outcomes = base.truth if key == "truth" else [o for d in base.random for o in d]
                 closed["valid_fraction"] = float(np.mean([o.valid for o in outcomes]))
@@ -82,7 +125,10 @@ def baselines_summary(result: StudyResult, data) -> dict:
         out["random"]["action_score"] = _stats(raw.mean(axis=1))
         out["random"]["action_score_wrapped"] = _stats(wrapped.mean(axis=1))
     for which in out:
-        out[which]["goals"] = _goals(result.goal_baselines.get(which, {}), max_actions)
+        out[which]["goals"] = _goals(result, result.goal_baselines.get(which, {}))
+    oracle = oracle_summary(result)
+    if oracle is not None:
+        out["oracle"] = oracle
     return out
 
 
@@ -106,6 +152,10 @@ def settings(result: StudyResult, data_path, run_dirs: dict, which: str) -> dict
         "max_actions": study.max_actions,
         "success_m": study.success_m,
         "device": str(study.device),
+        "intervals": f"95%, resampling whole episodes ({RESAMPLES} resamples, seed {SEED}): "
+        "closed_loop.*.ci and goals.K.success_rate_ci",
+        "oracle": study.oracle,
+        "oracle_population": study.oracle_population if study.oracle else None,
         "torch_threads": torch.get_num_threads(),
         "frames": [int(t) for t in result.frames],
         "goal_frames": {str(k): [int(s) for s in v] for k, v in result.goal_frames.items()},
@@ -131,14 +181,17 @@ def build_report(result: StudyResult, data, data_path, run_dirs: dict, configs: 
 def csv_rows(result: StudyResult) -> list[dict]:
     """One row per one-step trial and run, then one per goal episode and policy."""
     out, base = [], result.baselines
-    for name, run in result.runs.items():
+    planners = dict(result.runs)
+    if result.oracle is not None:
+        planners["oracle"] = result.oracle
+    for name, run in planners.items():
         for i, row in enumerate(run.one_step.rows):
             r = {"run": name, "kind": "one_step", **row}
             if base is not None:
                 for which, key in (("truth", "truth"), ("random", "random"), ("no_op", "no_op")):
                     r.update({f"{which}_{m}": float(base.per_trial(key, m)[i]) for m in METRICS})
             out.append(r)
-    policies = {name: run.goals for name, run in result.runs.items()}
+    policies = {name: run.goals for name, run in planners.items()}
     policies.update(result.goal_baselines)
     for name, by_k in policies.items():
         for k, episodes in by_k.items():
@@ -201,10 +254,15 @@ def format_tables(report: dict) -> str:
         cells = (_pm(r, "action_score", 1), _pm(c, "iou"), cm(c))
         cells += (_pm(c, "normalised", 2), _pm(c, "normalised_vs_no_op", 2))
         lines.append(f"{name:<14}" + "".join(f"{x:>18}" for x in cells))
-    for which in ("ground_truth", "random", "no_op"):
+    for which in ("oracle", "ground_truth", "random", "no_op"):
+        if which not in base:
+            continue
         c = base[which]["closed_loop"]
         if c is not None:
-            cells = (_pm(base[which], "action_score", 1), _pm(c, "iou"), cm(c), "-", "-")
+            norm = ("-", "-")
+            if which == "oracle":
+                norm = (_pm(c, "normalised", 2), _pm(c, "normalised_vs_no_op", 2))
+            cells = (_pm(base[which], "action_score", 1), _pm(c, "iou"), cm(c), *norm)
             lines.append(f"{which:<14}" + "".join(f"{x:>18}" for x in cells))
     policies = {n: r["goals"] for n, r in runs.items() if r["goals"]}
     policies.update({w: base[w]["goals"] for w in base if base[w]["goals"]})
@@ -244,7 +302,7 @@ def write_figures(out: Path, result: StudyResult, data, report: dict) -> list[Pa
     )
 
     ppm = pixels_per_metre(data.camera)
-    name, run = next(iter(result.runs.items()))
+    name, run = next(iter(result.runs.items()), ("oracle", result.oracle))
     cases = []
     for i, t in enumerate(result.frames[:OVERLAY_CASES]):
         row = run.one_step.rows[i]
