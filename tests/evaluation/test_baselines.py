@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -9,7 +12,17 @@ import torch
 from ropedyn.data.format import load_dataset
 from ropedyn.data.windows import RopeWindows
 from ropedyn.evaluation import evaluate_windows, predict_windows
-from ropedyn.evaluation.baselines import BASELINES, CopyBaseline
+from ropedyn.evaluation.baselines import (
+    BASELINES,
+    COPY_SIGMA,
+    COPY_THRESHOLD,
+    CalibratedCopyBaseline,
+    CopyBaseline,
+    gaussian_blur,
+)
+from ropedyn.evaluation.calibration import calibrate_copy
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_copy_rollout_repeats_the_first_mask() -> None:
@@ -21,7 +34,7 @@ def test_copy_rollout_repeats_the_first_mask() -> None:
     for t in range(4):
         assert torch.equal(pred[:, t], x0.float())
     assert torch.equal(CopyBaseline().rollout(x0, u, mode="latent"), pred)
-    assert BASELINES == {"copy": CopyBaseline}
+    assert BASELINES == {"copy": CopyBaseline, "copy_calibrated": CalibratedCopyBaseline}
     with pytest.raises(ValueError, match="disagree"):
         CopyBaseline().rollout(x0[:2], u)
     with pytest.raises(ValueError, match="mode='pixels'"):
@@ -54,3 +67,46 @@ def test_copy_baseline_scores_x0_against_each_true_frame(camera_rope_file) -> No
     # the rope moves: copying gets worse with the horizon
     iou = scores["iou"].mean(dim=0)
     assert iou[0] > iou[-1] and iou[0] < 1
+
+
+def test_blur_keeps_mass_and_spreads_a_pixel() -> None:
+    x = torch.zeros(1, 1, 50, 50)
+    x[0, 0, 25, 25] = 1.0
+    b = gaussian_blur(x, 1.0)
+    assert b.sum().item() == pytest.approx(1.0, abs=1e-6)  # away from the border
+    assert b[0, 0, 25, 25] < 1.0 and b[0, 0, 25, 26] == pytest.approx(b[0, 0, 26, 25].item())
+    assert b[0, 0, 25, 26] > b[0, 0, 25, 27] > 0
+    assert torch.equal(gaussian_blur(x, 0.0), x)
+
+
+def test_calibrated_copy_is_the_copy_blurred_and_checked() -> None:
+    x0 = torch.zeros(2, 1, 50, 50)
+    x0[:, 0, 20, 10:40] = 1.0  # a straight rope
+    u = torch.tensor([[[25.0, 25.0, 0.05, 1.0]]]).expand(2, 3, 4)
+    pred = CalibratedCopyBaseline(1.0, 0.2).rollout(x0, u)
+    assert pred.shape == (2, 3, 1, 50, 50)
+    assert torch.allclose(pred[:, 1], gaussian_blur(x0, 1.0))
+    assert (pred > 0.2).sum() > (x0 > 0.5).sum() * 3  # thicker than the copy
+    assert CalibratedCopyBaseline().sigma == COPY_SIGMA
+    with pytest.raises(ValueError, match="threshold must lie in"):
+        CalibratedCopyBaseline(1.0, 1.0)
+    with pytest.raises(ValueError, match="sigma must be"):
+        CalibratedCopyBaseline(-1.0, 0.5)
+
+
+def test_calibrate_copy_finds_the_dilation_that_pays(camera_rope_file) -> None:
+    """On a file, the chosen pair scores the best IoU of the grid, and the raw copy is in it."""
+    windows = RopeWindows(load_dataset(camera_rope_file), k=1, split="all")
+    chosen = calibrate_copy(windows, sigmas=(0.0, 1.0), grid=(0.2, 0.5))
+    ious = np.array(chosen["iou_step1"])
+    i, j = chosen["sigmas"].index(chosen["sigma"]), chosen["grid"].index(chosen["threshold"])
+    assert ious[i, j] == ious.max() and chosen["n_windows"] == len(windows)
+    masks, _ = windows.batch(np.arange(len(windows)))
+    scores, _ = evaluate_windows(CopyBaseline(), windows, np.arange(len(windows)))
+    assert chosen["iou_step1_copy"] == pytest.approx(scores["iou"][:, 0].double().mean().item())
+
+
+def test_shipped_calibration_is_the_studys_choice() -> None:
+    chosen = json.loads((ROOT / "results" / "copy_calibrated" / "calibration.json").read_text())
+    assert (chosen["sigma"], chosen["threshold"]) == (COPY_SIGMA, COPY_THRESHOLD)
+    assert chosen["split"] == "val" and chosen["data"] == "train20k.h5"

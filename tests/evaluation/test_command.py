@@ -47,7 +47,7 @@ def test_evaluate_writes_results_and_figures(
     printed = capsys.readouterr().out
     metrics = json.loads((out / "metrics.json").read_text())
     assert list(metrics["runs"]) == ["ours", "global"]
-    assert list(metrics["baselines"]) == ["copy"]
+    assert list(metrics["baselines"]) == ["copy", "copy_calibrated"]
     assert metrics["data"]["split"] == "all" and metrics["data"]["n_windows"] == 5
     assert metrics["data"]["n_windows_in_split"] == 30  # 10 episodes x (12 - 10 + 1)
     assert metrics["data"]["centreline_m"]["available"]
@@ -102,6 +102,16 @@ def test_evaluate_writes_results_and_figures(
     assert copy["reconstruction"] is None and copy["latent_units"] is None
     assert copy["vs_copy"] is None
     assert copy["model"] == "copy" and copy["empty"] == [0] * 10
+    # the calibrated copy: cut where the shipped calibration says, every run paired with it
+    calibrated = metrics["baselines"]["copy_calibrated"]
+    assert list(calibrated) == list(copy)
+    assert calibrated["threshold"]["value"] == 0.25 and calibrated["threshold"]["sigma"] == 0.5
+    for result in metrics["runs"].values():
+        diffs = result["vs_copy_calibrated"]["iou"]["diff"]
+        for diff, mine, theirs in zip(diffs, result["iou"]["mean"], calibrated["iou"]["mean"],
+                                      strict=True):  # fmt: skip
+            assert diff == pytest.approx(mine - theirs, abs=1e-6)
+    assert "against copy_calibrated, window by window" in printed
     data = load_dataset(camera_rope_file)
     starts = np.asarray(metrics["data"]["window_starts"])
     x0 = data.masks[starts] > 0.5
@@ -111,14 +121,14 @@ def test_evaluate_writes_results_and_figures(
         assert copy["iou"]["mean"][k - 1] == pytest.approx(hand, rel=1e-6)
     penalty = metrics["data"]["centreline_m"]["empty_penalty_m"]
     assert penalty == pytest.approx(1.4268, abs=1e-3)
-    # printed: a table row for every run and the baseline, and the reconstructions
-    for name in ("ours", "global", "copy"):
+    # printed: a table row for every run and the baselines, and the reconstructions
+    for name in ("ours", "global", "copy", "copy_calibrated"):
         assert re.search(rf"^{name} +\d", printed, re.MULTILINE), printed
     assert "autoencoder reconstruction" in printed and "live units" in printed
     assert re.search(r"^ours +1 +[-+]\d\.\d{3} \+- \d\.\d{3}", printed, re.MULTILINE), printed
     rows = list(csv.DictReader(open(out / "metrics.csv")))
-    # (2 runs + copy) x (6 metrics + empty_fraction) x 10 steps
-    assert len(rows) == 3 * 7 * 10 and set(rows[0]) == {"run", "step", "metric", "mean", "std"}
+    # (2 runs + 2 baselines) x (6 metrics + empty_fraction) x 10 steps
+    assert len(rows) == 4 * 7 * 10 and set(rows[0]) == {"run", "step", "metric", "mean", "std"}
     copy_iou = [float(r["mean"]) for r in rows if r["run"] == "copy" and r["metric"] == "iou"]
     assert copy_iou == pytest.approx(copy["iou"]["mean"])
     empties = [r for r in rows if r["run"] == "copy" and r["metric"] == "empty_fraction"]
@@ -128,9 +138,9 @@ def test_evaluate_writes_results_and_figures(
     with np.load(out / "comparison.npz") as z:
         assert z["truth"].shape == (3, 11, 50, 50) and z["predictions"].shape == (2, 3, 10, 50, 50)
         assert z["windows"].tolist() == metrics["evaluation"]["comparison_windows"] == [0, 14, 29]
-        assert z["baseline_names"].tolist() == ["copy"]
+        assert z["baseline_names"].tolist() == ["copy", "copy_calibrated"]
         copied = np.repeat(z["truth"][None, :, :1], 10, axis=2)  # x(0) for each step
-        np.testing.assert_array_equal(z["baseline_predictions"], copied)
+        np.testing.assert_array_equal(z["baseline_predictions"][:1], copied)
     # same inputs, same results (no randomness anywhere; metrics.json is written before the
     # figures, which are left out this time)
     without_figures(monkeypatch)
@@ -152,7 +162,7 @@ def test_evaluate_defaults_and_data_without_centrelines(
     assert main(evaluate(tiny_runs, plain_rope_file, out, "--steps", "3", "--split", "all")) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     entries = [*metrics["runs"].values(), *metrics["baselines"].values()]
-    assert len(entries) == 3
+    assert len(entries) == 4  # two runs, copy and copy_calibrated
     for r in entries:
         assert "centreline_m" not in r and "centreline_m_all" not in r
         assert len(r["iou"]["mean"]) == len(r["empty"]) == len(r["empty_fraction"]) == 3
@@ -286,7 +296,7 @@ def test_evaluation_is_a_function_and_matches_the_command(
     result = evaluate_runs({"lld": (model, config, tiny_runs[0])}, data, windows, settings)
     got = result.metrics
     assert got["evaluation"]["steps"] == 3 and got["evaluation"]["split"] == "all"
-    assert got["data"]["n_windows"] == 5 and set(got["baselines"]) == {"copy"}
+    assert got["data"]["n_windows"] == 5 and set(got["baselines"]) == {"copy", "copy_calibrated"}
     argv = ["evaluate", "--runs", str(tiny_runs[0]), "--names", "lld", "--data"]
     argv += [str(camera_rope_file), "--split", "all", "--steps", "3", "--max-windows", "5"]
     assert main(argv + ["--out", str(tmp_path / "e")]) == 0

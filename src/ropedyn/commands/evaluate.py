@@ -7,10 +7,12 @@ What is measured: docs/design.md, Evaluation.
 
 Every run predicts the same windows (k = --steps consecutive valid transitions of the split;
 `--split all` takes every window of the file, for a file held out as a whole) from x(0) and the
-true actions, and so does every baseline (`ropedyn.evaluation.baselines`: `copy` repeats x(0)).
+true actions, and so does every baseline (`ropedyn.evaluation.baselines`: `copy` repeats x(0),
+`copy_calibrated` repeats it blurred and cut where validation data chose).
 Writes, results first and figures drawn from them:
 
-    DIR/metrics.json    {"runs": {NAME: ENTRY}, "baselines": {"copy": ENTRY}, "data": {...},
+    DIR/metrics.json    {"runs": {NAME: ENTRY}, "baselines": {"copy": ENTRY, "copy_calibrated":
+                         ENTRY}, "data": {...},
                          "evaluation": {...}}; ENTRY: {"steps": [1..k], METRIC: {"mean": [k],
                          "std": [k]}, "empty": [k], "empty_fraction": [k], "reconstruction":
                          {...}, "latent_units": {...}}; null where a value is undefined
@@ -63,6 +65,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="binarise every run's predictions above this (default: each run's calibration.json"
         " from `ropedyn calibrate`, else 0.5)",
     )
+    add(
+        "--calibrate-copy",
+        metavar="FILE",
+        help="choose copy_calibrated's blur and threshold on this file's validation split "
+        "(default: the shipped values, chosen on the default training file's)",
+    )
     options.add_threads(parser)
 
 
@@ -86,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     from ropedyn.evaluation import protocol
     from ropedyn.evaluation.calibration import CalibrationError, check_threshold, read_threshold
     from ropedyn.evaluation.tables import (
+        calibrated_copy_table,
         copy_table,
         first_run_table,
         reconstruction_table,
@@ -117,6 +126,14 @@ def run(args: argparse.Namespace) -> int:
             read_threshold(r)
         except CalibrationError as err:
             raise CommandError(str(err)) from None
+    copy_calibration = None
+    if args.calibrate_copy is not None:
+        copy_calibration = _calibrate_copy(args.calibrate_copy)
+        print(
+            f"copy_calibrated: blur {copy_calibration['sigma']} px, threshold "
+            f"{copy_calibration['threshold']} (step-1 IoU {copy_calibration['iou_step1_best']:.3f}"
+            f" on the validation split of {args.calibrate_copy})"
+        )
     settings = protocol.EvaluationSettings(
         steps=args.steps,
         split=args.split,
@@ -125,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         max_windows=args.max_windows,
         batch_size=args.batch_size,
         threshold=threshold,
+        copy_calibration=copy_calibration,
     )
     runs = {}
     for run_dir, name in zip(args.runs, names, strict=True):
@@ -143,6 +161,10 @@ def run(args: argparse.Namespace) -> int:
     print()
     print(copy_table(printed))
     print()
+    calibrated = calibrated_copy_table(printed)
+    if calibrated:
+        print(calibrated)
+        print()
     against_first = first_run_table(printed)
     if against_first:
         print(against_first)
@@ -152,3 +174,21 @@ def run(args: argparse.Namespace) -> int:
     result.write(out)
     print(f"wrote {out / 'metrics.json'}, metrics.csv, metrics.png, comparison.png")
     return 0
+
+
+def _calibrate_copy(path: str) -> dict[str, Any]:
+    """copy_calibrated's {"sigma", "threshold", "source", "iou_step1_best"} from the validation
+    split of the file at `path`."""
+    from ropedyn.data.format import load_dataset
+    from ropedyn.evaluation.calibration import calibrate_copy
+
+    data = load_dataset(path)
+    windows = options.open_windows(data, 1, "val", path)
+    chosen = calibrate_copy(windows)
+    best = chosen["iou_step1"][chosen["sigmas"].index(chosen["sigma"])]
+    return {
+        "sigma": chosen["sigma"],
+        "threshold": chosen["threshold"],
+        "source": f"{path} (validation split)",
+        "iou_step1_best": best[chosen["grid"].index(chosen["threshold"])],
+    }

@@ -70,6 +70,47 @@ def calibrate_threshold(
     }
 
 
+COPY_SIGMAS = (0.0, 0.5, 0.75, 1.0, 1.5, 2.0)
+"""The blurs (pixels) `calibrate_copy` tries; 0 is the raw copy."""
+
+
+def calibrate_copy(
+    windows: Any,
+    sigmas: tuple[float, ...] = COPY_SIGMAS,
+    grid: tuple[float, ...] = GRID,
+    batch_size: int = 1024,
+) -> dict[str, Any]:
+    """`copy_calibrated`'s blur and threshold: the pair of highest mean one-step IoU of the
+    blurred x(t) against x(t+1) over every window of `windows`, as `calibrate_threshold`
+    chooses a run's threshold (ties: the smaller blur, then the threshold nearest 0.5)."""
+    from ropedyn.evaluation.baselines import gaussian_blur
+
+    if len(windows) == 0:
+        raise ValueError("calibration needs at least one window, got none")
+    grid = tuple(check_threshold(t, "grid") for t in grid)
+    totals = torch.zeros(len(sigmas), len(grid), dtype=torch.float64)
+    for lo in range(0, len(windows), batch_size):
+        masks, _ = windows.batch(np.arange(lo, min(lo + batch_size, len(windows))))
+        for i, sigma in enumerate(sigmas):
+            blurred = gaussian_blur(masks[:, 0], sigma)
+            for j, t in enumerate(grid):
+                totals[i, j] += iou(blurred, masks[:, 1], t).double().sum()
+    means = (totals / len(windows)).tolist()
+    pairs = [(i, j) for i in range(len(sigmas)) for j in range(len(grid))]
+    best = max(pairs, key=lambda p: (round(means[p[0]][p[1]], 12), -p[0], -abs(grid[p[1]] - 0.5)))
+    return {
+        "sigma": float(sigmas[best[0]]),
+        "threshold": grid[best[1]],
+        "sigmas": [float(s) for s in sigmas],
+        "grid": list(grid),
+        "iou_step1": means,
+        "iou_step1_copy": means[sigmas.index(0.0)][grid.index(DEFAULT_THRESHOLD)]
+        if 0.0 in sigmas and DEFAULT_THRESHOLD in grid
+        else None,
+        "n_windows": int(len(windows)),
+    }
+
+
 def iou_at(means: list[float], grid: tuple[float, ...], t: float) -> float:
     """The mean IoU of grid value t (NaN where t is not on the grid)."""
     return means[grid.index(t)] if t in grid else math.nan

@@ -112,18 +112,21 @@ def baseline_entry(
     steps: list[int],
     scores: dict[str, torch.Tensor],
     episodes: np.ndarray | None = None,
+    threshold: dict | None = None,
 ) -> dict:
-    """A baseline's metrics.json entry: a run's keys, null where a run has a trained model."""
+    """A baseline's metrics.json entry: a run's keys, null where a run has a trained model.
+    threshold: where its predictions were cut (default: binary predictions, where every
+    threshold in (0, 1) draws the same masks)."""
     return {
         "run_dir": None,
         "model": name,
-        # binary predictions: every threshold in (0, 1) draws the same masks
-        "threshold": {"value": 0.5, "source": "binary"},
+        "threshold": threshold or {"value": 0.5, "source": "binary"},
         "steps": steps,
         **summarise_steps(scores, episodes),
         "reconstruction": None,
         "latent_units": None,
         "vs_copy": None,
+        "vs_copy_calibrated": None,
     }
 
 
@@ -220,6 +223,7 @@ def model_entry(
     threshold: float = 0.5,
     first: tuple[str, dict[str, torch.Tensor]] | None = None,
     episodes: np.ndarray | None = None,
+    calibrated_copy_scores: dict[str, torch.Tensor] | None = None,
 ) -> tuple[dict[str, Any], np.ndarray, dict[str, torch.Tensor]]:
     """One model's metrics.json entry (steps, per-step metrics, reconstruction, latent units;
     with copy_scores, `copy`'s per-window scores on the same windows, also "vs_copy", the
@@ -228,7 +232,8 @@ def model_entry(
     over windows[indices], its predictions of the windows at positions `keep` of `indices`:
     C x k x 50 x 50, and its per-window scores (metric -> N x k). Its predicted and
     reconstructed pixels are rope above `threshold`. episodes: each window's episode (N,),
-    for intervals that resample whole episodes ("ci")."""
+    for intervals that resample whole episodes ("ci"). calibrated_copy_scores: those of
+    `copy_calibrated`, for "vs_copy_calibrated" as "vs_copy"."""
     from ropedyn.evaluation.reconstruction import reconstruction_summary
     from ropedyn.evaluation.rollouts import evaluate_windows
 
@@ -242,6 +247,8 @@ def model_entry(
     }
     if copy_scores is not None:
         entry["vs_copy"] = paired_difference(scores, copy_scores, episodes)
+    if calibrated_copy_scores is not None:
+        entry["vs_copy_calibrated"] = paired_difference(scores, calibrated_copy_scores, episodes)
     if first is not None:
         entry["vs_first"] = {"run": first[0], **paired_difference(scores, first[1], episodes)}
     return entry, pred[:, :, 0].numpy(), scores
@@ -256,19 +263,39 @@ def baseline_entries(
     height: float,
     keep: np.ndarray,
     episodes: np.ndarray | None = None,
+    copy_calibration: dict | None = None,
 ) -> tuple[dict[str, Any], list[np.ndarray], dict[str, dict[str, torch.Tensor]]]:
     """Every baseline's entry (`baseline_entry`) and predictions, as `model_entry` gives them,
-    and each one's per-window scores (name -> metric -> N x k)."""
-    from ropedyn.evaluation.baselines import BASELINES
+    and each one's per-window scores (name -> metric -> N x k). copy_calibration: {"sigma",
+    "threshold", "source"} of `copy_calibrated` (default: the shipped `COPY_SIGMA`,
+    `COPY_THRESHOLD`)."""
+    from ropedyn.evaluation.baselines import (
+        BASELINES,
+        COPY_SIGMA,
+        COPY_THRESHOLD,
+        CalibratedCopyBaseline,
+    )
     from ropedyn.evaluation.rollouts import evaluate_windows
 
+    calibration = copy_calibration or {
+        "sigma": COPY_SIGMA,
+        "threshold": COPY_THRESHOLD,
+        "source": "shipped (train20k.h5 validation split)",
+    }
     steps = list(range(1, windows.k + 1))
     entries, kept, raw = {}, [], {}
-    for name, baseline in BASELINES.items():
+    for name, kind in BASELINES.items():
+        threshold, cut = 0.5, None
+        if kind is CalibratedCopyBaseline:
+            baseline = kind(calibration["sigma"], calibration["threshold"])
+            threshold = baseline.threshold
+            cut = {"value": threshold, "source": calibration["source"], "sigma": baseline.sigma}
+        else:
+            baseline = kind()
         scores, pred = evaluate_windows(
-            baseline(), windows, indices, mode, batch_size, camera, height, keep=keep
+            baseline, windows, indices, mode, batch_size, camera, height, keep, threshold
         )
-        entries[name] = baseline_entry(name, steps, scores, episodes)
+        entries[name] = baseline_entry(name, steps, scores, episodes, cut)
         kept.append(pred[:, :, 0].numpy())
         raw[name] = scores
     return entries, kept, raw
@@ -314,6 +341,8 @@ class EvaluationSettings:
     batch_size: int = 256
     threshold: float | None = None
     """Binarise every run at this; None: each run's own (`calibration.read_threshold`)."""
+    copy_calibration: dict | None = None
+    """`copy_calibrated`'s {"sigma", "threshold", "source"}; None: the shipped values."""
 
 
 @dataclass
@@ -370,7 +399,9 @@ def evaluate_runs(
     how = (settings.mode, settings.batch_size, camera, height, cases)
     episodes = data.episode_of_frame()[windows.starts[indices]]  # for the intervals
     # the baselines first: every run is then compared with `copy` window by window
-    baselines, kept_baselines, raw = baseline_entries(windows, indices, *how, episodes)
+    baselines, kept_baselines, raw = baseline_entries(
+        windows, indices, *how, episodes, settings.copy_calibration
+    )
     results: dict[str, Any] = {}
     kept = []
     first = None
@@ -388,6 +419,7 @@ def evaluate_runs(
             threshold=threshold,
             first=first,
             episodes=episodes,
+            calibrated_copy_scores=raw["copy_calibrated"],
         )
         first = first or (name, scores)
         results[name] = {

@@ -118,6 +118,15 @@ def copy_table(metrics: dict[str, Any]) -> str:
     return title + "fraction of windows)\n" + paired_table(metrics, "vs_copy", "copy")
 
 
+def calibrated_copy_table(metrics: dict[str, Any]) -> str | None:
+    """`copy_table` against `copy_calibrated` ("vs_copy_calibrated"); None in files without it."""
+    if not any(e.get("vs_copy_calibrated") for e in metrics["runs"].values()):
+        return None
+    title = "against copy_calibrated, window by window (difference +- paired standard error; "
+    table = paired_table(metrics, "vs_copy_calibrated", "copy_calibrated")
+    return title + "better: fraction of windows)\n" + table
+
+
 def first_run_table(metrics: dict[str, Any]) -> str | None:
     """`copy_table` of every later run against the first one ("vs_first"); None with one run."""
     later = [e["vs_first"] for e in metrics["runs"].values() if e.get("vs_first")]

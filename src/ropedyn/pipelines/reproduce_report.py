@@ -44,10 +44,10 @@ def prediction_summary(metrics: dict) -> dict[str, dict]:
     """name -> per-step IoU and Chamfer, their means over the steps, steps that beat copy."""
     copy = metrics["baselines"]["copy"]
     out = {}
-    for name, entry in {**metrics["runs"], "copy": copy}.items():
+    for name, entry in {**metrics["runs"], **metrics["baselines"]}.items():
         iou, cham = entry["iou"]["mean"], entry["chamfer_px"]["mean"]
         row = {"iou": iou, "chamfer_px": cham, "iou_mean": _mean(iou), "chamfer_mean": _mean(cham)}
-        if name != "copy":
+        if name not in metrics["baselines"]:
             row["beats_copy_iou"] = [a > b for a, b in zip(iou, copy["iou"]["mean"], strict=True)]
             row["beats_copy_chamfer"] = [
                 a is not None and b is not None and a < b
@@ -363,7 +363,8 @@ def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine) 
     for mode, title in (("image", "image-feedback mode (the paper's)"), ("latent", "latent mode")):
         for key, label, better in (("iou", "IoU", "higher"), ("chamfer_px", "Chamfer px", "lower")):
             lines += [f"{label} ({better} is better), {title}:", ""]
-            rows = {name: pred[mode][name][key] for name in [*compared, "copy"]}
+            baselines = [n for n in ("copy", "copy_calibrated") if n in pred[mode]]
+            rows = {name: pred[mode][name][key] for name in [*compared, *baselines]}
             steps = range(1, len(rows["copy"]) + 1)
             lines += markdown_steps(rows, steps, reference="copy", better=better)
             lines.append("")
