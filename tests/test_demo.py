@@ -8,27 +8,17 @@ from ropedyn.cli import main
 from ropedyn.pipelines import demo
 
 
+# The rope settles for at most 0.15 s of simulated time after each action (the default allows
+# 1 s): a third of the simulation's cost, which is most of the demo's at these sizes.
+FAST_SIM = ["--set", "sim.settle_max_time=0.15"]
+
+
 @pytest.mark.slow
-def test_demo_runs_end_to_end(tmp_path) -> None:
+def test_demo_runs_end_to_end(tmp_path, monkeypatch, capsys) -> None:
     out = tmp_path / "demo"
-    argv = [
-        "demo",
-        "--out",
-        str(out),
-        "--transitions",
-        "40",
-        "--test-transitions",
-        "20",
-        "--epochs",
-        "1",
-        "--trials",
-        "2",
-        "--workers",
-        "1",
-        "--models",
-        "lld",
-        "--train",
-    ]
+    argv = ["demo", "--out", str(out), "--transitions", "40", "--test-transitions", "20"]
+    argv += ["--epochs", "1", "--trials", "2", "--workers", "1", "--models", "lld", "--train"]
+    argv += FAST_SIM
     assert main(argv) == 0
     metrics = json.loads((out / "evaluate" / "metrics.json").read_text())["runs"]["lld"]
     assert metrics["steps"] == list(range(1, 11))
@@ -38,8 +28,35 @@ def test_demo_runs_end_to_end(tmp_path) -> None:
         assert (out / name).stat().st_size > 0
     runs = json.loads((out / "evaluate" / "metrics.json").read_text())["runs"]
     assert set(runs) == {"lld", "pretrained-lld"}  # trained here, beside the shipped one
-    # a second run reuses the simulated data and the finished training runs
+    assert "settle_max_time=0.15" in (out / "report.md").read_text()
+    # a second run reuses the simulated data and the finished training run: neither is done
+    # again (its prediction, evaluation and planning are the first run's, stubbed here)
+    import importlib
+
+    collect = importlib.import_module("ropedyn.sim.collect")  # the module, not the function
+
+    def never(*args, **kwargs):
+        raise AssertionError("the second demo run simulated again")
+
+    best = out / "runs" / "lld" / "checkpoints" / "best.pt"
+    trained_at = best.stat().st_mtime_ns
+    first = {"metrics": json.loads((out / "evaluate" / "metrics.json").read_text()), "plan": plan}
+    monkeypatch.setattr(collect, "collect", never)
+    monkeypatch.setattr(demo, "_predict", lambda *args: None)
+    monkeypatch.setattr(demo, "_evaluate", lambda *args: first["metrics"])
+    monkeypatch.setattr(demo, "_plan", lambda *args: first["plan"])
+    capsys.readouterr()
     assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("exists, reused") == 2
+    assert best.stat().st_mtime_ns == trained_at  # the finished run was kept
+    # other settings than the files were made with are refused, not silently reused
+    assert main([*argv[:-2], "--set", "sim.settle_max_time=0.2"]) == 2
+    assert "simulated with other simulator settings (settle_max_time)" in capsys.readouterr().err
+    bigger = [*argv]
+    bigger[bigger.index("--test-transitions") + 1] = "30"
+    assert main(bigger) == 2
+    assert "holds a run of 20 transitions, not the 30" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
@@ -53,6 +70,8 @@ def test_demo_runs_end_to_end(tmp_path) -> None:
         (["--workers", "0"], "--workers must be at least 1, got 0"),
         (["--test-transitions", "5"], "--test-transitions must be at least 10"),
         (["--test-transitions", "20", "--trials", "30"], "--trials 30 is more than the 20"),
+        (["--set", "sim.nope=1"], "--set sim: unknown SimConfig fields: nope"),
+        (["--set", "trials=3"], "--set trials: demo sets simulator fields, as sim.FIELD"),
     ],
 )
 def test_bad_arguments_are_refused_before_simulating(
@@ -75,7 +94,7 @@ def test_bad_arguments_are_refused_before_simulating(
 def test_demo_uses_the_shipped_weights_by_default(tmp_path, capsys) -> None:
     """No training: a fresh held-out set, the shipped lld beside copy and no-op, report.md."""
     out = tmp_path / "demo"
-    argv = ["demo", "--out", str(out), "--test-transitions", "20", "--trials", "2"]
+    argv = ["demo", "--out", str(out), "--test-transitions", "20", "--trials", "2", *FAST_SIM]
     assert main(argv + ["--workers", "1", "--models", "lld"]) == 0
     assert not (out / "data" / "train.h5").exists() and not (out / "runs").exists()
     metrics = json.loads((out / "evaluate" / "metrics.json").read_text())

@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from ropedyn.commands import options
-from ropedyn.errors import SettingError
-from ropedyn.pipelines.demo import DemoSettings, run_demo, summary_lines
+from ropedyn.errors import CommandError, SettingError
+from ropedyn.pipelines.demo import DemoSettings, reuse_problem, run_demo, summary_lines
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "minutes on 2 cores), beside the shipped lld",
     )
     options.add_threads(p)
+    options.add_set(p, "the simulator's SimConfig, as sim.FIELD (sim.settle_max_time=0.15)")
 
 
 def check_args(args: argparse.Namespace) -> DemoSettings:
@@ -48,13 +49,25 @@ def check_args(args: argparse.Namespace) -> DemoSettings:
         models=tuple(args.models),
         train=args.train,
         threads=args.threads,
+        sim=_sim_overrides(args.set),
     )
     try:
         settings.check()
     except SettingError as err:
         raise options.as_flag(err) from None
     options.check_out_folder(args.out)
+    problem = reuse_problem(settings, args.out)
+    if problem:
+        raise CommandError(problem)
     return settings
+
+
+def _sim_overrides(items: list[str]) -> dict:
+    values = options.set_values(items)
+    bad = sorted(k for k in values if not k.startswith("sim."))
+    if bad:
+        raise CommandError(f"--set {bad[0]}: demo sets simulator fields, as sim.FIELD")
+    return {k[len("sim.") :]: v for k, v in values.items()}
 
 
 def run(args: argparse.Namespace) -> int:

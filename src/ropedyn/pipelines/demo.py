@@ -18,7 +18,7 @@ is a thin layer over it.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,18 @@ class DemoSettings:
     """torch CPU threads of the demo's own process (prediction, evaluation, planning; the
     training runs have their own, `TrainConfig.num_threads`): 'auto' (the free cores), a
     count, or 0 for torch's default."""
+    sim: dict[str, Any] = field(default_factory=dict)
+    """SimConfig fields to change from the defaults (e.g. settle_max_time); the shipped
+    weights were trained on the defaults."""
+
+    def sim_config(self):
+        """The simulator's settings: the defaults with `sim` applied (ValueError naming a bad
+        field)."""
+        import dataclasses
+
+        from ropedyn.sim.config import SimConfig
+
+        return SimConfig.from_dict({**dataclasses.asdict(SimConfig()), **self.sim})
 
     def check(self) -> None:
         """SettingError naming the first bad setting (before anything is simulated)."""
@@ -77,6 +89,10 @@ class DemoSettings:
                 f" {self.trials} is more than the {self.test_transitions} held-out "
                 "transitions they are drawn from",
             )
+        try:
+            self.sim_config()
+        except (TypeError, ValueError) as err:
+            raise SettingError("set", f" sim: {err}") from None
         if not self.models:
             raise SettingError("models", " must name at least one model")
         unknown = [m for m in self.models if m not in known_models()]
@@ -128,12 +144,13 @@ def _run(settings: DemoSettings, out: Path, log: Callable[[str], None]) -> dict[
         seconds[stage] = seconds.get(stage, 0.0) + now - clock
         clock = now
 
-    _simulate(settings, train_h5 if settings.train else None, test_h5, log)
+    _simulate(settings, out, log)
     lap("simulate")
     runs = _pretrained_runs(settings, log)
     if settings.train:
         trained = _train(settings, out, train_h5, log)
-        runs = {**trained, "pretrained-lld": _pretrained_runs(DemoSettings(), log)["lld"]}
+        shipped = _pretrained_runs(DemoSettings(models=("lld",)), log)["lld"]
+        runs = {**trained, "pretrained-lld": shipped}
     lap("train" if settings.train else "load")
     data_test = _load(test_h5)
     first = next(iter(runs))
@@ -167,20 +184,66 @@ def _load(path: Path):
     return load_dataset(path)
 
 
-def _simulate(settings: DemoSettings, train_h5: Path | None, test_h5: Path, log) -> None:
-    from ropedyn.sim.collect import collect
-
+def _data_files(settings: DemoSettings, out: Path) -> list[tuple[Path, int, int]]:
+    """(path, transitions, seed) of the files the demo simulates into `out`."""
     # The shipped weights were trained on data of seed 0: the held-out set never uses it.
     test_seed = settings.seed + 1 if settings.seed + 1 != 0 else 1
-    jobs = [(test_h5, settings.test_transitions, test_seed)]
-    if train_h5 is not None:
-        jobs.insert(0, (train_h5, settings.transitions, settings.seed))
-    for path, n, seed in jobs:
+    jobs = [(out / "data" / "test.h5", settings.test_transitions, test_seed)]
+    if settings.train:
+        jobs.insert(0, (out / "data" / "train.h5", settings.transitions, settings.seed))
+    return jobs
+
+
+def reuse_problem(settings: DemoSettings, out: str | Path) -> str | None:
+    """Why a data file already in `out` cannot be reused for these settings (it holds another
+    number of transitions, or was simulated with other simulator settings), or None."""
+    import dataclasses
+
+    from ropedyn.data.format import read_attrs
+    from ropedyn.sim.config import SimConfig
+
+    wanted = dataclasses.asdict(settings.sim_config())
+    for path, n, seed in _data_files(settings, Path(out)):
+        if not path.exists():
+            continue
+        try:
+            attrs = read_attrs(path)
+        except (OSError, ValueError) as err:
+            return f"{path} exists but cannot be read ({err}); remove it or use another --out"
+        stored = attrs["settings"]
+        if attrs["seed"] != seed:
+            return (
+                f"{path} was simulated with seed {attrs['seed']}, not {seed}; remove it or use "
+                "another --out"
+            )
+        if stored.get("transitions") != n:
+            return (
+                f"{path} holds a run of {stored.get('transitions')} transitions, not the {n} "
+                "asked for; remove it or use another --out"
+            )
+        have = {**dataclasses.asdict(SimConfig()), **stored.get("sim", {})}
+        differ = sorted(k for k in wanted if have.get(k) != wanted[k])
+        if differ:
+            return (
+                f"{path} was simulated with other simulator settings ({', '.join(differ)}); "
+                "remove it or use another --out"
+            )
+    return None
+
+
+def _simulate(settings: DemoSettings, out: Path, log) -> None:
+    from ropedyn.sim.collect import collect
+
+    problem = reuse_problem(settings, out)
+    if problem:
+        raise ValueError(problem)
+    config = settings.sim_config()
+    for path, n, seed in _data_files(settings, out):
         if path.exists():
             log(f"simulate: {path} exists, reused")
             continue
         log(f"simulate: {n} transitions, seed {seed} -> {path}")
-        collect(path, n, seed, settings.workers, progress=True)
+        collect(path, n, seed, settings.workers, config=config, progress=True)
 
 
 def _train(settings: DemoSettings, out: Path, train_h5: Path, log) -> dict[str, tuple]:
@@ -300,7 +363,14 @@ def write_report(out: Path, settings: DemoSettings, summary: dict[str, Any]) -> 
         "",
         f"Models: {', '.join(metrics['runs'])}, {source}. Held-out data: "
         f"{settings.test_transitions} transitions simulated now with another seed "
-        f"({metrics['data']['n_windows']} ten-step windows).",
+        f"({metrics['data']['n_windows']} ten-step windows)."
+        + (
+            " Simulator settings changed from the defaults: "
+            + ", ".join(f"{k}={v}" for k, v in sorted(settings.sim.items()))
+            + "."
+            if settings.sim
+            else ""
+        ),
         "",
         "## Prediction, ten steps (image-feedback rollouts), beside `copy` (x(t+k) = x(t))",
         "",

@@ -208,7 +208,7 @@ def _stages(
         (train_h5, scale.transitions, scale.seed),
         (test_h5, scale.test_transitions, scale.seed + 1),
     ):
-        _simulate(path, n, seed, workers, ray_address, log)
+        _simulate(path, n, seed, workers, ray_address, log, scale.sim_config())
     stages.finish("simulate")
 
     jobs = training_jobs(scale, train_h5, out / "runs")
@@ -272,10 +272,9 @@ def _check_same_scale(out: Path, scale: Scale) -> None:
     write_json_atomic(path, mine)
 
 
-def _simulate(path: Path, n: int, seed: int, workers: int, ray_address, log) -> None:
+def _simulate(path: Path, n: int, seed: int, workers: int, ray_address, log, config) -> None:
     from ropedyn.data.format import load_dataset
     from ropedyn.sim.collect import SIM_DATA_VERSION, collect
-    from ropedyn.sim.config import SimConfig
 
     if path.is_file():
         data = load_dataset(path)
@@ -286,7 +285,7 @@ def _simulate(path: Path, n: int, seed: int, workers: int, ray_address, log) -> 
                 "move it away to simulate it again"
             )
         version = data.settings.get("sim_data_version")
-        if version != SIM_DATA_VERSION or data.settings.get("sim") != SimConfig().to_dict():
+        if version != SIM_DATA_VERSION or data.settings.get("sim") != config.to_dict():
             raise ValueError(
                 f"{path} was simulated with other simulator settings or code (data version "
                 f"{version}, this code's {SIM_DATA_VERSION}); move it away to simulate it again"
@@ -295,7 +294,7 @@ def _simulate(path: Path, n: int, seed: int, workers: int, ray_address, log) -> 
         return
     log(f"      {path}: {n} transitions, seed {seed}")
     kwargs = {} if ray_address is None else {"ray_address": ray_address}
-    collect(path, n, seed, workers, progress=True, **kwargs)
+    collect(path, n, seed, workers, config=config, progress=True, **kwargs)
 
 
 def _evaluate(scale: Scale, out: Path, data_path: Path, runs: Path, names, mode, log) -> dict:

@@ -42,6 +42,14 @@ class Scale:
     max_windows: int | None = None
     """Evaluation windows (evenly spaced); None: every window of the held-out file."""
     seed: int = 0
+    sim: dict = field(default_factory=dict)
+    """SimConfig fields changed from the defaults for this scale's data."""
+
+    def sim_config(self):
+        """The simulator settings of this scale's data: the defaults with `sim` applied."""
+        from ropedyn.sim.config import SimConfig
+
+        return SimConfig.from_dict({**SimConfig().to_dict(), **self.sim})
 
     def __post_init__(self) -> None:
         from ropedyn.config import PRESET_NAMES
@@ -87,6 +95,9 @@ SCALES = {
         goal_steps=(2,),
         max_actions=3,
         max_windows=4,
+        # the rope settles for at most 0.15 s after each action (the default allows 1 s): a
+        # third of the simulation's cost, for a scale that checks the pipeline, not the physics
+        sim={"settle_max_time": 0.15},
     ),
 }
 
