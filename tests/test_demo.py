@@ -7,7 +7,6 @@ import pytest
 from ropedyn.cli import main
 from ropedyn.pipelines import demo
 
-
 # The rope settles for at most 0.15 s of simulated time after each action (the default allows
 # 1 s): a third of the simulation's cost, which is most of the demo's at these sizes.
 FAST_SIM = ["--set", "sim.settle_max_time=0.15"]
