@@ -7,7 +7,8 @@ Every number between `<!-- results:begin -->` and `<!-- results:end -->` comes f
 files; nothing is typed:
 
     results/centreline/evaluate-sealed-image/metrics.json   prediction, sealed test file
-    results/centreline/plan-sealed/{plan,intervals}.json     planning, sealed test file
+    results/centreline/plan-sealed/plan.json                 planning, sealed test file
+    results/oracle/plan-sealed/plan.json                     its upper bound (`plan --oracle`)
     docs/results/full/results.json                           the paper's claims
 """
 
@@ -27,6 +28,7 @@ README = ROOT / "README.md"
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 SEALED = ROOT / "results" / "centreline"
 FULL = ROOT / "docs" / "results" / "full" / "results.json"
+ORACLE = ROOT / "results" / "oracle" / "plan-sealed" / "plan.json"
 
 
 def _load(path: Path) -> dict:
@@ -64,9 +66,53 @@ def prediction() -> list[str]:
 
 def planning() -> list[str]:
     plan = _load(SEALED / "plan-sealed" / "plan.json")
-    intervals = _load(SEALED / "plan-sealed" / "intervals.json")
-    rows = plan_table(plan, intervals)
+    old = (
+        SEALED / "plan-sealed" / "intervals.json"
+    )  # intervals of a file from before plan.json had them
+    intervals = _load(old) if old.is_file() else None
+    oracle = _load(ORACLE) if ORACLE.is_file() else None
+    rows = plan_table(plan, intervals, oracle)
     return ["**Planning**, " + rows[0][0].lower() + rows[0][1:], *rows[1:]]
+
+
+PAPER_TABLE_I = {
+    "ours (paper)": (18.20, 9.46, 0.59, 0.27),
+    "E2C++ (paper)": (29.35, 5.86, 1.12, 0.18),
+}
+"""The paper's Table I: action score and state score, mean +- std over its 100 trials."""
+
+
+def table_one() -> list[str]:
+    """The paper's Table I beside the same scores of the planned models on the sealed file."""
+    plan = _load(SEALED / "plan-sealed" / "plan.json")
+    entries = dict(plan["runs"])
+    if ORACLE.is_file():
+        entries["oracle"] = _load(ORACLE)["baselines"]["oracle"]
+    entries["random"] = plan["baselines"]["random"]
+    out = [
+        "**The paper's Table I** beside the same scores of these one-step trials: the action "
+        "score is the mean over (x, y, l, theta) of (planned - true)^2, here in pixels, metres "
+        "and radians (theta's raw difference, as the paper's MSE), so x and y dominate it; the "
+        "paper does not give its units. The state score is the pixel MSE of the model's "
+        "prediction under the planned action against the goal, here the mean over the 2,500 "
+        "pixels and the sum; the paper's scale is not stated (as a mean, 0.59 would be 59% of "
+        "the pixels wrong; as a sum, under one pixel). Several actions reach one goal, so a low "
+        "action score is not needed to plan well:",
+        "",
+        "| planner | action score | state score, the paper's scale | pixel mean | pixel sum |",
+        "|---|---|---|---|---|",
+    ]
+    for name, (a, a_sd, st, st_sd) in PAPER_TABLE_I.items():
+        out.append(f"| {name} | {a:.2f} +- {a_sd:.2f} | {st:.2f} +- {st_sd:.2f} | - | - |")
+    for name, r in entries.items():
+        action = r.get("action_score")
+        cells = ["-"] if action is None else [f"{action['mean']:.2f} +- {action['std']:.2f}"]
+        cells.append("-")
+        for key, digits in (("state_score", 4), ("state_score_sum", 1)):
+            v = r.get(key)
+            cells.append("-" if v is None else f"{v['mean']:.{digits}f} +- {v['std']:.{digits}f}")
+        out.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    return out
 
 
 def claims() -> list[str]:
@@ -88,7 +134,7 @@ def claims() -> list[str]:
 
 
 def block() -> str:
-    lines = [BEGIN, *prediction(), "", *planning(), "", *claims(), END]
+    lines = [BEGIN, *prediction(), "", *planning(), "", *table_one(), "", *claims(), END]
     return "\n".join(lines)
 
 

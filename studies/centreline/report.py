@@ -175,9 +175,35 @@ def _with_ci(value: float, stat: dict | None, digits: int) -> str:
     return _f(value, digits) + ("" if ci is None else f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]")
 
 
-def plan_table(plan: dict, intervals: dict | None) -> list[str]:
+def _plan_ci(name: str, stat: dict | None, intervals: dict | None, key: str) -> dict | None:
+    """A planning mean's interval: inline in plan.json (`ropedyn plan` writes them), else from
+    an intervals.json that `studies/centreline/plan_intervals.py` wrote for an older file."""
+    if stat is not None and stat.get("ci") is not None:
+        return stat
+    found = (((intervals or {}).get("runs") or {}).get(name) or {}).get(key)
+    return found
+
+
+def plan_table(plan: dict, intervals: dict | None, oracle: dict | None = None) -> list[str]:
+    """The closed-loop planning table of a plan.json; oracle: a plan.json with
+    baselines.oracle on the same one-step trials (`ropedyn plan --oracle`), its row added."""
     s = plan["settings"]
-    entries = {**plan["runs"], **plan["baselines"]}
+    entries = dict(plan["runs"])
+    note = ""
+    if oracle is not None:
+        o = oracle["settings"]
+        if o["frames"] != s["frames"] or o["data"] != s["data"]:
+            raise SystemExit("the oracle's plan.json has other one-step trials than the models'")
+        entries["oracle"] = oracle["baselines"]["oracle"]
+        pop = entries["oracle"]
+        note = (
+            f" `oracle` is the same planner with the simulator as its model, on the same "
+            f"one-step goals and its own {max(o['goal_trials'].values())} goals per k (N = "
+            f"{pop['population']}, at most {pop['max_iterations']} iterations: "
+            f"{pop['simulated_per_plan']['mean']:.0f} simulated drags per plan, "
+            "[docs/planning.md](docs/planning.md))."
+        )
+    entries.update(plan["baselines"])
     ks = list(next(iter(plan["runs"].values()))["goals"])
     head = "| policy | one-step IoU | centreline cm | " + " | ".join(
         f"k = {k}: success | cm | actions" for k in ks
@@ -187,19 +213,17 @@ def plan_table(plan: dict, intervals: dict | None) -> list[str]:
         f"{max(s['goal_trials'].values())} goals per k (k true actions away, up to "
         f"{s['max_actions']} actions, success: the centreline within {100 * s['success_m']:.0f}"
         f" cm of the goal's), CEM cost `{s['cost']}`, H = {s['horizon']}, N = "
-        f"{s['cem']['population']}; 95% intervals resample whole episodes "
-        "(`studies/centreline/plan_intervals.py`):",
+        f"{s['cem']['population']}; 95% intervals resample whole episodes." + note,
         "",
         head + " |",
         "|---|---|---|" + "---|---|---|" * len(ks),
     ]
     for name, r in entries.items():
-        ci = ((intervals or {}).get("runs") or {}).get(name, {})
         c = r.get("closed_loop")
         cells = ["-", "-"]
         if c is not None:
             cells = [
-                _with_ci(c["iou"]["mean"], ci.get("one_step_iou"), 3),
+                _with_ci(c["iou"]["mean"], _plan_ci(name, c["iou"], intervals, "one_step_iou"), 3),
                 _f(100 * c["centreline_m"]["mean"], 2),
             ]
         for k in ks:
@@ -207,8 +231,10 @@ def plan_table(plan: dict, intervals: dict | None) -> list[str]:
             if g is None:
                 cells += ["-", "-", "-"]
                 continue
+            inline = {"ci": g.get("success_rate_ci")}
+            ci = _plan_ci(name, inline, intervals, f"goal_{k}_success")
             cells += [
-                _with_ci(g["success_rate"], ci.get(f"goal_{k}_success"), 2),
+                _with_ci(g["success_rate"], ci, 2),
                 _f(100 * g["centreline_m"]["mean"], 2),
                 _f(g["actions_taken"]["mean"], 1),
             ]
