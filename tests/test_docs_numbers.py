@@ -1,15 +1,18 @@
-"""The README's results and the centreline study's page are what the results files say, and
+"""The README's results and the generated study pages are what the results files say, and
 the README's Python blocks run as written."""
 
 import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_centreline_tables_are_generated_from_the_results() -> None:
-    script = ROOT / "studies" / "centreline" / "report.py"
+@pytest.mark.parametrize("study", ["centreline", "oracle", "copy_calibrated"])
+def test_study_pages_are_generated_from_the_results(study) -> None:
+    script = ROOT / "studies" / study / "report.py"
     done = subprocess.run(
         [sys.executable, str(script), "--check"], capture_output=True, text=True, cwd=ROOT
     )

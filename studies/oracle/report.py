@@ -1,0 +1,159 @@
+"""Write docs/studies/oracle.md from the oracle's results files.
+
+    python studies/oracle/report.py            # rewrites the page
+    python studies/oracle/report.py --check    # exit 1 if the page differs from the results
+
+Reads results/oracle/population.json (`studies/oracle/population.py`, the development file)
+and, when it exists, results/oracle/plan-sealed/plan.json (`ropedyn plan --oracle` on the
+sealed test file) beside the models' results/centreline/plan-sealed/plan.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PAGE = ROOT / "docs" / "studies" / "oracle.md"
+POPULATION = ROOT / "results" / "oracle" / "population.json"
+SEALED = ROOT / "results" / "oracle" / "plan-sealed" / "plan.json"
+MODELS = ROOT / "results" / "centreline" / "plan-sealed" / "plan.json"
+
+
+def _ci(stat: dict, scale: float = 1.0, digits: int = 3) -> str:
+    text = f"{scale * stat['mean']:.{digits}f}"
+    if stat.get("ci"):
+        low, high = stat["ci"]
+        text += f" [{scale * low:.{digits}f}, {scale * high:.{digits}f}]"
+    return text
+
+
+def population_table(p: dict) -> list[str]:
+    m = p["machine"]
+    out = [
+        f"Data: `{Path(p['data']).name}` (the development file), {p['trials']} one-step trials "
+        f"x(t) -> x(t+1) drawn with seed {p['seed']} from every episode, the same trials for "
+        f"every population; at most {next(iter(p['populations'].values()))['max_iterations']} "
+        "CEM iterations, half of each population elites. Machine: "
+        f"{m['cpu']}, {m['cores_available']} cores, one thread, beside other work (the seconds "
+        "are wall time per plan under that load). 95% intervals resample whole episodes.",
+        "",
+        "| population | simulated drags per plan | s per plan | centreline cm | IoU | "
+        "within 2 cm |",
+        "|---|---|---|---|---|---|",
+    ]
+    for n, e in sorted(p["populations"].items(), key=lambda kv: int(kv[0])):
+        out.append(
+            f"| {n} | {e['simulated_per_plan']:.0f} | {e['seconds_per_plan']:.1f} | "
+            f"{_ci(e['centreline_m'], 100, 2)} | {_ci(e['iou'])} | {_ci(e['success_rate'], 1, 2)} |"
+        )
+    z = p["no_op"]
+    out.append(
+        f"| doing nothing | 0 | - | {_ci(z['centreline_m'], 100, 2)} | {_ci(z['iou'])} | "
+        f"{_ci(z['success_rate'], 1, 2)} |"
+    )
+    return out
+
+
+def sealed_table(oracle: dict, models: dict) -> list[str]:
+    o, s = oracle["baselines"]["oracle"], oracle["settings"]
+    rows = {"oracle": o, **models["runs"]}
+    rows.update({k: oracle["baselines"][k] for k in ("ground_truth", "no_op")})
+    same = s["frames"] == models["settings"]["frames"]
+    ks = list(o["goals"] or {})
+    out = [
+        f"On the sealed file `{Path(s['data']).name}`: the oracle at population "
+        f"{o['population']} on {s['trials']} one-step goals "
+        + ("(the models' own trials)" if same else "(other trials than the models')")
+        + f" and {max(s['goal_trials'].values())} goals per k of its own draw; the models "
+        f"with {max(models['settings']['goal_trials'].values())} per k. Success: the "
+        f"centreline within {100 * s['success_m']:.0f} cm, up to {s['max_actions']} actions.",
+        "",
+        "| policy | one-step IoU | one-step centreline cm | "
+        + " | ".join(f"k = {k}: success" for k in ks)
+        + " |",
+        "|---|---|---|" + "---|" * len(ks),
+    ]
+    for name, r in rows.items():
+        c = r["closed_loop"]
+        cells = [_ci(c["iou"]), _ci(c["centreline_m"], 100, 2)]
+        for k in ks:
+            g = (r.get("goals") or {}).get(k)
+            cells.append(
+                "-"
+                if g is None
+                else _ci({"mean": g["success_rate"], "ci": g.get("success_rate_ci")}, 1, 2)
+            )
+        out.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    return out
+
+
+def page() -> str:
+    lines = [
+        "# The planning upper bound: the simulator as the planner's model",
+        "",
+        "**Question.** How much of the planning gap is the model's, and how much the search's? "
+        "`ropedyn plan --oracle` plans with the same CEM, grasp constraint, horizon and trials, "
+        "scoring each candidate by simulating it from the exact current state "
+        "([../planning.md](../planning.md)). Each candidate costs a simulated drag, so the "
+        "oracle can afford only small populations on this machine: how does its result "
+        "depend on the population?",
+        "",
+        "**Rerun.** `python studies/oracle/population.py --data test2k.h5 --trials 30 "
+        "--populations 5 10 20`; `ropedyn plan --oracle --data sealed2k.h5 --split all "
+        "--trials 100 --goal-trials 20 --seed 0 --threads 1 --out results/oracle/plan-sealed`; "
+        "`python studies/oracle/report.py` writes this page.",
+        "",
+        "## Population, on the development file",
+        "",
+    ]
+    if not POPULATION.is_file():
+        raise SystemExit(f"{POPULATION.relative_to(ROOT)} is missing")
+    population = json.loads(POPULATION.read_text())
+    lines += population_table(population)
+    if SEALED.is_file():
+        lines += ["", "## The bound on the sealed file", ""]
+        lines += sealed_table(json.loads(SEALED.read_text()), json.loads(MODELS.read_text()))
+    lines += ["", "## Verdict", "", *verdict(population), ""]
+    return "\n".join(lines)
+
+
+def verdict(p: dict) -> list[str]:
+    pops = sorted(p["populations"].items(), key=lambda kv: int(kv[0]))
+    (lo, first), (hi, last) = pops[0], pops[-1]
+    return [
+        f"The search, not the prediction, limits the oracle at these sizes: from population "
+        f"{lo} to {hi} its one-step success within 2 cm goes from "
+        f"{first['success_rate']['mean']:.2f} to {last['success_rate']['mean']:.2f} and its "
+        f"centreline error from {100 * first['centreline_m']['mean']:.2f} to "
+        f"{100 * last['centreline_m']['mean']:.2f} cm, with exact predictions throughout. The "
+        f"model planners score about 1,000 candidates per plan; the oracle's "
+        f"{last['simulated_per_plan']:.0f} at most are far fewer, so its numbers are a lower "
+        "bound on what exact prediction allows, and a model that beats it beats it by "
+        "searching more, not by predicting better. The shipped default, population "
+        "10, is what one core affords for 100 one-step goals and 20 goals per k in about an hour.",
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true")
+    args = parser.parse_args(argv)
+    text = page()
+    if args.check:
+        if not PAGE.is_file() or PAGE.read_text() != text:
+            print(
+                f"{PAGE.relative_to(ROOT)} is out of date; run studies/oracle/report.py",
+                file=sys.stderr,
+            )
+            return 1
+        return 0
+    PAGE.write_text(text)
+    print(f"wrote {PAGE.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
