@@ -123,18 +123,34 @@ def page() -> str:
 def verdict(p: dict) -> list[str]:
     pops = sorted(p["populations"].items(), key=lambda kv: int(kv[0]))
     (lo, first), (hi, last) = pops[0], pops[-1]
-    return [
+    models = json.loads(MODELS.read_text())
+    population = models["settings"]["cem"]["population"]
+    scored = {n: population * r["iterations"]["mean"] for n, r in models["runs"].items()}
+    fewest = min(scored.values())
+    out = [
         f"The search, not the prediction, limits the oracle at these sizes: from population "
         f"{lo} to {hi} its one-step success within 2 cm goes from "
         f"{first['success_rate']['mean']:.2f} to {last['success_rate']['mean']:.2f} and its "
         f"centreline error from {100 * first['centreline_m']['mean']:.2f} to "
-        f"{100 * last['centreline_m']['mean']:.2f} cm, with exact predictions throughout. The "
-        f"model planners score about 1,000 candidates per plan; the oracle's "
-        f"{last['simulated_per_plan']:.0f} at most are far fewer, so its numbers are a lower "
-        "bound on what exact prediction allows, and a model that beats it beats it by "
-        "searching more, not by predicting better. The shipped default, population "
-        "10, is what one core affords for 100 one-step goals and 20 goals per k in about an hour.",
+        f"{100 * last['centreline_m']['mean']:.2f} cm, with exact predictions throughout, and "
+        "it has not levelled off. The model planners score "
+        f"{fewest:.0f} or more candidates per plan (N = {population} times their mean "
+        f"iterations on the sealed file); the oracle at most {last['simulated_per_plan']:.0f}. "
+        "Its numbers are therefore a lower bound on what exact prediction allows, not the "
+        "ceiling: where a model plans better than the oracle it does so by searching more. "
+        "The split of a gap into model error and search error holds only at equal search; "
+        "on this machine the oracle cannot be given the models' budget (one simulated drag "
+        "per candidate).",
     ]
+    if SEALED.is_file():
+        o = json.loads(SEALED.read_text())["baselines"]["oracle"]
+        out += [
+            "",
+            f"On the sealed file the oracle ran at population {o['population']}, "
+            f"{o['plan_seconds']['mean']:.1f} s per plan on average (one core, beside other "
+            "work).",
+        ]
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
