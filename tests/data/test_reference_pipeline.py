@@ -64,6 +64,9 @@ def test_import_train_evaluate_plan_with_default_flags(tmp_path, capsys) -> None
 
     plan = tmp_path / "plan"
     argv = ["plan", "--runs", str(run), "--data", str(h5), "--out", str(plan)]
+    # the default trials and split; a small CEM population, since what is checked is which
+    # trials an imported file gives, not how well they are planned
+    argv += ["--population", "10", "--elites", "5"]
     assert main([*argv, "--no-closed-loop", "--goal-steps"]) == 0
     report = json.loads((plan / "plan.json").read_text())
     frames = report["settings"]["frames"]

@@ -74,10 +74,10 @@ class LatentDynamics(nn.Module):
         super().__init__()
         p, r, h = cfg.latent_state, cfg.latent_dynamics.rank, cfg.head_hidden
         self.p, self.q, self.r = p, q, r
-        self.k0 = nn.Parameter(torch.eye(p))
+        self.k0 = nn.Parameter(identity(p))
         self.l0 = nn.Parameter(torch.zeros(p, q))
-        self.v = nn.Parameter(torch.randn(p, r) / math.sqrt(p))
-        self.qf = nn.Parameter(torch.randn(q, r) / math.sqrt(q))
+        self.v = nn.Parameter(torch.randn(p, r, device="cpu") / math.sqrt(p))  # cpu: see identity
+        self.qf = nn.Parameter(torch.randn(q, r, device="cpu") / math.sqrt(q))
         self.state_trunk = mlp((p, h), final_relu=True)
         self.control_trunk = mlp((h + q + action_input_dim(cfg.theta_as_trig), h), final_relu=True)
         self.u_head = nn.Linear(h, p * r)
@@ -118,7 +118,7 @@ class GlobalDynamics(nn.Module):
     def __init__(self, cfg: ModelConfig, q: int) -> None:
         super().__init__()
         p = cfg.latent_state
-        self.k = nn.Parameter(torch.eye(p))
+        self.k = nn.Parameter(identity(p))
         self.l = nn.Parameter(torch.zeros(p, q))
 
     def matrices(
@@ -131,6 +131,17 @@ class GlobalDynamics(nn.Module):
         self, g: torch.Tensor, a: torch.Tensor, u_n: torch.Tensor, x: torch.Tensor | None = None
     ) -> torch.Tensor:
         return g @ self.k.T + a @ self.l.T
+
+
+def identity(p: int) -> torch.Tensor:
+    """The p x p identity on the current device. Not `torch.eye`, and small tensors computed
+    with device="cpu" elsewhere in the constructors: on the meta device, where
+    `registry.parameter_count` builds models to count them, such ops run through torch's
+    Python decompositions, whose first use imports its compiler stack (seconds per process);
+    zeros and a filled diagonal cost nothing."""
+    out = torch.zeros(p, p)
+    out.diagonal().fill_(1.0)
+    return out
 
 
 DYNAMICS = {"image": ImageDynamics, "latent": LatentDynamics, "global": GlobalDynamics}

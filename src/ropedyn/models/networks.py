@@ -64,7 +64,7 @@ class CoordinatePlanes(nn.Module):
 
     def __init__(self) -> None:
         super().__init__()
-        ramp = torch.linspace(-1.0, 1.0, IMAGE_SIZE)
+        ramp = torch.linspace(-1.0, 1.0, IMAGE_SIZE, device="cpu")
         planes = torch.stack([ramp.expand(IMAGE_SIZE, -1), ramp[:, None].expand(-1, IMAGE_SIZE)])
         self.register_buffer("planes", planes[None], persistent=False)  # 1 x 2 x 50 x 50
 
@@ -225,7 +225,7 @@ class MaskRefiner(nn.Module):
         layers.append(last)
         self.net = nn.Sequential(*layers).to(memory_format=NHWC)
         self.copy_gain = nn.Parameter(torch.tensor(4.0))
-        centres = torch.arange(IMAGE_SIZE, dtype=torch.float32) + 0.5
+        centres = torch.arange(IMAGE_SIZE, dtype=torch.float32, device="cpu") + 0.5
         self.register_buffer("centres", centres, persistent=False)
 
     def forward(self, decoded: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -298,7 +298,9 @@ class DragWarp(nn.Module):
         nn.init.zeros_(last.bias)
         self.field = nn.Sequential(nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), last)
         side = IMAGE_SIZE / grid
-        centres = (torch.arange(grid, dtype=torch.float32) + 0.5) * side  # pixel coordinates
+        centres = (
+            torch.arange(grid, dtype=torch.float32, device="cpu") + 0.5
+        ) * side  # pixel coordinates
         cols, rows = centres[None, :].expand(grid, grid), centres[:, None].expand(grid, grid)
         self.register_buffer("places", torch.stack([cols, rows], -1).reshape(-1, 2), False)
 
@@ -364,7 +366,7 @@ class DragWarp(nn.Module):
     @staticmethod
     def pixel_grid(size: int = IMAGE_SIZE) -> torch.Tensor:
         """Every pixel's centre (column, row; at .5), 1 x 2 x size x size float32."""
-        pixel = torch.arange(size, dtype=torch.float32) + 0.5
+        pixel = torch.arange(size, dtype=torch.float32, device="cpu") + 0.5
         cols, rows = pixel[None, :].expand(size, size), pixel[:, None].expand(size, size)
         return torch.stack([cols, rows], 0)[None]
 
@@ -413,7 +415,7 @@ class GraspCrop(nn.Module):
     def __init__(self, side: int, channels: int, context: int) -> None:
         super().__init__()
         self.side = side
-        offset = torch.arange(side, dtype=torch.float32) - side / 2 + 0.5
+        offset = torch.arange(side, dtype=torch.float32, device="cpu") - side / 2 + 0.5
         cols, rows = offset[None, :].expand(side, side), offset[:, None].expand(side, side)
         self.register_buffer("offsets", torch.stack([cols, rows], 0)[None], False)  # 1x2xSxS
         ramp = ((side / 2 - offset.abs()) / self.TAPER).clamp(max=1.0)

@@ -104,7 +104,7 @@ class Mover(torch.nn.Module):
     def __init__(self, plane: TablePlane, split: int = 4) -> None:
         super().__init__()
         self.plane, self.split = plane, split
-        pixel = torch.arange(IMAGE_SIZE, dtype=torch.float32) + 0.5
+        pixel = torch.arange(IMAGE_SIZE, dtype=torch.float32, device="cpu") + 0.5
         rows, cols = torch.meshgrid(pixel, pixel, indexing="ij")
         self.register_buffer("pixels", torch.stack([cols, rows], -1).reshape(-1, 2), False)
 

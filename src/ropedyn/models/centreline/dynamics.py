@@ -110,7 +110,7 @@ class RopeDynamics(nn.Module):
         super().__init__()
         self.net = NETWORKS[config.network](config)
         v = config.n_vertices
-        along = torch.arange(v, dtype=torch.float32)
+        along = torch.arange(v, dtype=torch.float32, device="cpu")
         self.register_buffer(
             "end_distance", torch.minimum(along, v - 1 - along) / ((v - 1) / 2), False
         )

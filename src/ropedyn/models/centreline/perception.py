@@ -54,7 +54,7 @@ class LearnedPerception(nn.Module):
             nn.Linear(config.perception_hidden, 2 * config.n_vertices),
         )
         self.n_vertices = config.n_vertices
-        lin = torch.linspace(-1, 1, IMAGE_SIZE)
+        lin = torch.linspace(-1, 1, IMAGE_SIZE, device="cpu")
         rows, cols = torch.meshgrid(lin, lin, indexing="ij")
         self.register_buffer("coords", torch.stack([cols, rows])[None], persistent=False)
 
