@@ -6,6 +6,7 @@ import errno
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,3 +73,70 @@ def test_os_errors_about_files_are_one_line(data_file, monkeypatch, capsys, erro
     monkeypatch.setattr("ropedyn.commands.info.run", failing)
     assert main(["info", str(data_file)]) == 2
     assert capsys.readouterr().err == f"ropedyn info: error: {message}\n"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--out", "{tmp}/s.h5", "--transitions", "10"],
+        ["demo", "--out", "{tmp}/demo"],
+        ["reproduce", "--out", "{tmp}/repro", "--scale", "tiny"],
+        ["sweep", "--data", "d.h5", "--test", "t.h5", "--out", "{tmp}/sweep", "--grid",
+         "train.seed=0,1"],
+    ],
+)  # fmt: skip
+def test_worker_counts_beyond_the_machine_are_refused_before_any_start(
+    argv, tmp_path, capsys
+) -> None:
+    """100,000 simulation workers once exhausted the memory of a 24 GB machine."""
+    from ropedyn.threads import max_workers
+
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main([*argv, "--workers", "100000"]) == 2
+    err = capsys.readouterr().err
+    assert f"--workers 100000 is more than this machine runs: at most {max_workers()}" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_outputs_inside_the_installed_package_are_refused(tmp_path, capsys) -> None:
+    import ropedyn
+
+    inside = Path(ropedyn.__file__).parent / "results-here"
+    fixture = "tests/fixtures/small-30.h5"
+    for argv in (
+        ["train", "--data", fixture, "--out", str(inside), "--preset", "tiny"],
+        ["evaluate", "--runs", "pretrained:default", "--data", fixture, "--out", str(inside)],
+        ["simulate", "--out", str(inside / "s.h5"), "--transitions", "5"],
+    ):
+        assert main(argv) == 2
+        assert "lies inside the installed ropedyn package" in capsys.readouterr().err
+        assert not inside.exists()
+
+
+def test_a_run_folder_is_not_another_commands_out(tmp_path, capsys) -> None:
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    (run / "metrics.csv").write_text("epoch\n")
+    argv = ["evaluate", "--runs", "pretrained:default", "--data", "tests/fixtures/small-30.h5"]
+    assert main([*argv, "--out", str(run)]) == 2
+    assert "is a trained run's folder" in capsys.readouterr().err
+    assert (run / "metrics.csv").read_text() == "epoch\n"
+
+
+@pytest.mark.parametrize(
+    "setting, message",
+    [
+        ("preset=paper", "--set preset: choose it with --preset"),
+        ("model=e2c", "--set model: choose it with --model"),
+        ("model_config.latent_state=16.5", "model_config.latent_state=16.5: must be an integer"),
+        ("model_config.latent_state=1e308", "model_config.latent_state=1e+308: must be an integer"),
+        ("train.progress=3", "train.progress=3: must be true or false"),
+    ],
+)
+def test_train_set_is_checked_before_a_folder_exists(tmp_path, capsys, setting, message) -> None:
+    out = tmp_path / "run"
+    argv = ["train", "--data", "tests/fixtures/small-30.h5", "--out", str(out), "--preset", "tiny"]
+    assert main([*argv, "--set", setting]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()

@@ -12,7 +12,9 @@ import contextlib
 import importlib
 import os
 import select
+import signal
 import sys
+import threading
 import warnings
 from collections.abc import Iterator
 
@@ -125,10 +127,13 @@ def main(argv: list[str] | None = None) -> int:
     name = f"ropedyn {args.command}"
     try:
         module = importlib.import_module(COMMANDS[args.command][0])
-        with _notes_as_lines(name):
+        with _notes_as_lines(name), _sigterm_as_interrupt():
             status = int(module.run(args) or 0)
         sys.stdout.flush()  # a closed pipe fails here, not at exit with a traceback
         return status
+    except Terminated:
+        print(f"{name}: terminated (SIGTERM); rerun the same command to resume", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print(f"{name}: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130
@@ -159,6 +164,29 @@ def main(argv: list[str] | None = None) -> int:
 
 
 PATH_ERRORS = (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Ctrl-C raises KeyboardInterrupt, so that the same
+    clean-up runs (temporary files removed, worker pools stopped) and the work resumes."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM handled like Ctrl-C while a command runs (main thread only: elsewhere Python
+    allows no handler), the previous handler restored afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 @contextlib.contextmanager

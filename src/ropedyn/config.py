@@ -99,6 +99,32 @@ def _integer(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
+_SIMPLE_TYPES = {
+    "int": "an integer",
+    "float": "a number",
+    "bool": "true or false",
+    "str": "a string",
+}
+
+
+def _check_types(owner: str, obj: Any) -> None:
+    """Every field annotated int, float, bool or str holds one (an int is a float; a float is
+    never an int; a bool is neither; ranges and finiteness are the classes' own checks):
+    `--set model_config.latent_state=16.5` fails here, naming the key, not inside torch."""
+    for f in dataclasses.fields(obj):
+        kind, value = f.type, getattr(obj, f.name)
+        if kind not in _SIMPLE_TYPES:
+            continue
+        ok = {
+            "int": _integer(value),
+            "float": isinstance(value, (int, float)) and not isinstance(value, bool),
+            "bool": isinstance(value, bool),
+            "str": isinstance(value, str),
+        }[kind]
+        if not ok:
+            _fail(owner, f.name, value, f"must be {_SIMPLE_TYPES[kind]}")
+
+
 def _positive(owner: str, obj: Any, names: tuple[str, ...]) -> None:
     for name in names:
         value = getattr(obj, name)
@@ -134,6 +160,7 @@ class E2CConfig:
     """Added to the diagonal of A Sigma A^T before its Cholesky factorisation."""
 
     def __post_init__(self) -> None:
+        _check_types("model_config.e2c", self)
         owner = "model_config.e2c"
         if not _integer(self.transition_hidden):
             _fail(owner, "transition_hidden", self.transition_hidden, "must be an integer")
@@ -151,6 +178,7 @@ class ImageDynamicsConfig:
     """Width of the dynamics model's own action branch (the paper's: FC 4->80->80)."""
 
     def __post_init__(self) -> None:
+        _check_types("model_config.image_dynamics", self)
         owner = "model_config.image_dynamics"
         _positive(owner, self, ("action_hidden",))
         value = tuple(self.channels)
@@ -167,6 +195,7 @@ class LatentDynamicsConfig:
     """Rank of the state-dependent corrections U V^T and P Q^T."""
 
     def __post_init__(self) -> None:
+        _check_types("model_config.latent_dynamics", self)
         _positive("model_config.latent_dynamics", self, ("rank",))
 
 
@@ -178,6 +207,7 @@ class SkipConfig:
     """Width of the refiner."""
 
     def __post_init__(self) -> None:
+        _check_types("model_config.lld_skip", self)
         _positive("model_config.lld_skip", self, ("refiner_channels",))
 
 
@@ -222,6 +252,7 @@ class WarpConfig:
     without centrelines (an imported file, shifted masks) add nothing to it."""
 
     def __post_init__(self) -> None:
+        _check_types("model_config.lld_warp", self)
         if not isinstance(self.detach_context, bool):
             _fail("model_config.lld_warp", "detach_context", self.detach_context, "must be a bool")
         for name in ("hidden", "grid", "crop_channels"):
@@ -299,6 +330,7 @@ class CentrelineConfig:
     """The camera the masks were taken with (the simulator's defaults)."""
 
     def __post_init__(self) -> None:
+        _check_types("model_config.centreline", self)
         owner = "model_config.centreline"
         _choice(owner, self, "perception", CENTRELINE_PERCEPTIONS)
         _choice(owner, self, "network", CENTRELINE_NETWORKS)
@@ -410,6 +442,7 @@ class ModelConfig:
     """Settings of the `centreline` model only."""
 
     def __post_init__(self) -> None:
+        _check_types("model_config", self)
         owner = "model_config"
         _positive(owner, self, ("latent_state", "latent_action", "action_hidden", "head_hidden"))
         if not isinstance(self.encoder_coords, bool):
@@ -500,6 +533,7 @@ class TrainConfig:
     """Write TensorBoard scalars to RUN_DIR/tb."""
 
     def __post_init__(self) -> None:
+        _check_types("train", self)
         owner = "train"
         _choice(owner, self, "order", ORDERS)
         _choice(owner, self, "device", DEVICES)
@@ -545,6 +579,7 @@ class RunConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self) -> None:
+        _check_types("run", self)
         if self.model not in _KNOWN_MODELS:
             _fail("run", "model", self.model, f"must be one of {', '.join(_KNOWN_MODELS)}")
         _choice("run", self, "preset", PRESET_NAMES)

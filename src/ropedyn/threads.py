@@ -48,6 +48,31 @@ def check_threads(threads: int | str) -> None:
         raise ValueError(f"threads must be at most {MAX_THREADS}, got {threads}")
 
 
+WORKERS_PER_CORE = 4
+"""Local worker processes allowed per core: each simulates or trains at full speed on one
+core, so more than a few per core only adds memory (a simulation worker holds about 150 MB;
+100,000 of them were measured to exhaust 24 GB and take the machine's other processes with
+them)."""
+
+
+def max_workers() -> int:
+    """The most local worker processes a command starts: WORKERS_PER_CORE per available core."""
+    return WORKERS_PER_CORE * available_cores()
+
+
+def check_workers(workers: int, what: str = "workers") -> None:
+    """ValueError unless `workers` is an integer in [1, max_workers()], naming `what`."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"{what} must be an integer >= 1, got {workers!r}")
+    cap = max_workers()
+    if workers > cap:
+        raise ValueError(
+            f"{what} {workers} is more than this machine runs: at most {cap} "
+            f"({WORKERS_PER_CORE} per core, {available_cores()} cores); a cluster takes "
+            "more through --ray ADDRESS"
+        )
+
+
 def auto_threads(share: int | None = None) -> tuple[int, str]:
     """(count, why) for `auto`: the free cores, at least one. share: processes that will run
     side by side and split the cores between them (a job graph's workers); None: torchrun's

@@ -318,3 +318,37 @@ def test_ctrl_c_is_a_message_and_the_shards_stay(tmp_path: Path) -> None:
     assert err.decode() == "ropedyn simulate: interrupted; rerun the same command to resume\n"
     assert not out.exists() and list(parts.glob("episode_*.npz"))
     assert not [p for p in parts.iterdir() if ".tmp-" in p.name]
+
+
+def test_collect_refuses_more_local_workers_than_the_machine_runs(tmp_path) -> None:
+    from ropedyn.threads import max_workers
+
+    with pytest.raises(ValueError, match=f"at most {max_workers()}"):
+        collect(tmp_path / "d.h5", 10, workers=max_workers() + 1, progress=False)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_sigterm_is_a_clean_interruption_and_the_rerun_resumes(reference, tmp_path) -> None:
+    """`kill PID` (SIGTERM) ends a simulation as Ctrl-C does: one line, status 143, only
+    complete shards left, and the rerun completes the same data."""
+    out = tmp_path / "terminated.h5"
+    parts = shard_dir(out)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        wait_for_a_shard(proc, parts)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 128 + signal.SIGTERM, err.decode()
+    lines = err.decode().strip().splitlines()
+    assert lines == ["ropedyn simulate: terminated (SIGTERM); rerun the same command to resume"]
+    assert not out.exists() and not list(parts.glob(".*tmp*"))
+    assert main(simulate_args(out)) == 0
+    assert_same_data(load_dataset(out), load_dataset(reference))

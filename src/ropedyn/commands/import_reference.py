@@ -35,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     out: Path = args.out
+    options.check_outside_package(out)
     if out.is_dir():  # both checked before thousands of images are read
         raise DatasetError(f"--out {out} is a folder; give the dataset file to write")
     if out.exists() and not args.overwrite:

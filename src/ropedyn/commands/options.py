@@ -102,10 +102,34 @@ def check_threads(threads: int | str) -> None:
         raise CommandError("--" + str(err)) from None
 
 
-def check_out_folder(out: Path) -> None:
-    """--out must be a folder or not exist yet."""
+def check_out_folder(out: Path, run_folder: bool = False) -> None:
+    """--out must be a folder or not exist yet, outside the installed package; unless the
+    command writes a run folder (`run_folder`), not a trained run's folder (results written
+    there would replace the run's own metrics.csv)."""
+    out = Path(out)
+    check_outside_package(out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out {out} is a file, not a folder")
+    if not run_folder and (out / "checkpoints").is_dir() and (out / "config.json").is_file():
+        raise CommandError(
+            f"--out {out} is a trained run's folder (it holds checkpoints/ and config.json); "
+            "give this command a folder of its own"
+        )
+
+
+def check_outside_package(out: Path) -> None:
+    """A CommandError when `out` lies inside the installed ropedyn package, whose files an
+    upgrade replaces (and whose shipped weights a write could corrupt)."""
+    import ropedyn
+
+    package = Path(ropedyn.__file__).resolve().parent
+    try:
+        Path(out).resolve().relative_to(package)
+    except ValueError:
+        return
+    raise CommandError(
+        f"--out {out} lies inside the installed ropedyn package ({package}); write elsewhere"
+    )
 
 
 def check_run(run: str | Path, checkpoint: str) -> Path | str:
@@ -197,6 +221,21 @@ def in_flags(err: Exception, flags: dict[str, str]) -> CommandError:
     for keyword, flag in flags.items():
         message = message.replace(keyword, flag)
     return CommandError(message)
+
+
+def check_workers(workers: int, ray: str | None = None) -> None:
+    """--workers as a CommandError: at least 1, and for processes on this machine (no --ray, or
+    a local Ray cluster) at most `threads.max_workers()`."""
+    from ropedyn.threads import check_workers as check
+
+    if ray not in (None, "local"):
+        if workers < 1:
+            raise CommandError(f"--workers must be at least 1, got {workers}")
+        return
+    try:
+        check(workers, "--workers")
+    except ValueError as err:
+        raise CommandError(str(err)) from None
 
 
 def as_flag(err: SettingError) -> CommandError:

@@ -39,6 +39,8 @@ def run(args: argparse.Namespace) -> int:
     from ropedyn.evaluation.metrics import iou
     from ropedyn.evaluation.rollouts import predict_windows
 
+    options.check_outside_package(Path(args.out))
+
     options.set_threads(args.threads)
     model = options.load_checked_run(args.run, args.checkpoint, args.device)[0]
     windows = options.open_windows(load_dataset(args.data), args.steps, args.split, args.data)

@@ -8,7 +8,6 @@ import argparse
 import time
 
 from ropedyn.commands import options
-from ropedyn.errors import CommandError
 from ropedyn.pipelines.reproduce import run_reproduce
 from ropedyn.pipelines.scales import SCALES
 
@@ -40,9 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     options.check_out_folder(args.out)
-    if args.workers < 1:
-        raise CommandError(f"--workers must be at least 1, got {args.workers}")
     options.check_ray(args.ray)
+    options.check_workers(args.workers, args.ray)
     options.check_threads(args.threads)
     start = time.time()
     run_reproduce(

@@ -40,13 +40,14 @@ def run(args: argparse.Namespace) -> int:
     from ropedyn.sim.collect import EpisodeFailed, collect
 
     out: Path = args.out
+    options.check_outside_package(out)
     if out.is_dir():
         raise CommandError(f"--out {out} is a folder; give the dataset file to write")
     if out.exists() and not args.overwrite:
         raise CommandError(f"{out} already exists; pass --overwrite to replace it")
-    for flag in ("transitions", "workers"):
-        if getattr(args, flag) < 1:
-            raise CommandError(f"--{flag} must be >= 1, got {getattr(args, flag)}")
+    if args.transitions < 1:
+        raise CommandError(f"--transitions must be >= 1, got {args.transitions}")
+    options.check_workers(args.workers, args.ray)
     overrides = {}
     if args.max_episode_actions is not None:
         overrides["max_episode_actions"] = args.max_episode_actions

@@ -60,9 +60,8 @@ def run(args: argparse.Namespace) -> int:
     from ropedyn.distributed.sweep import grid_jobs, run_sweep
 
     options.check_out_folder(args.out)
-    if args.workers < 1:
-        raise CommandError(f"--workers must be at least 1, got {args.workers}")
     options.check_ray(args.ray)
+    options.check_workers(args.workers, args.ray)
     for flag in ("data", "test"):
         path = getattr(args, flag)
         if path is not None and not Path(path).is_file():

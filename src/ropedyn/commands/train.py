@@ -177,7 +177,11 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
         overrides["train.progress"] = False
     if args.no_tensorboard:
         overrides["train.tensorboard"] = False
-    overrides.update(options.set_values(args.set))  # --set wins over the named flags
+    sets = options.set_values(args.set)
+    for key, flag in (("preset", "--preset"), ("model", "--model")):
+        if key in sets:  # a run records its preset and model: they come from the flags alone
+            raise CommandError(f"--set {key}: choose it with {flag}; a run records the one it used")
+    overrides.update(sets)  # --set wins over the named flags
     return preset_for(args.preset, args.model).with_overrides(overrides)
 
 
@@ -191,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, flag)
         if value is not None and value < 1:
             raise CommandError(f"--{flag.replace('_', '-')} must be at least 1, got {value}")
+    options.check_outside_package(Path(args.out))
     config = config_from_args(args)  # validated: no folder exists before the config is good
     if config.train.num_threads == "auto":  # decided now, and the run records the count
         count, why = resolve_threads("auto")

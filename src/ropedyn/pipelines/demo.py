@@ -24,7 +24,7 @@ from typing import Any
 
 from ropedyn.config import DEFAULT_THREADS
 from ropedyn.errors import SettingError
-from ropedyn.threads import check_threads
+from ropedyn.threads import check_threads, check_workers
 
 STEPS = 10
 """Prediction steps of `predict` and `evaluate` in the demo."""
@@ -73,6 +73,10 @@ class DemoSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise SettingError(name, f" must be at least 1, got {value!r}")
+        try:
+            check_workers(self.workers, "workers")
+        except ValueError as err:
+            raise SettingError("workers", " " + str(err).removeprefix("workers ")) from None
         try:
             check_threads(self.threads)
         except ValueError as err:

@@ -355,7 +355,11 @@ def collect(
         raise ValueError(f"{out} is a folder; the dataset is written to a file")
     if transitions < 1:
         raise ValueError(f"transitions must be >= 1, got {transitions}")
-    if workers < 1:
+    if ray_address in (None, "local"):  # processes on this machine: bounded by its cores
+        from ropedyn.threads import check_workers
+
+        check_workers(workers)
+    elif workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if task_hook is not None and ray_address is None:
         raise ValueError("task_hook needs ray_address (it runs in Ray tasks)")
