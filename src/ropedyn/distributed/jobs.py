@@ -103,9 +103,10 @@ def _evaluate(name: str, run_dir: Path, data_path: str) -> dict[str, Any]:
     )
 
     out, run_dirs = run_dir / "evaluate", {name: run_dir}
-    metrics = fresh_metrics(out, run_dirs)
-    if metrics is None:
-        metrics = evaluate_run_folders(run_dirs, data_path, out, EvaluationSettings(10, "all"))
+    settings = EvaluationSettings(10, "all")
+    metrics = fresh_metrics(out, run_dirs, data_path, settings)
+    if metrics is None:  # none, cut, of another data file or settings: evaluated (again)
+        metrics = evaluate_run_folders(run_dirs, data_path, out, settings)
     entries = {name: metrics["runs"][name], "copy": metrics["baselines"]["copy"]}
     return {
         who: {"iou": e["iou"]["mean"], "chamfer_px": e["chamfer_px"]["mean"]}

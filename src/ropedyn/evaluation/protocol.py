@@ -431,11 +431,18 @@ def evaluate_runs(
         kept.append(pred)
         if progress is not None:
             progress(name, entry)
+    digest = {}
+    if data_path is not None and Path(data_path).is_file():
+        from ropedyn.training.run import data_fingerprint
+
+        found = data_fingerprint(data_path)
+        digest = {"bytes": found["data_bytes"], "sha256": found["data_sha256"]}
     metrics = {
         "runs": results,
         "baselines": baselines,
         "data": {
             "path": str(data_path),
+            **digest,
             "split": settings.split,
             "n_windows": int(len(indices)),
             "n_windows_in_split": int(len(windows)),
@@ -456,18 +463,39 @@ def evaluate_runs(
     return Evaluation(metrics, windows, indices[cases], kept, kept_baselines)
 
 
-def fresh_metrics(out: str | Path, run_dirs: dict[str, Path]) -> dict[str, Any] | None:
-    """OUT/metrics.json when it covers these runs, in this order, and is newer than every
-    run's checkpoints/best.pt (so evaluating again would give it back); else None."""
+def fresh_metrics(
+    out: str | Path,
+    run_dirs: dict[str, Path],
+    data_path: str | Path | None = None,
+    settings: EvaluationSettings | None = None,
+) -> dict[str, Any] | None:
+    """OUT/metrics.json when evaluating again would give it back, else None: it reads as a
+    results file, covers these runs in this order, is newer than every run's
+    checkpoints/best.pt, and (when given) was computed on the same data file, by its SHA-256,
+    with the same settings. A missing, cut or unreadable file is not fresh: it is redone."""
     path = Path(out) / "metrics.json"
     if not path.is_file():
         return None
-    metrics = json.loads(path.read_text())
+    try:
+        metrics = json.loads(path.read_text())
+        runs = list(metrics["runs"])
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        return None
     written = path.stat().st_mtime
-    if list(metrics["runs"]) != list(run_dirs) or any(
+    if runs != list(run_dirs) or any(
         (Path(d) / "checkpoints" / "best.pt").stat().st_mtime > written for d in run_dirs.values()
     ):
         return None
+    if data_path is not None:
+        from ropedyn.training.run import data_fingerprint
+
+        recorded = (metrics.get("data") or {}).get("sha256")
+        if recorded != data_fingerprint(data_path)["data_sha256"]:
+            return None
+    if settings is not None:
+        recorded = metrics.get("evaluation") or {}
+        if any(recorded.get(k) != v for k, v in asdict(settings).items()):
+            return None
     return metrics
 
 

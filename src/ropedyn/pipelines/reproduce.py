@@ -305,12 +305,12 @@ def _evaluate(scale: Scale, out: Path, data_path: Path, runs: Path, names, mode,
     )
 
     run_dirs = {name: runs / name for name in names}
-    metrics = fresh_metrics(out, run_dirs)
+    settings = EvaluationSettings(10, "all", mode, max_windows=scale.max_windows)
+    metrics = fresh_metrics(out, run_dirs, data_path, settings)
     if metrics is not None:
         log(f"      {mode}: evaluated before, kept")
         return metrics
     log(f"      {mode}: evaluating {len(names)} runs -> {out}")
-    settings = EvaluationSettings(10, "all", mode, max_windows=scale.max_windows)
     return evaluate_run_folders(run_dirs, data_path, out, settings)
 
 

@@ -1,0 +1,33 @@
+"""When a metrics.json may be kept instead of evaluating again (`protocol.fresh_metrics`)."""
+
+import shutil
+
+from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_run_folders, fresh_metrics
+
+
+def test_kept_only_for_the_same_runs_data_and_settings(tmp_path, tiny_runs, camera_rope_file):
+    runs = {"lld": tiny_runs[0]}
+    settings = EvaluationSettings(3, "all", max_windows=2)
+    out = tmp_path / "eval"
+    written = evaluate_run_folders(runs, camera_rope_file, out, settings)
+    assert written["data"]["sha256"] and written["data"]["bytes"] > 0
+    assert fresh_metrics(out, runs, camera_rope_file, settings) == written
+    # another data file, even under the same name: evaluated again
+    other = tmp_path / "other.h5"
+    shutil.copy(camera_rope_file, other)
+    with open(other, "ab") as fh:
+        fh.write(b"\0")
+    assert fresh_metrics(out, runs, other, settings) is None
+    # other settings, other runs
+    assert fresh_metrics(out, runs, camera_rope_file, EvaluationSettings(3, "all")) is None
+    assert fresh_metrics(out, {"global": tiny_runs[1]}, camera_rope_file, settings) is None
+
+
+def test_a_cut_or_empty_file_is_redone_not_an_error(tmp_path, tiny_runs):
+    """A sweep killed while metrics.json was written once failed on every rerun."""
+    runs = {"lld": tiny_runs[0]}
+    out = tmp_path / "eval"
+    out.mkdir()
+    for text in ('{"runs": {"lld"', "", "{}", "[]", "\xff"):
+        (out / "metrics.json").write_text(text, errors="surrogateescape")
+        assert fresh_metrics(out, runs) is None
