@@ -72,7 +72,43 @@ def planning() -> list[str]:
     intervals = _load(old) if old.is_file() else None
     oracle = _load(ORACLE) if ORACLE.is_file() else None
     rows = plan_table(plan, intervals, oracle)
-    return ["**Planning**, " + rows[0][0].lower() + rows[0][1:], *rows[1:]]
+    out = ["**Planning**, " + rows[0][0].lower() + rows[0][1:], *rows[1:]]
+    said = planning_words(plan, oracle)
+    return out + (["", said] if said else [])
+
+
+def planning_words(plan: dict, oracle: dict | None) -> str:
+    """In plain words: models that plan no better than doing nothing, and what the oracle's
+    row means beside the models'."""
+    one_step = {n: r["closed_loop"]["iou"]["mean"] for n, r in plan["runs"].items()}
+    no_op = plan["baselines"]["no_op"]["closed_loop"]["iou"]["mean"]
+    words = []
+    losers = [f"`{n}`" for n, v in one_step.items() if v <= no_op]
+    if losers:
+        words.append(
+            f"{', '.join(losers)} {'plans' if len(losers) == 1 else 'plan'} one-step goals no "
+            "better than doing nothing."
+        )
+    if oracle is not None:
+        o = oracle["baselines"]["oracle"]
+        best = max(one_step, key=one_step.get)
+        searched = o["simulated_per_plan"]["mean"]
+        population = plan["settings"]["cem"]["population"]
+        scored = min(population * r["iterations"]["mean"] for r in plan["runs"].values())
+        if o["closed_loop"]["iou"]["mean"] < one_step[best]:
+            words.append(
+                f"The oracle predicts exactly yet plans one-step goals worse than `{best}`: it "
+                f"searches {searched:.0f} simulated candidates per plan where the models score "
+                f"{scored:.0f} or more, so at this budget it is search-limited and bounds "
+                "nothing from above ([docs/studies/oracle.md](docs/studies/oracle.md))."
+            )
+        else:
+            words.append(
+                f"Between `{best}` and the oracle lies the model's error: the oracle predicts "
+                f"exactly with {searched:.0f} simulated candidates per plan "
+                "([docs/studies/oracle.md](docs/studies/oracle.md))."
+            )
+    return " ".join(words)
 
 
 PAPER_TABLE_I = {
