@@ -36,3 +36,30 @@ def model_case(request: pytest.FixtureRequest) -> tuple[str, ModelConfig]:
     if request.param == "lld-image":
         return "lld", TINY_IMAGE
     return request.param, TINY
+
+
+def seeded(name: str, cfg: ModelConfig, seed: int = 0):
+    """A freshly built model from a fixed seed."""
+    from ropedyn.models import build_model
+
+    torch.manual_seed(seed)
+    return build_model(name, cfg)
+
+
+def bce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Summed binary cross-entropy of logits against a mask."""
+    return torch.nn.functional.binary_cross_entropy_with_logits(logits, target, reduction="sum")
+
+
+def perturbed(name: str, cfg: ModelConfig):
+    """A model away from its start point, so that the terms under test tell rollouts apart:
+    the latent dynamics start at "nothing moves" (U, P heads zero), and the initial decoder
+    draws nearly the same blur from any latent state (its weights are scaled up here)."""
+    model = seeded(name, cfg)
+    with torch.no_grad():
+        for p in model.dynamics.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+        for name_, p in model.state_decoder.named_parameters():
+            if name_.endswith("weight"):
+                p.mul_(3.0)
+    return model
