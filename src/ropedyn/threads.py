@@ -68,8 +68,7 @@ def check_workers(workers: int, what: str = "workers") -> None:
     if workers > cap:
         raise ValueError(
             f"{what} {workers} is more than this machine runs: at most {cap} "
-            f"({WORKERS_PER_CORE} per core, {available_cores()} cores); a cluster takes "
-            "more through --ray ADDRESS"
+            f"({WORKERS_PER_CORE} per core, {available_cores()} cores); a Ray cluster takes more"
         )
 
 
