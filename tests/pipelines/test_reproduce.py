@@ -190,7 +190,7 @@ def test_reproduce_flags_are_checked_before_anything_runs(tmp_path, capsys):
     assert main(["reproduce", "--out", str(file), "--scale", "tiny"]) != 0
     assert "is a file, not a folder" in capsys.readouterr().err
     assert main(["reproduce", "--out", str(tmp_path / "r"), "--workers", "0"]) != 0
-    assert "--workers must be at least 1" in capsys.readouterr().err
+    assert "--workers must be an integer >= 1, got 0" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
 
 
