@@ -103,7 +103,7 @@ def page() -> str:
         "",
         "**Rerun.** `python studies/oracle/population.py --data test2k.h5 --trials 30 "
         "--populations 5 10 20`; `ropedyn plan --oracle --data sealed2k.h5 --split all "
-        "--trials 100 --goal-trials 20 --seed 0 --threads 1 --out results/oracle/plan-sealed`; "
+        "--trials 100 --goal-trials 10 --seed 0 --threads 1 --out results/oracle/plan-sealed`; "
         "`python studies/oracle/report.py` writes this page.",
         "",
         "## Population, on the development file",
