@@ -61,6 +61,20 @@ def prediction() -> list[str]:
             f"| `{name}` | {_ci(i, 0)} | {_ci(i, 9)} | {_ci(c, 0, digits=2)} | "
             f"{_ci(c, 9, digits=2)} | {_ci(cl, 0, 100, 2)} | {_ci(cl, 9, 100, 2)} |"
         )
+    fair = m["baselines"].get("copy_calibrated")
+    if fair is not None:
+        first = fair["iou"]["mean"][0]
+        below = [f"`{n}`" for n, e in m["runs"].items() if e["iou"]["mean"][0] <= first]
+        plain = m["baselines"]["copy"]["iou"]["mean"][0]
+        words = (
+            "`copy_calibrated` is the copy blurred and cut where the training file's validation "
+            f"split chose (docs/evaluation.md): step-1 IoU {first:.3f} against `copy`'s "
+            f"{plain:.3f}."
+        )
+        if below:
+            verb = "predicts" if len(below) == 1 else "predict"
+            words += f" {', '.join(below)} {verb} step 1 no better than it, in IoU."
+        out += ["", words]
     return out
 
 
@@ -95,17 +109,25 @@ def planning_words(plan: dict, oracle: dict | None) -> str:
         searched = o["simulated_per_plan"]["mean"]
         population = plan["settings"]["cem"]["population"]
         scored = min(population * r["iterations"]["mean"] for r in plan["runs"].values())
+        goals = o.get("goals") or {}
+        reached = ", ".join(
+            f"k = {k}: {g['success_rate']:.2f} of {g['trials']}" for k, g in goals.items()
+        )
         if o["closed_loop"]["iou"]["mean"] < one_step[best]:
             words.append(
                 f"The oracle predicts exactly yet plans one-step goals worse than `{best}`: it "
                 f"searches {searched:.0f} simulated candidates per plan where the models score "
-                f"{scored:.0f} or more, so at this budget it is search-limited and bounds "
-                "nothing from above ([docs/studies/oracle.md](docs/studies/oracle.md))."
+                f"{scored:.0f} or more, so on one step it is search-limited and bounds nothing "
+                "from above."
             )
         else:
             words.append(
                 f"Between `{best}` and the oracle lies the model's error: the oracle predicts "
-                f"exactly with {searched:.0f} simulated candidates per plan "
+                f"exactly with {searched:.0f} simulated candidates per plan."
+            )
+        if reached:
+            words.append(
+                f"Replanning after every action, it reaches the goals ({reached}) "
                 "([docs/studies/oracle.md](docs/studies/oracle.md))."
             )
     return " ".join(words)
