@@ -51,7 +51,7 @@ def clean_run() -> tuple[str, float, float]:
         subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
         start = time.perf_counter()
         subprocess.run([sys.executable, "-m", "venv", ".venv"], cwd=clone, check=True)
-        pip = [".venv/bin/pip", "install", "-q", "--no-compile", "-e", ".[dev]"]
+        pip = [".venv/bin/pip", "install", "-q", "-e", ".[dev]"]
         subprocess.run(pip, cwd=clone, check=True)
         setup = time.perf_counter() - start
         test = [
