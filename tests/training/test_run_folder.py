@@ -136,6 +136,19 @@ def test_force_new_checks_everything_before_deleting(
     assert [r["stage"] for r in history] == ["dynamics", "dynamics"]
 
 
+def test_force_new_removes_what_belongs_to_the_old_run(tmp_path, rope_file, tiny_config) -> None:
+    """The old run's mask threshold and evaluation go with it; files that are not a run's stay."""
+    run = tmp_path / "run"
+    train(tiny_config, rope_file, run, max_epochs_this_call=1)
+    (run / "calibration.json").write_text('{"threshold": 0.25}')
+    (run / "evaluate").mkdir()
+    (run / "evaluate" / "metrics.json").write_text("{}")
+    (run / "notes.txt").write_text("mine")
+    train(tiny_config, rope_file, run, force_new=True, max_epochs_this_call=1)
+    assert not (run / "calibration.json").exists() and not (run / "evaluate").exists()
+    assert (run / "notes.txt").read_text() == "mine" and (run / "checkpoints").is_dir()
+
+
 def test_resume_needs_the_same_data_file(tmp_path, rope_file, tiny_config) -> None:
     run = tmp_path / "run"
     train(tiny_config, rope_file, run, max_epochs_this_call=1)

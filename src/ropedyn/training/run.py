@@ -53,7 +53,10 @@ from ropedyn.training.checkpoint import (
 )
 from ropedyn.training.trainer import Trainer, stage_plan, wants_motion
 
-RUN_FILES = ("config.json", "checkpoints", "metrics.csv", "tb")
+RUN_FILES = ("config.json", "checkpoints", "metrics.csv", "tb", "calibration.json", "evaluate")
+"""What a run writes into its folder, and `force_new` removes: its config, checkpoints and
+logs, the mask threshold chosen for it (`ropedyn calibrate`) and a job graph's evaluation of
+it; a kept threshold would cut the new run's predictions where the old run's were best."""
 DATA_KEYS = ("data", "data_bytes", "data_sha256")
 """The keys of config.json that describe the data file rather than the config."""
 
