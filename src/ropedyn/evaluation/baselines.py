@@ -29,6 +29,12 @@ class CopyBaseline(nn.Module):
     """Predicts that nothing moves: the first mask repeated for every action."""
 
     name = "copy"
+    threshold = 0.5
+    """Where the evaluation cuts its predictions (binary: every threshold in (0, 1) alike)."""
+
+    def cut(self) -> dict:
+        """metrics.json's "threshold" entry: where its predictions were cut, and why there."""
+        return {"value": self.threshold, "source": "binary"}
 
     def rollout(self, x0: torch.Tensor, u: torch.Tensor, mode: str = "image") -> torch.Tensor:
         """x0 repeated: B x H x 1 x 50 x 50 from x0 (B x 1 x 50 x 50) and u (B x H x 4).
@@ -53,6 +59,8 @@ COPY_THRESHOLD = 0.25
 default training file (train20k.h5, seed 0): results/copy_calibrated/calibration.json, written
 by studies/copy_calibrated/calibrate.py. `ropedyn evaluate --calibrate-copy FILE` chooses them
 on another file's validation split."""
+COPY_SOURCE = "shipped (train20k.h5 validation split)"
+"""Where `COPY_SIGMA` and `COPY_THRESHOLD` were chosen, as metrics.json records it."""
 
 
 def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -77,13 +85,21 @@ class CalibratedCopyBaseline(CopyBaseline):
 
     name = "copy_calibrated"
 
-    def __init__(self, sigma: float = COPY_SIGMA, threshold: float = COPY_THRESHOLD) -> None:
+    def __init__(
+        self,
+        sigma: float = COPY_SIGMA,
+        threshold: float = COPY_THRESHOLD,
+        source: str = COPY_SOURCE,
+    ) -> None:
         super().__init__()
         if not (math.isfinite(sigma) and sigma >= 0):
             raise ValueError(f"copy_calibrated: sigma must be a number >= 0, got {sigma!r}")
         if not (math.isfinite(threshold) and 0 < threshold < 1):
             raise ValueError(f"copy_calibrated: threshold must lie in (0, 1), got {threshold!r}")
-        self.sigma, self.threshold = float(sigma), float(threshold)
+        self.sigma, self.threshold, self.source = float(sigma), float(threshold), source
+
+    def cut(self) -> dict:
+        return {"value": self.threshold, "source": self.source, "sigma": self.sigma}
 
     def rollout(self, x0: torch.Tensor, u: torch.Tensor, mode: str = "image") -> torch.Tensor:
         """x0 blurred, repeated for every action: B x H x 1 x 50 x 50 probabilities."""

@@ -115,12 +115,11 @@ def baseline_entry(
     threshold: dict | None = None,
 ) -> dict:
     """A baseline's metrics.json entry: a run's keys, null where a run has a trained model.
-    threshold: where its predictions were cut (default: binary predictions, where every
-    threshold in (0, 1) draws the same masks)."""
+    threshold: where its predictions were cut (its `cut()`)."""
     return {
         "run_dir": None,
         "model": name,
-        "threshold": threshold or {"value": 0.5, "source": "binary"},
+        "threshold": threshold,
         "steps": steps,
         **summarise_steps(scores, episodes),
         "reconstruction": None,
@@ -268,34 +267,22 @@ def baseline_entries(
     """Every baseline's entry (`baseline_entry`) and predictions, as `model_entry` gives them,
     and each one's per-window scores (name -> metric -> N x k). copy_calibration: {"sigma",
     "threshold", "source"} of `copy_calibrated` (default: the shipped `COPY_SIGMA`,
-    `COPY_THRESHOLD`)."""
-    from ropedyn.evaluation.baselines import (
-        BASELINES,
-        COPY_SIGMA,
-        COPY_THRESHOLD,
-        CalibratedCopyBaseline,
-    )
+    `COPY_THRESHOLD`). Each baseline says where its predictions are cut (`cut()`)."""
+    from ropedyn.evaluation.baselines import BASELINES, CalibratedCopyBaseline
     from ropedyn.evaluation.rollouts import evaluate_windows
 
-    calibration = copy_calibration or {
-        "sigma": COPY_SIGMA,
-        "threshold": COPY_THRESHOLD,
-        "source": "shipped (train20k.h5 validation split)",
-    }
     steps = list(range(1, windows.k + 1))
     entries, kept, raw = {}, [], {}
     for name, kind in BASELINES.items():
-        threshold, cut = 0.5, None
-        if kind is CalibratedCopyBaseline:
-            baseline = kind(calibration["sigma"], calibration["threshold"])
-            threshold = baseline.threshold
-            cut = {"value": threshold, "source": calibration["source"], "sigma": baseline.sigma}
+        if kind is CalibratedCopyBaseline and copy_calibration:  # chosen on another file
+            c = copy_calibration
+            baseline = kind(c["sigma"], c["threshold"], c["source"])
         else:
             baseline = kind()
         scores, pred = evaluate_windows(
-            baseline, windows, indices, mode, batch_size, camera, height, keep, threshold
+            baseline, windows, indices, mode, batch_size, camera, height, keep, baseline.threshold
         )
-        entries[name] = baseline_entry(name, steps, scores, episodes, cut)
+        entries[name] = baseline_entry(name, steps, scores, episodes, baseline.cut())
         kept.append(pred[:, :, 0].numpy())
         raw[name] = scores
     return entries, kept, raw
