@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ropedyn.commands import options
 from ropedyn.errors import CommandError, SettingError
-from ropedyn.pipelines.demo import DemoSettings, reuse_problem, run_demo, summary_lines
+from ropedyn.pipelines.demo import DemoSettings, run_demo, summary_lines
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -56,9 +56,6 @@ def check_args(args: argparse.Namespace) -> DemoSettings:
     except SettingError as err:
         raise options.as_flag(err) from None
     options.check_out_folder(args.out)
-    problem = reuse_problem(settings, args.out)
-    if problem:
-        raise CommandError(problem)
     return settings
 
 

@@ -200,7 +200,8 @@ def _data_files(settings: DemoSettings, out: Path) -> list[tuple[Path, int, int]
 
 def reuse_problem(settings: DemoSettings, out: str | Path) -> str | None:
     """Why a data file already in `out` cannot be reused for these settings (it holds another
-    number of transitions, or was simulated with other simulator settings), or None."""
+    number of transitions, or was simulated with other simulator settings), or None. The demo
+    raises it as a ValueError before it simulates or loads anything."""
     import dataclasses
 
     from ropedyn.data.format import read_attrs

@@ -45,7 +45,7 @@ def oracle_cem(population: int = ORACLE_POPULATION, base: CEMConfig | None = Non
     at most `ORACLE_MAX_ITERATIONS` iterations (fewer if `base` asks for fewer)."""
     base = base or CEMConfig()
     if isinstance(population, bool) or not isinstance(population, int) or population < 2:
-        raise ValueError(f"the oracle's population must be an integer >= 2, got {population!r}")
+        raise ValueError(f"population must be an integer >= 2, got {population!r}")
     iterations = min(base.max_iterations, ORACLE_MAX_ITERATIONS)
     return dataclasses.replace(
         base, population=population, elites=population // 2, max_iterations=iterations

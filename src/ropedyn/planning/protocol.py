@@ -72,9 +72,11 @@ class PlanStudy:
                 "oracle",
                 ": the oracle simulates from stored simulator states, so it needs the closed loop",
             )
-        pop = self.oracle_population
-        if isinstance(pop, bool) or not isinstance(pop, int) or pop < 2:
-            raise SettingError("oracle_population", f" must be an integer >= 2, got {pop!r}")
+        try:
+            oracle_cem(self.oracle_population, self.cem)
+        except ValueError as err:
+            text = " " + str(err).removeprefix("population ")
+            raise SettingError("oracle_population", text) from None
         if not self.success_m > 0:
             raise SettingError("success_m", f" must be > 0, got {self.success_m}")
         if self.closed_loop and self.goal_trials > 0 and steps and self.max_actions < max(steps):
