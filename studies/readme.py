@@ -14,13 +14,13 @@ files; nothing is typed:
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "studies" / "centreline"))
+from generated import write_or_check  # noqa: E402  (the studies' page writer)
 from report import _ci as interval  # noqa: E402  (the centreline study's table pieces)
 from report import plan_table  # noqa: E402
 
@@ -205,18 +205,9 @@ def updated(text: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="only compare, write nothing")
-    args = parser.parse_args(argv)
-    want = updated(README.read_text())
-    if args.check:
-        if README.read_text() != want:
-            print("README.md differs from the results; run studies/readme.py", file=sys.stderr)
-            return 1
-        return 0
-    README.write_text(want)
-    print("wrote the README's results block")
-    return 0
+    return write_or_check(
+        README, lambda: updated(README.read_text()), __doc__.splitlines()[0], argv
+    )
 
 
 if __name__ == "__main__":

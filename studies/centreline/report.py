@@ -9,12 +9,14 @@ README's results block, written by studies/readme.py, takes its planning table f
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "studies"))
+from generated import write_or_check  # noqa: E402  (the studies' page writer)
+
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 PAGE = ROOT / "docs" / "studies" / "centreline.md"
@@ -297,19 +299,7 @@ def page() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true", help="only compare, write nothing")
-    args = parser.parse_args(argv)
-    want = page()
-    if args.check:
-        if not PAGE.exists() or PAGE.read_text() != want:
-            print(f"{PAGE.name} is out of date with the results", file=sys.stderr)
-            return 1
-        return 0
-    PAGE.parent.mkdir(parents=True, exist_ok=True)
-    PAGE.write_text(want)
-    print(f"wrote {PAGE.relative_to(ROOT)}")
-    return 0
+    return write_or_check(PAGE, page, __doc__.splitlines()[0], argv)
 
 
 if __name__ == "__main__":

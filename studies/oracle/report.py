@@ -10,12 +10,14 @@ sealed test file) beside the models' results/centreline/plan-sealed/plan.json.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "studies"))
+from generated import write_or_check  # noqa: E402  (the studies' page writer)
+
 PAGE = ROOT / "docs" / "studies" / "oracle.md"
 POPULATION = ROOT / "results" / "oracle" / "population.json"
 SEALED = ROOT / "results" / "oracle" / "plan-sealed" / "plan.json"
@@ -154,21 +156,7 @@ def verdict(p: dict) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--check", action="store_true")
-    args = parser.parse_args(argv)
-    text = page()
-    if args.check:
-        if not PAGE.is_file() or PAGE.read_text() != text:
-            print(
-                f"{PAGE.relative_to(ROOT)} is out of date; run studies/oracle/report.py",
-                file=sys.stderr,
-            )
-            return 1
-        return 0
-    PAGE.write_text(text)
-    print(f"wrote {PAGE.relative_to(ROOT)}")
-    return 0
+    return write_or_check(PAGE, page, __doc__.splitlines()[0], argv)
 
 
 if __name__ == "__main__":
