@@ -120,17 +120,22 @@ def wait_for_a_shard(proc: subprocess.Popen, parts: Path, timeout: float = 60) -
         time.sleep(0.02)
 
 
+def start_simulation(out: Path, *extra: str, **popen) -> subprocess.Popen:
+    """`ropedyn simulate` of `simulate_args(out, *extra)` in a subprocess, stderr piped."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out, *extra)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        **popen,
+    )
+
+
 def test_kill_and_rerun(reference: Path, tmp_path: Path) -> None:
     """SIGKILL mid-run leaves only complete shards; rerunning the command completes the data."""
     out = tmp_path / "killed.h5"
     parts = shard_dir(out)
     # Its own process group, so the kill takes the pool worker too (as a crash or OOM would).
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
+    proc = start_simulation(out, start_new_session=True)
     try:
         wait_for_a_shard(proc, parts)
     finally:
@@ -298,11 +303,11 @@ def test_ctrl_c_is_a_message_and_the_shards_stay(tmp_path: Path) -> None:
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) exits 130 quietly."""
     out = tmp_path / "interrupted.h5"
     parts = shard_dir(out)
-    proc = subprocess.Popen(
-        # ten times the file, so that no run can end between the first shard and the signal
-        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out, "--transitions", "120")],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+    # ten times the file, so that no run can end between the first shard and the signal
+    proc = start_simulation(
+        out,
+        "--transitions",
+        "120",
         start_new_session=True,
         preexec_fn=_sigint_as_a_terminal_leaves_it,
     )
@@ -333,11 +338,7 @@ def test_sigterm_is_a_clean_interruption_and_the_rerun_resumes(reference, tmp_pa
     complete shards left, and the rerun completes the same data."""
     out = tmp_path / "terminated.h5"
     parts = shard_dir(out)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ropedyn.cli", *simulate_args(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
+    proc = start_simulation(out)
     try:
         wait_for_a_shard(proc, parts)
         proc.send_signal(signal.SIGTERM)
