@@ -99,3 +99,12 @@ def remove_stale_temps(folder: str | Path, name: str | None = None) -> list[Path
             path.unlink(missing_ok=True)
             removed.append(path)
     return removed
+
+
+def save_figure_atomic(fig, path: str | Path, dpi: int = 100) -> Path:
+    """Save a matplotlib figure to `path` atomically, in the format its suffix names (png
+    without one); returns the path."""
+    path = Path(path)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fig.savefig(fh, dpi=dpi, format=path.suffix.lstrip(".") or "png")
+    return path

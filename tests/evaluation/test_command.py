@@ -16,6 +16,8 @@ from ropedyn.data.format import load_dataset
 from ropedyn.data.windows import RopeWindows
 from ropedyn.evaluation import step_metrics
 from ropedyn.evaluation.protocol import select_windows
+from ropedyn.lock import LOCK_NAME, exclusive_lock
+from ropedyn.results import complete_set
 from ropedyn.sim.camera import Camera
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -135,6 +137,9 @@ def test_evaluate_writes_results_and_figures(
     assert [float(r["mean"]) for r in empties] == [0.0] * 10 and empties[0]["std"] == ""
     for name in ("metrics.png", "comparison.png"):
         assert (out / name).read_bytes()[:8] == PNG
+    # one result set, its record written last
+    written = ["comparison.npz", "comparison.png", "metrics.csv", "metrics.json", "metrics.png"]
+    assert sorted(complete_set(out)["files"]) == written
     with np.load(out / "comparison.npz") as z:
         assert z["truth"].shape == (3, 11, 50, 50) and z["predictions"].shape == (2, 3, 10, 50, 50)
         assert z["windows"].tolist() == metrics["evaluation"]["comparison_windows"] == [0, 14, 29]
@@ -332,3 +337,22 @@ def test_paired_difference_with_copy_by_hand() -> None:
     one = paired_difference({"iou": run["iou"][:1]}, {"iou": copy["iou"][:1]})["iou"]
     assert one == {"diff": [None, None], "se": [None, None], "better_fraction": [None, None],
                    "n": [1, 1]}  # fmt: skip
+
+
+def test_evaluate_has_one_writer_and_never_writes_through_a_link(
+    tmp_path, camera_rope_file, tiny_runs, capsys, monkeypatch
+) -> None:
+    without_figures(monkeypatch)
+    out, precious = tmp_path / "eval", tmp_path / "precious.json"
+    out.mkdir()
+    precious.write_text("keep me")
+    (out / "metrics.json").symlink_to(precious)
+    args = evaluate(tiny_runs[:1], camera_rope_file, out, "--split", "all", "--max-windows", "2")
+    with exclusive_lock(out / LOCK_NAME, "a test"):  # another evaluate at work in the folder
+        assert main(args) == 2
+    assert f"output folder {out} is in use by process" in capsys.readouterr().err
+    assert main(args) == 0
+    assert precious.read_text() == "keep me"
+    assert not (out / "metrics.json").is_symlink()
+    assert "runs" in json.loads((out / "metrics.json").read_text())
+    assert complete_set(out, ("metrics.json",)) is not None

@@ -3,6 +3,7 @@
 import shutil
 
 from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_run_folders, fresh_metrics
+from ropedyn.results import MANIFEST
 
 
 def test_kept_only_for_the_same_runs_data_and_settings(tmp_path, tiny_runs, camera_rope_file):
@@ -31,3 +32,18 @@ def test_a_cut_or_empty_file_is_redone_not_an_error(tmp_path, tiny_runs):
     for text in ('{"runs": {"lld"', "", "{}", "[]", "\xff"):
         (out / "metrics.json").write_text(text, errors="surrogateescape")
         assert fresh_metrics(out, runs) is None
+
+
+def test_a_set_that_is_mixed_or_has_no_record_is_redone(tmp_path, tiny_runs, camera_rope_file):
+    """A kill while a set was published leaves no record; a file changed since is not the
+    set's: either way the evaluation is not kept, even when metrics.json itself reads well."""
+    runs = {"lld": tiny_runs[0]}
+    settings = EvaluationSettings(3, "all", max_windows=2)
+    out = tmp_path / "eval"
+    evaluate_run_folders(runs, camera_rope_file, out, settings)
+    assert fresh_metrics(out, runs, camera_rope_file, settings) is not None
+    (out / "metrics.csv").write_text("run,step\n")  # an older set's file beside the new json
+    assert fresh_metrics(out, runs, camera_rope_file, settings) is None
+    evaluate_run_folders(runs, camera_rope_file, out, settings)
+    (out / MANIFEST).unlink()
+    assert fresh_metrics(out, runs, camera_rope_file, settings) is None

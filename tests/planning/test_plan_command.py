@@ -13,6 +13,7 @@ from ropedyn.data.format import RopeData, load_dataset, save_dataset
 from ropedyn.planning.closed_loop import centreline_distance_m, normalised_scores
 from ropedyn.planning.figures import arrow_delta, pixels_per_metre
 from ropedyn.planning.trials import action_scores, select_transitions
+from ropedyn.results import complete_set
 
 
 @pytest.fixture(scope="module")
@@ -117,6 +118,9 @@ def test_plan_writes_documented_results(planned) -> None:
     for name in ("overlay.png", "episode.png", "success.png"):
         png = (planned / name).read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    # plan.json, trials.csv and the figures are one result set, recorded last
+    written = ["episode.png", "overlay.png", "plan.json", "success.png", "trials.csv"]
+    assert sorted(complete_set(planned)["files"]) == written
 
 
 def test_plans_are_seeded_and_independent_of_the_simulator(

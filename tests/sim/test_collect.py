@@ -22,8 +22,9 @@ import pytest
 
 from ropedyn.cli import main
 from ropedyn.data.format import RopeData, load_dataset
+from ropedyn.lock import exclusive_lock
 from ropedyn.sim import SimConfig, collect
-from ropedyn.sim.collect import SHARD_FORMAT, shard_dir
+from ropedyn.sim.collect import SHARD_FORMAT, lock_path, shard_dir
 
 CONFIG = SimConfig(max_episode_actions=3, settle_max_time=0.15)
 TRANSITIONS = 12
@@ -176,6 +177,16 @@ def test_existing_output_needs_overwrite(reference: Path, capsys) -> None:
     assert main(simulate_args(reference)) == 2
     assert "already exists; pass --overwrite" in capsys.readouterr().err
     assert reference.read_bytes() == before
+
+
+def test_a_second_simulation_into_the_same_file_is_refused(tmp_path: Path, capsys) -> None:
+    """Two `simulate --out same.h5` at once: the second once failed on the first's temporary
+    file; now it is refused at the start and the first runs undisturbed."""
+    out = tmp_path / "same.h5"
+    with exclusive_lock(lock_path(out), "a test"):  # the first simulation, still at work
+        assert main(simulate_args(out)) == 2
+    assert f"data file {out} is in use by process {os.getpid()}" in capsys.readouterr().err
+    assert not out.exists() and not shard_dir(out).exists()
 
 
 def test_info_reads_the_result(reference: Path, capsys) -> None:

@@ -90,6 +90,15 @@ def run_names(runs: list[str], names: list[str] | None) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ropedyn.results import ResultSet
+
+    out = Path(args.out)
+    options.check_out_folder(out)
+    with ResultSet(out, "evaluate") as results:  # one writer; the set published at the end
+        return _evaluate(args, out, results.staging)
+
+
+def _evaluate(args: argparse.Namespace, out: Path, staging: Path) -> int:
     from ropedyn.data.format import load_dataset
     from ropedyn.evaluation import protocol
     from ropedyn.evaluation.calibration import CalibrationError, check_threshold, read_threshold
@@ -102,8 +111,6 @@ def run(args: argparse.Namespace) -> int:
     )
     from ropedyn.training.run import resolve_device
 
-    out = Path(args.out)
-    options.check_out_folder(out)
     names = run_names(args.runs, args.names)
     for r in args.runs:  # every folder checked before any work
         options.check_run(r, args.checkpoint)
@@ -171,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
         print()
     print(reconstruction_table(printed))
     print()
-    result.write(out)
+    result.write(staging)
     print(f"wrote {out / 'metrics.json'}, metrics.csv, metrics.png, comparison.png")
     return 0
 

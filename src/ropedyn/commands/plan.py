@@ -110,14 +110,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ropedyn.results import ResultSet
+
+    names = _check_args(args)
+    out = Path(args.out)
+    options.check_out_folder(out)
+    with ResultSet(out, "plan") as results:  # one writer; the set published at the end
+        return _plan(args, names, out, results.staging)
+
+
+def _plan(args: argparse.Namespace, names: list[str], out: Path, staging: Path) -> int:
     from ropedyn.data.format import load_dataset
     from ropedyn.planning import report
     from ropedyn.planning.protocol import run_study
     from ropedyn.training.run import load_run, resolve_device
 
-    names = _check_args(args)
-    out = Path(args.out)
-    options.check_out_folder(out)
     options.set_threads(args.threads)
     device = resolve_device(args.device)
     data = load_dataset(args.data)
@@ -131,12 +138,9 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from exc
     run_dirs = dict(zip(names, args.runs, strict=True))
     plan = report.build_report(result, data, args.data, run_dirs, configs, args.checkpoint)
-    out.mkdir(parents=True, exist_ok=True)
-    report.write_json(out / "plan.json", plan)
-    report.write_csv(out / "trials.csv", report.csv_rows(result))
-    figures = report.write_figures(out, result, data, plan)
+    written = report.write_outputs(staging, result, data, plan)
     print(report.format_tables(plan))
-    written = [out / "plan.json", out / "trials.csv", *figures]
+    written = [out / Path(f).relative_to(staging) for f in written]
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 

@@ -81,8 +81,18 @@ def run_sweep(
     """Run the grid's jobs (`grid_jobs(..., grid, ...)`, in its order); write OUT/sweep.json and
     OUT/sweep.md (also when some failed: the finished ones are kept and the error is raised
     after the files are written)."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    from ropedyn.results import ResultSet
+
+    with ResultSet(out, "sweep") as written:  # one sweep per folder; its summary as one set
+        summary, failure = _sweep(jobs, written.staging, grid, workers, ray_address, log)
+    if failure is not None:
+        raise failure
+    return summary
+
+
+def _sweep(jobs, staging: Path, grid, workers, ray_address, log) -> tuple[dict, JobsFailed | None]:
+    """Run the jobs and stage sweep.json and sweep.md; returns the summary and the failure to
+    raise once they are published, if any."""
     failure = None
     try:
         results = run_jobs(jobs, workers, ray_address, log)
@@ -99,11 +109,9 @@ def run_sweep(
             }
         )
     summary = {"grid": grid, "runs": rows}
-    write_json_atomic(out / "sweep.json", summary)
-    write_text_atomic(out / "sweep.md", table(summary))
-    if failure is not None:
-        raise failure
-    return summary
+    write_json_atomic(staging / "sweep.json", summary)
+    write_text_atomic(staging / "sweep.md", table(summary))
+    return summary, failure
 
 
 def table(summary: dict[str, Any]) -> str:

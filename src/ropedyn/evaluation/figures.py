@@ -16,6 +16,8 @@ from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ropedyn.atomic import save_figure_atomic
+
 LABELS = {
     "iou": "IoU (higher is better)",
     "chamfer_px": "Chamfer distance (px)",
@@ -36,8 +38,7 @@ def _save(fig: Figure, path: str | Path) -> Path:
         path = path.with_name(path.name + ".png")
     path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100)
-    return path
+    return save_figure_atomic(fig, path)
 
 
 def _show(ax: Any, mask: np.ndarray) -> None:

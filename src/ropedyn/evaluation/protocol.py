@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ropedyn.atomic import atomic_path, write_text_atomic
 from ropedyn.evaluation.intervals import RESAMPLES, episode_intervals
 from ropedyn.evaluation.intervals import SEED as BOOTSTRAP_SEED
 
@@ -160,8 +161,8 @@ def write_results(out: Path, metrics: dict[str, Any]) -> None:
     from ropedyn.evaluation.tables import entries
 
     metrics = clean(metrics)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    with open(out / "metrics.csv", "w", newline="") as fh:
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    with atomic_path(out / "metrics.csv") as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["run", "step", "metric", "mean", "std"])
         for name, result in entries(metrics):
@@ -300,16 +301,17 @@ def write_comparison(
     """DIR/comparison.npz: the truth of windows[windows_kept] and each run's and baseline's
     predictions of them (each C x k x 50 x 50)."""
     truth = windows.batch(windows_kept)[0][:, :, 0].numpy()  # C x (k+1) x 50 x 50
-    np.savez_compressed(
-        out / "comparison.npz",
-        truth=truth.astype(np.uint8),
-        predictions=np.stack(predictions).astype(np.float32),  # R x C x k x 50 x 50
-        names=np.asarray(names),
-        baseline_predictions=np.stack(baseline_predictions).astype(np.float32),  # Bl x C x k ...
-        baseline_names=np.asarray(baseline_names),
-        windows=windows_kept,
-        starts=windows.starts[windows_kept],
-    )
+    arrays = {
+        "truth": truth.astype(np.uint8),
+        "predictions": np.stack(predictions).astype(np.float32),  # R x C x k x 50 x 50
+        "names": np.asarray(names),
+        "baseline_predictions": np.stack(baseline_predictions).astype(np.float32),
+        "baseline_names": np.asarray(baseline_names),
+        "windows": windows_kept,
+        "starts": windows.starts[windows_kept],
+    }
+    with atomic_path(out / "comparison.npz") as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
 
 
 N_CASES = 3
@@ -342,8 +344,17 @@ class Evaluation:
     predictions: list[np.ndarray]
     baseline_predictions: list[np.ndarray]
 
+    def publish(self, out: str | Path) -> None:
+        """`write` as one result set in `out` (`ropedyn.results.ResultSet`): readers see the
+        old set or the new one, never a mix."""
+        from ropedyn.results import ResultSet
+
+        with ResultSet(out, "evaluate") as results:
+            self.write(results.staging)
+
     def write(self, out: Path) -> None:
-        """metrics.json, metrics.csv, comparison.npz and both figures into `out` (created)."""
+        """metrics.json, metrics.csv, comparison.npz and both figures into `out` (created);
+        `publish` writes them as a result set."""
         out.mkdir(parents=True, exist_ok=True)
         write_results(out, self.metrics)
         names = list(self.metrics["runs"])
@@ -456,12 +467,15 @@ def fresh_metrics(
     data_path: str | Path | None = None,
     settings: EvaluationSettings | None = None,
 ) -> dict[str, Any] | None:
-    """OUT/metrics.json when evaluating again would give it back, else None: it reads as a
-    results file, covers these runs in this order, is newer than every run's
-    checkpoints/best.pt, and (when given) was computed on the same data file, by its SHA-256,
-    with the same settings. A missing, cut or unreadable file is not fresh: it is redone."""
+    """OUT/metrics.json when evaluating again would give it back, else None: it belongs to a
+    complete result set (`ropedyn.results.complete_set`), covers these runs in this order, is
+    newer than every run's checkpoints/best.pt, and (when given) was computed on the same data
+    file, by its SHA-256, with the same settings. A missing, cut, mixed or unreadable set is
+    not fresh: it is redone."""
+    from ropedyn.results import complete_set
+
     path = Path(out) / "metrics.json"
-    if not path.is_file():
+    if complete_set(out, ("metrics.json",)) is None:
         return None
     try:
         metrics = json.loads(path.read_text())
@@ -502,5 +516,5 @@ def evaluate_run_folders(
         model, config = load_run(run_dir, settings.checkpoint, "cpu")
         runs[name] = (model, config, run_dir)
     result = evaluate_runs(runs, data, windows, settings, data_path)
-    result.write(Path(out))
+    result.publish(out)
     return result.metrics

@@ -124,17 +124,23 @@ def run_demo(
     "report": the path of report.md, "seconds": {stage: wall seconds}}.
 
     log(line) reports each stage as it starts."""
+    from ropedyn.results import ResultSet
     from ropedyn.threads import torch_threads
 
     settings.check()
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} is a file, not a folder")
-    with torch_threads(settings.threads):
-        return _run(settings, out, log)
+    # one demo per folder; predict.png and report.md published together at the end
+    with torch_threads(settings.threads), ResultSet(out, "demo") as results:
+        summary = _run(settings, out, results.staging, log)
+    summary["report"] = out / "report.md"
+    return summary
 
 
-def _run(settings: DemoSettings, out: Path, log: Callable[[str], None]) -> dict[str, Any]:
+def _run(
+    settings: DemoSettings, out: Path, staging: Path, log: Callable[[str], None]
+) -> dict[str, Any]:
     import time
 
     (out / "data").mkdir(parents=True, exist_ok=True)
@@ -158,13 +164,13 @@ def _run(settings: DemoSettings, out: Path, log: Callable[[str], None]) -> dict[
     lap("train" if settings.train else "load")
     data_test = _load(test_h5)
     first = next(iter(runs))
-    _predict(out / "predict.png", runs[first], data_test, log)
+    _predict(staging / "predict.png", runs[first], data_test, log, out / "predict.png")
     metrics = _evaluate(out / "evaluate", runs, data_test, test_h5, log)
     lap("predict and evaluate")
     plan = _plan(settings, out / "plan", runs, data_test, test_h5, log)
     lap("plan")
     summary = {"metrics": metrics, "plan": plan, "seconds": seconds}
-    summary["report"] = write_report(out, settings, summary)
+    write_report(staging, settings, summary)
     return summary
 
 
@@ -275,7 +281,8 @@ def _train(settings: DemoSettings, out: Path, train_h5: Path, log) -> dict[str, 
     return runs
 
 
-def _predict(path: Path, run: tuple, data, log) -> None:
+def _predict(path: Path, run: tuple, data, log, published: Path) -> None:
+    """predict.png written at `path`, named in the log as where it is `published`."""
     from ropedyn.data.windows import RopeWindows
     from ropedyn.evaluation.figures import draw_rollout
     from ropedyn.evaluation.metrics import iou
@@ -288,7 +295,7 @@ def _predict(path: Path, run: tuple, data, log) -> None:
     ious = iou(pred, masks[0, 1:]).tolist()
     title = f"{Path(run_dir).name}: held-out window 0, image rollout"
     draw_rollout(masks[0, :, 0].numpy(), pred[:, 0].numpy(), ious, path, title)
-    log(f"predict: {path} (IoU at step 1 {ious[0]:.3f}, at step {STEPS} {ious[-1]:.3f})")
+    log(f"predict: {published} (IoU at step 1 {ious[0]:.3f}, at step {STEPS} {ious[-1]:.3f})")
 
 
 def _evaluate(out: Path, runs: dict, data, data_path: Path, log) -> dict:
@@ -298,13 +305,14 @@ def _evaluate(out: Path, runs: dict, data, data_path: Path, log) -> dict:
     log(f"evaluate: {STEPS}-step prediction of {', '.join(runs)} beside copy -> {out}")
     windows = RopeWindows(data, STEPS, "all")
     result = evaluate_runs(runs, data, windows, EvaluationSettings(STEPS, "all"), data_path)
-    result.write(out)
+    result.publish(out)
     return result.metrics
 
 
 def _plan(settings: DemoSettings, out: Path, runs: dict, data, data_path: Path, log) -> dict:
     from ropedyn.planning import report
     from ropedyn.planning.protocol import PlanStudy, run_study
+    from ropedyn.results import ResultSet
 
     study = PlanStudy(
         trials=settings.trials,
@@ -318,10 +326,8 @@ def _plan(settings: DemoSettings, out: Path, runs: dict, data, data_path: Path, 
     run_dirs = {name: run[2] for name, run in runs.items()}
     configs = {name: run[1] for name, run in runs.items()}
     plan = report.build_report(result, data, data_path, run_dirs, configs, "best")
-    out.mkdir(parents=True, exist_ok=True)
-    report.write_json(out / "plan.json", plan)
-    report.write_csv(out / "trials.csv", report.csv_rows(result))
-    report.write_figures(out, result, data, plan)
+    with ResultSet(out, "plan") as results:
+        report.write_outputs(results.staging, result, data, plan)
     return plan
 
 

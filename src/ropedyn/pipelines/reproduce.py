@@ -24,6 +24,7 @@ DIR/stages.json keeps each stage's wall time over all calls.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from collections.abc import Callable
@@ -33,7 +34,13 @@ from typing import Any
 
 from ropedyn.atomic import write_json_atomic
 from ropedyn.config import DEFAULT_THREADS
+from ropedyn.lock import LOCK_NAME, exclusive_lock
 from ropedyn.pipelines.scales import COMPARED, Scale
+from ropedyn.results import ResultSet
+
+REPORT_LOCK = ".report.lock"
+"""Held only while the report's set is published: a `partial` call publishes one beside a full
+call, which holds the folder's `.lock` throughout."""
 
 
 def training_jobs(scale: Scale, data: str | Path, runs: str | Path) -> list:
@@ -153,14 +160,15 @@ def _reproduce(
         raise ValueError(f"{out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
     _check_same_scale(out, scale)
-    if partial:
+    if partial:  # beside a full call that may be training the rest: no lock of the folder
         return _stages(scale, out, workers, None, log, partial=True)
-    if ray_address is not None:  # one connection for every stage (each would reuse it)
-        from ropedyn.distributed.ray_cluster import connect
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(exclusive_lock(out / LOCK_NAME, f"reproduction folder {out}"))
+        if ray_address is not None:  # one connection for every stage (each would reuse it)
+            from ropedyn.distributed.ray_cluster import connect
 
-        with connect(ray_address, num_cpus=workers):
-            return _stages(scale, out, workers, ray_address, log)
-    return _stages(scale, out, workers, ray_address, log)
+            stack.enter_context(connect(ray_address, num_cpus=workers))
+        return _stages(scale, out, workers, ray_address, log)
 
 
 def finished_runs(runs: Path, names: list[str]) -> list[str]:
@@ -244,15 +252,16 @@ def _stages(
     stages.finish("plan")
 
     stages.start(5, "report", f"{out / 'report.md'}")
-    tree = reproduce_report.write(
-        out,
-        scale,
-        evaluation,
-        {"baselines": refs, "runs": planned},
-        trained,
-        stages.data,
-        missing=[j.name for j in jobs if j.name not in done],
-    )
+    with ResultSet(out, "reproduce", REPORT_LOCK) as report:  # the report's files as one set
+        tree = reproduce_report.write(
+            report.staging,
+            scale,
+            evaluation,
+            {"baselines": refs, "runs": planned},
+            trained,
+            stages.data,
+            missing=[j.name for j in jobs if j.name not in done],
+        )
     stages.finish("report")
     return tree
 

@@ -21,7 +21,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ropedyn.atomic import write_json_atomic, write_text_atomic
+from ropedyn.atomic import save_figure_atomic, write_json_atomic, write_text_atomic
 from ropedyn.evaluation.tables import fixed, markdown_steps
 from ropedyn.pipelines.scales import COMPARED, ablation_runs
 
@@ -257,7 +257,7 @@ def draw_ablations(ablations: dict, pred: dict, planned: dict, path: Path) -> No
             ax.set_xlabel(axis.replace("_", " ") + " size")
             ax.set_ylabel(label)
             ax.legend(fontsize=7)
-    fig.savefig(path, dpi=90)
+    save_figure_atomic(fig, path, dpi=90)
 
 
 def _csv(rows: list[dict]) -> str:

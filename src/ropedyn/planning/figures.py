@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ropedyn.atomic import save_figure_atomic
 from ropedyn.camera import Camera
 from ropedyn.sim.config import SimConfig
 
@@ -91,9 +92,7 @@ def overlay_figure(cases: list[OverlayCase], ppm: float, path: str | Path) -> Pa
             sim = case.simulated if case.simulated is not None else np.zeros((50, 50))
             _show(row[3], sim, "simulated, planned action")
     axes[0, 0].legend(loc="lower left", fontsize=6, framealpha=0.7)
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    return path
+    return save_figure_atomic(fig, path)
 
 
 EPISODE_COLUMNS = 6
@@ -140,9 +139,7 @@ def episode_figure(
         "(blue: goal outline; centreline error per panel)",
         fontsize=8,
     )
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    return path
+    return save_figure_atomic(fig, path)
 
 
 def success_figure(curves: dict[str, dict[str, dict]], path) -> Path:
@@ -168,6 +165,4 @@ def success_figure(curves: dict[str, dict[str, dict]], path) -> Path:
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    return path
+    return save_figure_atomic(fig, path)

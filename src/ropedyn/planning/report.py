@@ -224,6 +224,19 @@ def write_json(path: Path, report: dict) -> None:
     write_json_atomic(path, report)
 
 
+def write_outputs(folder: Path, result: StudyResult, data, report: dict) -> list[Path]:
+    """plan.json, trials.csv and the figures into `folder` (created); returns the paths. A
+    command writes them into its `ropedyn.results.ResultSet`'s staging folder."""
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json(folder / "plan.json", report)
+    write_csv(folder / "trials.csv", csv_rows(result))
+    return [
+        folder / "plan.json",
+        folder / "trials.csv",
+        *write_figures(folder, result, data, report),
+    ]
+
+
 # -- printed table ---------------------------------------------------------------------------
 
 

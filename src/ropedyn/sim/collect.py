@@ -35,6 +35,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ropedyn.atomic import atomic_path, remove_stale_temps, write_text_atomic
+from ropedyn.lock import exclusive_lock
 from ropedyn.sim.config import SimConfig
 from ropedyn.sim.episodes import Episode, simulate_episode
 
@@ -347,9 +348,6 @@ def collect(
     `task_hook` (Ray only, for fault-injection tests): called in the worker with the episode's
     index before it is simulated, on every attempt.
     """
-    from ropedyn.data.format import RopeData, save_dataset
-    from ropedyn.sim.camera import Camera
-
     out = Path(out)
     if out.is_dir():  # checked now, not after the simulation
         raise ValueError(f"{out} is a folder; the dataset is written to a file")
@@ -364,6 +362,33 @@ def collect(
     if task_hook is not None and ray_address is None:
         raise ValueError("task_hook needs ray_address (it runs in Ray tasks)")
     config = config or SimConfig()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with exclusive_lock(lock_path(out), f"data file {out}"):  # one simulation per file
+        return _collect(
+            out, transitions, seed, workers, config, progress, max_episodes, ray_address, task_hook
+        )
+
+
+def lock_path(out: Path) -> Path:
+    """The lock a simulation into `out` holds: `.NAME.lock` beside the file (the shard folder
+    is removed once the file is written)."""
+    return out.with_name(f".{out.name}.lock")
+
+
+def _collect(
+    out: Path,
+    transitions: int,
+    seed: int,
+    workers: int,
+    config: SimConfig,
+    progress: bool,
+    max_episodes: int | None,
+    ray_address: str | None,
+    task_hook: Callable[[int], None] | None,
+) -> Path:
+    from ropedyn.data.format import RopeData, save_dataset
+    from ropedyn.sim.camera import Camera
+
     parts = shard_dir(out)
     meta = {
         "format": SHARD_FORMAT,
