@@ -238,6 +238,63 @@ def test_datasets_stored_outside_the_file_are_refused(tmp_path, data):
                 read(p)
 
 
+def test_layouts_and_attributes_are_checked_before_anything_is_read(tmp_path, data):
+    """A scalar `masks`, a 1-D `sim_states` or an array `seed` once crashed `read_attrs`; each
+    is now named, by the file's metadata, by both readers."""
+    n = data.n_frames
+
+    def replace_with(name, value):
+        def change(f):
+            del f[name]
+            f[name] = value
+
+        return change
+
+    def seed_array(f):
+        f.attrs["seed"] = np.array([1, 2])
+
+    def text_masks(f):
+        del f["masks"]
+        f.create_dataset("masks", data=np.full((n, 50, 50), b"a", dtype="S1"))
+
+    for change, message in (
+        (replace_with("masks", 3), r"'masks' must have 3 dimensions, got shape \(\)"),
+        (replace_with("sim_states", np.zeros(n)), r"'sim_states' must have 2 dimensions"),
+        (replace_with("valid", np.ones(n + 5, bool)), rf"'valid' has {n + 5} rows for {n} frames"),
+        (seed_array, r"attribute 'seed' must be an integer, got array\(\[1, 2\]\)"),
+        (text_masks, r"'masks' must hold numbers, got dtype \|S1"),
+    ):
+        p = rewrite(save_dataset(tmp_path / "d.h5", data), change)
+        for read in (load_dataset, read_attrs):
+            with pytest.raises(DatasetError, match=message):
+                read(p)
+
+
+def test_a_file_declaring_more_than_it_holds_is_refused_before_allocating(
+    tmp_path, data, monkeypatch
+):
+    """A few kB of file whose `masks` declare 25 GB of chunks never written once read as
+    zeros until memory ran out; and a file too large for this machine's memory is named."""
+
+    def unwritten_chunks(f):
+        del f["masks"]
+        f.create_dataset("masks", shape=(10**7, 50, 50), dtype="u1", chunks=(1, 50, 50))
+
+    p = rewrite(save_dataset(tmp_path / "d.h5", data), unwritten_chunks)
+    assert p.stat().st_size < 1_000_000
+    for read in (load_dataset, read_attrs):
+        with pytest.raises(
+            DatasetError, match=r"'masks' declares 25.0 GB but the file stores 0 bytes"
+        ):
+            read(p)
+    from ropedyn import machine
+
+    good = save_dataset(tmp_path / "good.h5", data)
+    monkeypatch.setattr(machine, "available_memory", lambda: 1000)
+    with pytest.raises(DatasetError, match=r"declares .* of data, more than the 1.0 kB of memory"):
+        load_dataset(good)
+
+
 def replaced(data, **kw):
     return dataclasses.replace(data, **kw)
 

@@ -104,6 +104,16 @@ def test_sim_config_rejects_bad_values(field: str, value) -> None:
         SimConfig(**{field: value})
 
 
+@pytest.mark.parametrize(
+    "field, value", [("timestep", 1e-300), ("drag_speed", 1e-300), ("settle_max_time", 1e6)]
+)
+def test_settings_whose_actions_would_never_finish_are_refused(field: str, value) -> None:
+    """`simulate --set sim.timestep=1e-300` once passed as positive and never progressed."""
+    with pytest.raises(ValueError, match=r"one action would take .* physics steps"):
+        SimConfig(**{field: value})
+    SimConfig(timestep=1e-4)  # small but finite work: accepted
+
+
 def test_sim_config_dict_round_trip_and_unknown_fields() -> None:
     config = SimConfig(n_segments=16, timestep=0.005)
     assert SimConfig.from_dict(config.to_dict()) == config

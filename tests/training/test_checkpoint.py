@@ -85,7 +85,7 @@ def test_other_format_version_and_mismatched_weights(tmp_path, tiny_config) -> N
     wrong = save_checkpoint(
         tmp_path / "wrong.pt", {"config": other.to_dict(), "model": model.state_dict()}
     )
-    with pytest.raises(CheckpointError, match="weights do not fit the model"):
+    with pytest.raises(CheckpointError, match="weights do not fit the lld model its config"):
         model_from_checkpoint(wrong)
     broken = save_checkpoint(
         tmp_path / "broken.pt", {"config": {"model": "lld"}, "model": collections.OrderedDict()}
@@ -106,3 +106,41 @@ def test_a_checkpoint_from_before_a_config_key_existed_resumes(tmp_path) -> None
     changed = config.with_overrides({"model_config.e2c.w_kl_trans": 0.5})
     with pytest.raises(Exception, match="model_config.e2c.w_kl_trans"):
         check_same_config({"config": old}, changed, tmp_path / "last.pt")
+
+
+@pytest.mark.parametrize(
+    "weights, message",
+    [
+        ("lld", r"'model' entry is a str, not a dict of weight tensors"),
+        ([1, 2], r"'model' entry is a list"),
+        ({"w": 1.0}, r"holds 'w': float; weights must be tensors"),
+        ({"w": torch.eye(3).to_sparse()}, r"weight 'w' is a torch.sparse_coo tensor, not dense"),
+    ],
+)
+def test_weights_that_are_not_a_state_dict_are_named(tmp_path, tiny_config, weights, message):
+    """A checkpoint whose "model" was a string or a list once gave an AttributeError, a sparse
+    tensor a NotImplementedError."""
+    path = save_checkpoint(tmp_path / "odd.pt", {"config": tiny_config.to_dict(), "model": weights})
+    with pytest.raises(CheckpointError, match=message):
+        model_from_checkpoint(path)
+
+
+def test_a_small_file_naming_a_huge_model_is_refused_before_building(
+    tmp_path, tiny_config, monkeypatch
+):
+    """A 94 KB best.pt whose config said latent_state=300 on the paper preset built 764 M
+    parameters (3.2 GB, 13 s) before it was refused; its config is now compared with its
+    weights on the meta device first."""
+    from ropedyn.config import get_preset
+    from ropedyn.training import checkpoint
+
+    small = build_model(tiny_config.model, tiny_config.model_config)
+    huge = get_preset("paper").with_overrides({"model_config.latent_state": 300})
+    path = save_checkpoint(
+        tmp_path / "best.pt", {"config": huge.to_dict(), "model": small.state_dict()}
+    )
+    built = []
+    monkeypatch.setattr(checkpoint, "build_model", lambda *a: built.append(a))
+    with pytest.raises(CheckpointError, match="do not fit the lld model its config describes"):
+        model_from_checkpoint(path)
+    assert built == []

@@ -309,6 +309,7 @@ def _reading(path: Path) -> Iterator[h5py.File]:
                     raise DatasetError(f"{path} has no '{name}' dataset")
             for name in (*REQUIRED_DATASETS, *OPTIONAL_DATASETS):
                 _check_stored_here(path, f, name)
+            _check_layout(path, f)
             yield f
     except OSError as err:
         msg = f"{path} is not a readable HDF5 file (corrupt or truncated?): {err}"
@@ -336,6 +337,80 @@ def _check_stored_here(path: Path, f: h5py.File, name: str) -> None:
         raise DatasetError(f"{path}: '{name}' is a virtual dataset of other files")
 
 
+RANKS = {
+    "masks": 3,
+    "actions": 2,
+    "valid": 1,
+    "episode_starts": 1,
+    "centrelines": 3,
+    "sim_states": 2,
+}
+"""Each dataset's number of dimensions."""
+MAX_COMPRESSION = 1100
+"""The most a dataset may unpack to per stored byte under gzip (deflate's limit is about 1032)
+or lzf; more means chunks the file declares but does not hold."""
+PLAIN_FILTERS = {"gzip", "lzf", "shuffle", "fletcher32", None}
+
+
+def _check_layout(path: Path, f: h5py.File) -> None:
+    """Every dataset's rank, element type and length checked from the file's metadata, and
+    what it declares checked against what the file stores and the memory this machine has,
+    before anything is read (a small file can declare terabytes of unwritten chunks)."""
+    from ropedyn.machine import available_memory
+
+    frames = None
+    declared = 0
+    for name, rank in RANKS.items():
+        ds = f.get(name)
+        if ds is None:
+            continue
+        if ds.ndim != rank:
+            raise DatasetError(
+                f"{path}: '{name}' must have {rank} dimensions, got shape {ds.shape}"
+            )
+        if ds.dtype.kind not in "biuf":
+            raise DatasetError(f"{path}: '{name}' must hold numbers, got dtype {ds.dtype}")
+        if name == "masks":
+            frames = ds.shape[0]
+        elif name != "episode_starts" and ds.shape[0] != frames:
+            raise DatasetError(
+                f"{path}: '{name}' has {ds.shape[0]} rows for {frames} frames of masks"
+            )
+        declared += ds.size * ds.dtype.itemsize
+        stored = ds.id.get_storage_size()
+        filters = {ds.compression, "shuffle" if ds.shuffle else None}
+        if ds.fletcher32:
+            filters.add("fletcher32")
+        bound = ds.size * ds.dtype.itemsize
+        if ds.size and filters <= PLAIN_FILTERS and bound > MAX_COMPRESSION * max(stored, 1) + 4096:
+            raise DatasetError(
+                f"{path}: '{name}' declares {_size(bound)} but the file stores {_size(stored)} of "
+                "it (chunks declared and never written: a truncated or forged file)"
+            )
+    free = available_memory()
+    if free is not None and declared > free:
+        raise DatasetError(
+            f"{path} declares {_size(declared)} of data, more than the {_size(free)} of memory "
+            "available here"
+        )
+
+
+def _size(n: int) -> str:
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{n} bytes"
+
+
+def _int_attr(path: Path, f: h5py.File, name: str, default: int) -> int:
+    value = f.attrs.get(name, default)
+    if isinstance(value, np.ndarray) and value.shape == ():
+        value = value[()]
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+        raise DatasetError(f"{path}: attribute '{name}' must be an integer, got {value!r}")
+    return int(value)
+
+
 def _text(value: Any) -> str | None:
     return value.decode() if isinstance(value, bytes) else (None if value is None else str(value))
 
@@ -344,7 +419,7 @@ def _meta(path: Path, f: h5py.File) -> dict[str, Any]:
     """The source, seed, settings and camera attributes, JSON decoded."""
     out: dict[str, Any] = {
         "source": _text(f.attrs.get("source", "")),
-        "seed": int(f.attrs.get("seed", -1)),
+        "seed": _int_attr(path, f, "seed", -1),
     }
     for name in ("settings", "camera"):
         try:

@@ -59,6 +59,18 @@ def parameter_count(name: str, model_config: ModelConfig) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
+def state_shapes(name: str, model_config: ModelConfig) -> dict[str, tuple[int, ...]]:
+    """The state dict's entries and their shapes of model `name`, from the meta device (no
+    memory allocated): what a checkpoint's weights must hold to load into it."""
+    import torch
+
+    if name not in _BUILDERS:
+        raise ValueError(f"model={name!r}: must be one of {', '.join(MODEL_NAMES)}")
+    with torch.random.fork_rng(devices=[]), torch.device("meta"):
+        model = _BUILDERS[name](model_config)
+    return {key: tuple(value.shape) for key, value in model.state_dict().items()}
+
+
 def build_model(name: str, model_config: ModelConfig) -> LatentDynamicsModel:
     """A freshly initialised model (uses the global torch RNG: seed before calling).
 

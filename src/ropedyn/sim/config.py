@@ -14,7 +14,12 @@ import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
-from ropedyn.actions import IMAGE_SIZE
+from ropedyn.actions import ACTION_HIGH, IMAGE_SIZE
+
+MAX_STEPS_PER_ACTION = 200_000
+"""Physics steps one action may take at most (lift, the longest drag, lower, the longest
+settle); the defaults take about 260. A timestep or drag speed near zero would otherwise pass
+as positive and never finish an episode."""
 
 
 @dataclass(frozen=True)
@@ -116,6 +121,14 @@ class SimConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SimConfig.{name} must be a positive number, got {value!r}")
+        longest = 2 * self.lift_time + ACTION_HIGH[2] / self.drag_speed + self.settle_max_time
+        steps = longest / self.timestep
+        if steps > MAX_STEPS_PER_ACTION:
+            raise ValueError(
+                f"SimConfig: one action would take {steps:.3g} physics steps ({longest:.3g} s "
+                f"at timestep {self.timestep!r} s); at most {MAX_STEPS_PER_ACTION:,} are "
+                "simulated: raise timestep or drag_speed, or lower settle_max_time or lift_time"
+            )
         non_negative = [
             "friction",
             "joint_damping",

@@ -124,6 +124,45 @@ def check_finite_weights(state: dict[str, Any], path: str | Path) -> None:
         )
 
 
+def check_state_fits(state: Any, config: RunConfig, path: str | Path) -> None:
+    """Raise CheckpointError, before the model is built, when the checkpoint's weights are not
+    a state dict of dense tensors, or not the entries and shapes its config's model has (a
+    small file whose config names a huge model would otherwise build it first)."""
+    from ropedyn.models.registry import state_shapes
+
+    if not isinstance(state, dict):
+        raise CheckpointError(
+            f"{path}: its 'model' entry is a {type(state).__name__}, not a dict of weight tensors"
+        )
+    for key, value in state.items():
+        if not isinstance(key, str) or not torch.is_tensor(value):
+            raise CheckpointError(
+                f"{path}: its 'model' entry holds {key!r}: {type(value).__name__}; weights must "
+                "be tensors named by strings"
+            )
+        if value.layout != torch.strided:
+            raise CheckpointError(f"{path}: weight {key!r} is a {value.layout} tensor, not dense")
+    expected = state_shapes(config.model, config.model_config)
+    missing = [k for k in expected if k not in state]
+    unexpected = [k for k in state if k not in expected]
+    shapes = [
+        f"{k} {tuple(state[k].shape)} where the model has {expected[k]}"
+        for k in expected
+        if k in state and tuple(state[k].shape) != expected[k]
+    ]
+    problems = []
+    for label, items in (("missing", missing), ("unexpected", unexpected), ("shapes", shapes)):
+        if items:
+            problems.append(
+                f"{label}: " + ", ".join(items[:3]) + (", ..." if len(items) > 3 else "")
+            )
+    if problems:
+        raise CheckpointError(
+            f"{path}: its weights do not fit the {config.model} model its config describes "
+            f"({'; '.join(problems)})"
+        )
+
+
 def model_from_checkpoint(
     path: str | Path, map_location: str | torch.device = "cpu"
 ) -> tuple[LatentDynamicsModel, RunConfig]:
@@ -132,6 +171,7 @@ def model_from_checkpoint(
     Raises CheckpointError for weights with NaN or inf (`check_finite_weights`)."""
     ckpt = load_checkpoint(path, map_location)
     config = checkpoint_config(ckpt, path)
+    check_state_fits(ckpt["model"], config, path)  # before anything is allocated
     check_finite_weights(ckpt["model"], path)
     model = build_model(config.model, config.model_config)
     load_model_state(model, ckpt["model"], path)

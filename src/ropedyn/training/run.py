@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import os
 import shutil
 import warnings
 from collections.abc import Iterator
@@ -405,6 +406,11 @@ def load_run(
     RUN_DIR/config.json that disagrees with it, or cannot be read, gives a `Note` warning.
     Raises ValueError for a device this machine lacks (`resolve_device`), CheckpointError
     for an unreadable checkpoint or one with NaN or infinite weights."""
+    if isinstance(run_dir, bytes) or not isinstance(run_dir, (str, os.PathLike)):
+        raise TypeError(
+            f"run_dir must be a run folder's path or 'pretrained:NAME', got "
+            f"{type(run_dir).__name__} {run_dir!r}"
+        )
     if which not in ("best", "last"):
         raise ValueError(f"which={which!r}: must be 'best' or 'last'")
     from ropedyn import pretrained
