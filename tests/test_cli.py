@@ -63,8 +63,17 @@ def test_a_closed_stdout_ends_quietly(data_file) -> None:
             "and rerun the same command",
         ),
         (PermissionError(errno.EACCES, "Permission denied", "/data"), "Permission denied: /data"),
+        (
+            OSError(errno.EROFS, "Read-only file system", "/mnt/ro/x"),
+            "Read-only file system: /mnt/ro/x",
+        ),
+        (
+            OSError(errno.EXDEV, "Invalid cross-device link", "a", None, "b"),
+            "Invalid cross-device link: a -> b",
+        ),
+        (OSError(errno.EIO, "Input/output error"), "Input/output error"),
     ],
-    ids=["disk-full", "permission"],
+    ids=["disk-full", "permission", "read-only", "two-paths", "no-path"],
 )
 def test_os_errors_about_files_are_one_line(data_file, monkeypatch, capsys, error, message):
     def failing(args) -> int:
@@ -140,3 +149,20 @@ def test_train_set_is_checked_before_a_folder_exists(tmp_path, capsys, setting, 
     assert main([*argv, "--set", setting]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_a_name_too_long_is_one_line_naming_it(tmp_path, capsys) -> None:
+    out = tmp_path / ("x" * 300 + ".h5")
+    assert main(["simulate", "--out", str(out), "--transitions", "5"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ropedyn simulate: error: File name too long: ") and err.count("\n") == 1
+
+
+def test_names_that_are_not_utf8_are_refused_before_any_work(tmp_path, capsys) -> None:
+    """`evaluate --out $'e\\xffv'` once did the work, then failed writing the path into its
+    JSON and left a header-only metrics.csv."""
+    out = str(tmp_path) + "/e" + b"\xff".decode("utf-8", "surrogateescape") + "v"
+    assert main(["evaluate", "--runs", "pretrained:default", "--data", "d.h5", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "is not valid UTF-8" in err and "\\xff" in err
+    assert list(tmp_path.iterdir()) == []

@@ -118,6 +118,20 @@ def main(argv: list[str] | None = None) -> int:
     simulation and training resume when the same command runs again), 1 stdout closed early
     (`ropedyn info F | head -1`: the rest of the output is dropped quietly)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    for arg in argv:
+        try:
+            arg.encode("utf-8")
+        except UnicodeEncodeError:  # bytes the terminal could not decode (surrogate escapes)
+            try:  # the bytes as given on the command line
+                shown = arg.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+            except UnicodeEncodeError:
+                shown = arg.encode("utf-8", "backslashreplace").decode()
+            print(
+                f"ropedyn: error: argument '{shown}' is not valid UTF-8; ropedyn records the "
+                "paths it is given in its JSON files, so names must be UTF-8",
+                file=sys.stderr,
+            )
+            return 2
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command if command in COMMANDS else None)
     args = parser.parse_args(argv)
@@ -155,15 +169,17 @@ def main(argv: list[str] | None = None) -> int:
             full = os.strerror(err.errno).lower()
             hint = "free some space and rerun the same command"
             print(f"{name}: error: {full}{where}; {hint}", file=sys.stderr)
-        elif isinstance(err, PATH_ERRORS):  # a path that cannot be used as given
-            what = f"{err.strerror}: {err.filename}" if err.strerror and err.filename else err
+        elif err.filename is not None or err.errno is not None:
+            # a path that cannot be used as given: read-only, too long, no permission, ...
+            what = err.strerror or str(err)
+            if err.filename is not None:
+                what += f": {err.filename}"
+            if err.filename2 is not None:
+                what += f" -> {err.filename2}"
             print(f"{name}: error: {what}", file=sys.stderr)
         else:
             raise
         return 2
-
-
-PATH_ERRORS = (FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError)
 
 
 class Terminated(KeyboardInterrupt):

@@ -131,6 +131,51 @@ def test_errors_in_images(ref):
         import_reference(folder)
 
 
+def png_header_claiming(width: int, height: int) -> bytes:
+    """A 1x1 PNG whose header says width x height (its CRC fixed): what a decompression bomb
+    looks like to a reader that trusts the header."""
+    import io
+    import struct
+    import zlib
+
+    buffer = io.BytesIO()
+    Image.new("L", (1, 1), 0).save(buffer, format="PNG")
+    raw = bytearray(buffer.getvalue())
+    start = raw.index(b"IHDR")
+    raw[start + 4 : start + 12] = struct.pack(">II", width, height)
+    crc = zlib.crc32(bytes(raw[start : start + 17]))
+    raw[start + 17 : start + 21] = struct.pack(">I", crc)
+    return bytes(raw)
+
+
+def test_images_too_large_and_files_that_block_are_refused_before_reading(ref):
+    """A 20000 x 20000 image once gave Pillow's DecompressionBombError as a traceback, and a
+    FIFO among the images blocked the import forever."""
+    import os
+    import threading
+
+    folder, _ = ref
+    (folder / "img_00002.jpg").write_bytes(png_header_claiming(20000, 20000))
+    with pytest.raises(DatasetError, match=r"img_00002.jpg is too large to decode .*; at most"):
+        import_reference(folder)
+    (folder / "img_00002.jpg").write_bytes(png_header_claiming(5000, 4000))
+    with pytest.raises(DatasetError, match=r"img_00002.jpg is 5000x4000 pixels; at most"):
+        import_reference(folder)
+    (folder / "img_00002.jpg").unlink()
+    fifo = folder / "img_00002.jpg"
+    os.mkfifo(fifo)
+
+    def unblock() -> None:  # should the check ever regress, a reader fails instead of hanging
+        with open(fifo, "wb"):
+            pass
+
+    threading.Thread(target=unblock, daemon=True).start()
+    with pytest.raises(DatasetError, match=r"img_00002.jpg is a FIFO; only regular files"):
+        import_reference(folder)
+    with open(fifo, "rb"):  # let the helper finish
+        pass
+
+
 def test_resize_from_240(tmp_path, ref):
     folder, data = ref
     big = np.kron(data.masks[5], np.ones((5, 5), np.uint8))  # 250x250 blocks, then 240x240

@@ -14,7 +14,9 @@ as everywhere in this project.
 
 from __future__ import annotations
 
+import os
 import re
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -58,14 +60,54 @@ def list_images(directory: Path) -> list[Path]:
     return [found[i] for i in range(last + 1)]
 
 
+MAX_IMAGE_PIXELS = 4096 * 4096
+"""The largest image decoded: masks are 50 x 50, and a reference frame a few hundred pixels a
+side; a 20000 x 20000 image would take 400 MB before it could be refused."""
+
+
+def check_regular_file(path: Path) -> None:
+    """A DatasetError for a FIFO, a device or a socket, which would block or never end when
+    read, before it is opened."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as err:
+        raise DatasetError(f"{path}: cannot be read: {err.strerror}") from err
+    if not stat.S_ISREG(mode):
+        kind = (
+            "a FIFO"
+            if stat.S_ISFIFO(mode)
+            else "a device"
+            if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+            else "not a regular file"
+        )
+        raise DatasetError(f"{path} is {kind}; only regular files are read")
+
+
 def read_mask(path: Path, threshold: float = DEFAULT_THRESHOLD, resize: bool = False) -> np.ndarray:
     """One image -> (50, 50) uint8 mask: grey levels scaled to [0, 1], then > threshold."""
+    check_regular_file(path)
+    unreadable = (OSError, SyntaxError, ValueError, Image.DecompressionBombError)
     try:
-        with Image.open(path) as im:
+        im = Image.open(path)
+    except Image.DecompressionBombError as err:  # Pillow's own refusal, far above ours
+        raise DatasetError(
+            f"{path} is too large to decode ({err}); at most {MAX_IMAGE_PIXELS:,} pixels are "
+            "decoded"
+        ) from None
+    except unreadable as err:
+        raise DatasetError(f"{path}: cannot read the image (corrupt?): {err}") from err
+    with im:
+        w, h = im.size  # from the header: checked before anything is decoded
+        if w * h > MAX_IMAGE_PIXELS:
+            raise DatasetError(
+                f"{path} is {w}x{h} pixels; at most {MAX_IMAGE_PIXELS:,} pixels are decoded "
+                f"(masks are {IMAGE_SIZE}x{IMAGE_SIZE})"
+            )
+        try:
             im.load()  # decode now, so a truncated file fails here and names itself
             grey = im.convert("L")
-    except (OSError, SyntaxError, ValueError) as err:
-        raise DatasetError(f"{path}: cannot read the image (corrupt?): {err}") from err
+        except unreadable as err:
+            raise DatasetError(f"{path}: cannot read the image (corrupt?): {err}") from err
     if grey.size != (IMAGE_SIZE, IMAGE_SIZE):
         if not resize:
             w, h = grey.size
@@ -86,6 +128,7 @@ def read_reference_actions(path: Path, n_images: int) -> tuple[np.ndarray, np.nd
     bounds, else zeroed. A valid row with NaN or out of bounds, and a valid flag other than 0
     or 1, are errors naming the row.
     """
+    check_regular_file(path)
     with open(path, "rb") as fh:
         magic = fh.read(len(NPY_MAGIC))
     if magic != NPY_MAGIC:  # np.load would try to unpickle it and call it pickled data
