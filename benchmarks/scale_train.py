@@ -51,7 +51,8 @@ def training_run(data: Path, out: Path, processes: int, args: argparse.Namespace
     command += ["--nproc-per-node", str(processes), "-m", "ropedyn", "train"]
     command += ["--data", str(data), "--out", str(out), "--preset", "default"]
     command += ["--epochs", str(args.epochs), "--patience", "0", "--seed", str(args.seed)]
-    command += ["--threads", "1", "--device", "cpu", "--no-progress", "--no-tensorboard"]
+    command += ["--threads", "1", "--device", "cpu"]
+    command += ["--set", "train.progress=false", "--set", "train.tensorboard=false"]
     load = os.getloadavg()[0]
     start = time.perf_counter()
     subprocess.run(command, check=True, capture_output=True, env=env)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import shlex
 import shutil
 import subprocess
@@ -33,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     settings = args.flags if args.flags is not None else [""]
     out = args.out or Path(__file__).parent / "results" / f"train_{args.model}.json"
-    results = []
+    results, machine = [], machine_info()  # the load before the first run, not after the last
     for flags in settings:
         run = Path(tempfile.mkdtemp(prefix="ropedyn-bench-")) / "run"
         command = [
@@ -47,16 +48,19 @@ def main(argv: list[str] | None = None) -> int:
             str(run),
             "--model",
             args.model,
-            "--no-progress",
+            "--set",
+            "train.progress=false",
             *shlex.split(flags),
         ]
         start = time.perf_counter()
         subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
         seconds = time.perf_counter() - start
         rows = list(csv.DictReader((run / "metrics.csv").open()))
+        recorded = json.loads((run / "config.json").read_text())["train"]["num_threads"]
         results.append(
             {
                 "flags": flags or "(defaults)",
+                "threads": recorded,  # the count `--threads auto` chose, or the one given
                 "wall_s": round(seconds, 1),
                 "epochs": len(rows),
                 "epoch_seconds": [float(r["seconds"]) for r in rows],
@@ -65,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{flags or '(defaults)'}: {seconds:.0f} s, {len(rows)} epochs")
         shutil.rmtree(run.parent, ignore_errors=True)
     write_json_atomic(
-        out, {"model": args.model, "data": args.data, "runs": results, "machine": machine_info()}
+        out, {"model": args.model, "data": args.data, "runs": results, "machine": machine}
     )
     return 0
 

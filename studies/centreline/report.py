@@ -250,14 +250,14 @@ def cost_lines() -> list[str]:
     bench_train = _load(ROOT / "benchmarks" / "results" / "train_centreline.json")
     if bench_train is not None:
         for r in bench_train["runs"]:
+            threads = f", {r['threads']} torch thread(s)" if "threads" in r else ""
             out.append(
                 f"- Training with `ropedyn train --data train20k.h5 --out RUN --model "
-                f"centreline` {r['flags']} (`python benchmarks/train_command.py`, "
+                f"centreline` {r['flags']}{threads} (`python benchmarks/train_command.py`, "
                 f"`benchmarks/results/train_centreline.json`): {r['wall_s']:.0f} s in all, "
                 f"{r['epochs']} epochs of {min(r['epoch_seconds']):.0f}-"
                 f"{max(r['epoch_seconds']):.0f} s, the mask threshold's calibration included; "
-                f"{_machine(bench_train['machine'])} (measured when the command's default was "
-                "one torch thread; the default is now `--threads auto`, not yet benchmarked). "
+                f"{_machine(bench_train['machine'])}. "
                 "Target: at most 10 minutes: " + ("met." if r["wall_s"] <= 600 else "missed.")
             )
     study = _load(RESULTS / "dynamics_network-transformer-s0.json")
