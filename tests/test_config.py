@@ -159,3 +159,32 @@ def test_config_differences_compare_start_paths_by_whether_given() -> None:
     assert config_differences(a.to_dict(), none.to_dict()) == [
         "train.init_autoencoder: '/old/runs/ae' != ''"
     ]
+
+
+FAMILY_SECTIONS = ("lld_skip", "lld_warp", "centreline", "e2c")
+"""ModelConfig's sections that belong to one model family each."""
+
+
+@pytest.mark.parametrize("name", ["paper", "default", "tiny"])
+def test_shared_presets_hold_no_family_settings(name: str) -> None:
+    """Each family's defaults live beside it (its registered presets), not in the presets
+    every model shares."""
+    shared = get_preset(name).model_config
+    for section in FAMILY_SECTIONS:
+        assert getattr(shared, section) == getattr(ModelConfig(), section), section
+
+
+def test_a_family_preset_applies_for_its_model_only_and_follows_a_model_change() -> None:
+    import ropedyn.models  # noqa: F401  (registers the families and their presets)
+    from ropedyn.config import for_model, preset_for
+
+    warp = preset_for("default", "lld-warp").model_config.lld_warp
+    assert (warp.detach_context, warp.flow_weight, warp.mask_channels) == (True, 20.0, 32)
+    base = preset_for("default", "lld").with_overrides(
+        {"train.seed": 3, "model_config.latent_state": 40}
+    )
+    turned = for_model(base, "lld-warp")  # a sweep whose grid varies the model
+    assert turned.model == "lld-warp" and turned.model_config.lld_warp == warp
+    assert (turned.train.seed, turned.model_config.latent_state) == (3, 40)  # what base set
+    back = for_model(turned, "lld")
+    assert back == base

@@ -82,7 +82,7 @@ def test_an_error_before_publishing_keeps_the_old_set_whole(tmp_path):
 def test_a_crash_while_publishing_leaves_no_record_so_readers_redo_the_work(tmp_path, monkeypatch):
     out = tmp_path / "out"
     write_set(out, {"a.json": "old", "b.csv": "old"})
-    real = os.replace
+    real = results.move_into_place
     calls = []
 
     def dies_on_the_second_file(src, dst):
@@ -91,7 +91,7 @@ def test_a_crash_while_publishing_leaves_no_record_so_readers_redo_the_work(tmp_
             raise KeyboardInterrupt  # the process stops between two renames
         real(src, dst)
 
-    monkeypatch.setattr(results.os, "replace", dies_on_the_second_file)
+    monkeypatch.setattr(results, "move_into_place", dies_on_the_second_file)
     with pytest.raises(KeyboardInterrupt):
         write_set(out, {"a.json": "new", "b.csv": "new"})
     assert (out / "a.json").read_text() == "new" and (out / "b.csv").read_text() == "old"

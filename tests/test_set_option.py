@@ -15,11 +15,12 @@ def test_set_values_reads_json_or_strings() -> None:
 
 
 def test_train_set_overrides_any_field_and_wins_over_flags() -> None:
-    argv = ["train", "--data", "x.h5", "--out", "r", "--lr", "0.01"]
-    argv += ["--set", "train.lr=0.001", "--set", "model_config.rank=4"]
+    argv = ["train", "--data", "x.h5", "--out", "r", "--seed", "3"]
+    argv += ["--set", "train.seed=4", "--set", "train.lr=0.001", "--set", "model_config.rank=4"]
     argv += ["--set", "model_config.e2c.w_kl_trans=0.5"]
     config = config_from_args(build_parser("train").parse_args(argv))
-    assert config.train.lr == 0.001 and config.model_config.latent_dynamics.rank == 4
+    assert config.train.seed == 4 and config.train.lr == 0.001
+    assert config.model_config.latent_dynamics.rank == 4
     assert config.model_config.e2c.w_kl_trans == 0.5
 
 
@@ -49,3 +50,28 @@ def test_simulate_set_reaches_the_simulator_config(tmp_path, monkeypatch) -> Non
     argv = ["simulate", "--out", str(tmp_path / "s.h5"), "--transitions", "5"]
     assert main(argv + ["--set", "sim.p_off_rope=0.25", "--max-episode-actions", "7"]) == 0
     assert seen["config"].p_off_rope == 0.25 and seen["config"].max_episode_actions == 7
+
+
+def test_train_shows_a_dozen_named_flags_and_every_config_key(capsys) -> None:
+    """One way to set each setting: the named flags are what every run chooses; the config
+    keys are listed with the preset's values and set with --set."""
+    import re
+
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = capsys.readouterr().out
+    options_part = text.split("options:")[1].split("Every other setting")[0]
+    named = sorted(set(re.findall(r"^  (--[a-z-]+)", options_part, re.MULTILINE)))
+    assert len(named) <= 12, named
+    assert "--lr-dynamics" not in named and "--set" in named
+    assert "  train.lr_dynamics=0.0006" in text and "  model_config.latent_dynamics.rank=8" in text
+
+
+def test_older_named_flags_still_work_with_a_note_naming_their_set() -> None:
+    from ropedyn.errors import Note
+
+    argv = ["train", "--data", "x.h5", "--out", "r", "--lr-dynamics", "3e-4", "--window", "4"]
+    with pytest.warns(Note, match=r"--lr-dynamics is --set train.lr_dynamics=0.0003; --window is"):
+        config = config_from_args(build_parser("train").parse_args(argv + ["--no-progress"]))
+    assert config.train.lr_dynamics == 3e-4 and config.train.window == 4
+    assert config.train.progress is False

@@ -54,6 +54,12 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+def move_into_place(source: str | Path, target: str | Path) -> None:
+    """Rename a finished file over `target` in one step (a link at `target` is replaced, not
+    followed); both must lie on one file system."""
+    os.replace(source, target)
+
+
 def write_text_atomic(path: str | Path, text: str) -> Path:
     """Write `text` to `path` atomically; returns the path."""
     with atomic_path(path) as tmp:

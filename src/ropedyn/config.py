@@ -69,6 +69,29 @@ def preset_for(preset: str, model: str) -> RunConfig:
     return get_preset(preset).with_overrides(overrides)
 
 
+def for_model(config: RunConfig, model: str) -> RunConfig:
+    """`config` turned to another model: that model's preset (`preset_for`, its family's keys
+    included), with every key `config` sets beyond its own model's preset kept."""
+    own = preset_for(config.preset, config.model).to_dict()
+    changed = {
+        key: value
+        for key, value in flat_keys(config.to_dict()).items()
+        if key != "model" and flat_keys(own).get(key) != value
+    }
+    return preset_for(config.preset, model).with_overrides(changed)
+
+
+def flat_keys(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A `to_dict()` tree as {dotted key: value}, the keys `with_overrides` and `--set` take."""
+    out: dict[str, Any] = {}
+    for key, value in d.items():
+        if isinstance(value, dict):
+            out.update(flat_keys(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def known_models() -> tuple[str, ...]:
     """The names a RunConfig accepts: the built-in models and any registered since."""
     return tuple(_KNOWN_MODELS)
@@ -219,7 +242,7 @@ class WarpConfig:
     """Width of the field's networks (its context MLP and its per-location MLP)."""
     grid: int = 13
     """Side of the grid on which the field is computed (about 4 px apart), then bilinearly
-    upsampled to 50; 25 cost 1.7 times as much per training step as 13."""
+    upsampled to 50; a finer grid costs markedly more per training step."""
     mask_channels: int = 0
     """Width of the convs through which each place of the field also sees x(t) around it
     (0: the field sees only where it is relative to the grasp, and the context vector)."""
@@ -230,8 +253,8 @@ class WarpConfig:
     crop: int = 0
     """Side (pixels, even) of a patch around the grasp in which a conv net on x(t) at full
     resolution adds to the field (`GraspCrop`), where the rope moves the most and the grid's
-    4 px cells see it only averaged; 0: none. 32 with 8 channels did no better than the grid
-    field alone in 12 epochs (docs/models.md, "`lld-warp`: a second seed")."""
+    4 px cells see it only averaged; 0: none. It predicted no better than the grid field
+    alone, so the `default` preset leaves it off (docs/studies/lld-warp-crop.md)."""
     crop_channels: int = 8
     """Width of that net's convs."""
     smooth_sigma: float = 3.0
@@ -371,8 +394,8 @@ class ModelConfig:
     """q, size of the latent action a (the paper: 80; below 10 fails)."""
     latent_activation: str = "relu"
     """Activation of the state encoder's last FC layer: 'relu' (the paper's 'FC 1152->80 ReLU');
-    'none', a linear latent (ours: with ReLU most of the 80 units were zero on every frame,
-    docs/models.md)."""
+    'none', a linear latent (ours: with ReLU most latent units are zero on every frame;
+    docs/studies/copy-baseline.md)."""
     encoder_channels: tuple[int, ...] = (32, 64, 128, 128, 128)
     """Widths of the state encoder's five 3x3 convs (the paper's); the pooling pattern is fixed."""
     decoder_channels: tuple[int, ...] = (128, 128, 128, 64, 32)
@@ -389,7 +412,8 @@ class ModelConfig:
     """Side of the map that the state decoder's FC layer writes: 3 (the paper's: 80 -> 1152, reshape
     128 x 3 x 3), or 5, 9, 15, 27, where a larger map enters the transposed convs further on
     (the widths of the maps before it go unused). The FC then places the rope on a finer grid
-    itself, instead of leaving it to the upsampling convs (ours; docs/models.md)."""
+    itself, instead of leaving it to the upsampling convs (ours; the `default` preset keeps
+    the paper's 3: docs/studies/decoder-start.md)."""
     action_hidden: int = 80
     """Hidden width of the action encoder and decoder MLPs (the paper: FC 4->80->80, 80->80->4)."""
     dynamics: str = "image"
@@ -401,7 +425,7 @@ class ModelConfig:
     """The K and L heads end in ReLU, so K, L >= 0 (the paper's 'FC 6400->6400 ReLU, reshape')."""
     normalize_action_input: bool = True
     """Feed (u - ACTION_LOW) / ACTION_SCALE, in [0, 1], to the action networks instead of raw
-    units (ours: keeps l, metres, from vanishing beside x, y, pixels; see docs/models.md)."""
+    units (ours: keeps l, metres, from vanishing beside x, y, pixels)."""
     theta_as_trig: bool = False
     """Feed theta to the action networks as (cos theta, sin theta) instead of one number, so
     that directions just above 0 and just below 2 pi look alike (ours; the paper feeds u)."""
@@ -482,7 +506,8 @@ class TrainConfig:
     epochs_finetune: int = 0
     """Two-stage order only: epochs of a third stage that trains every part jointly (all four
     losses) from the two stages' result, so that the decoder learns to draw the predicted
-    states and the encoder to make them predictable (ours; docs/models.md). 0: none."""
+    states and the encoder to make them predictable (ours; off in every preset, as it
+    blurred the masks: docs/studies/dynamics-rate.md). 0: none."""
     lr_finetune: float = 0.0
     """Adam learning rate of the fine-tuning stage; 0: `lr_dynamics` (or `lr` when that is 0)."""
     patience: int = 0
@@ -511,7 +536,7 @@ class TrainConfig:
     """Largest translation in pixels on each axis (the paper: +-10); 0: none."""
     augment_vflip: bool = True
     """Vertical flips as well as horizontal ones (the paper: both). Under this project's oblique
-    camera only the horizontal flip is exact (docs/models.md)."""
+    camera only the horizontal flip is exact (docs/studies/copy-baseline.md)."""
     augment_world: int = 0
     """Rigid copies per training episode (`ropedyn.data.rigid`): each episode turned and moved on
     the table and re-drawn through the camera, exact under this camera where image shifts are
@@ -736,7 +761,8 @@ def get_preset(name: str) -> RunConfig:
     if name == "paper":
         return RunConfig(preset="paper")
     if name == "default":
-        # Chosen by measurement on a 2-core CPU: docs/models.md, "Models and presets".
+        # Fast on a CPU; the table: docs/models.md, "Presets"; which study chose each value:
+        # docs/studies/index.md, "What decided the current defaults".
         model = ModelConfig(
             encoder_channels=(16, 32, 64, 64, 64),
             decoder_channels=(64, 64, 32, 32, 16),
@@ -748,16 +774,11 @@ def get_preset(name: str) -> RunConfig:
             theta_as_trig=True,
             action_loss_units="normalized",
             pred_rollout="latent",
-            # for `--model lld-warp`: with the context detached the latent states plan as
-            # `lld`'s do; the rope's true motion as a teacher and a field that sees x(t) gave
-            # the best one-step prediction measured, 0.425 (docs/models.md, "`lld-warp`: a
-            # detached context" and "where the field errs")
-            lld_warp=WarpConfig(detach_context=True, flow_weight=20.0, mask_channels=32),
         )
         train = TrainConfig(
-            # with 4 rigid copies an epoch is five passes over the file's training episodes:
-            # 14 + 16 epochs, measured on two seeds (docs/models.md, "The default with rigid
-            # copies, and a second seed"); 45 + 30 epochs without copies gave recon IoU 0.555
+            # with 4 rigid copies an epoch is five passes over the file's training episodes,
+            # so these few epochs reconstruct better than many more without copies
+            # (docs/studies/default-second-seed.md)
             epochs_autoencoder=14,
             epochs_dynamics=16,
             epochs_joint=50,
@@ -765,9 +786,10 @@ def get_preset(name: str) -> RunConfig:
             min_delta=1e-3,
             batch_size=64,
             lr=2e-3,
-            # a linear latent has units of std ~14: at 2e-3, Adam's first steps on K0 sent
-            # three-step latent rollouts off the decoder's range (docs/models.md); 6e-4 beat
-            # 3e-4 and 1e-3 at step 1 on two seeds ("The dynamics stage's rate")
+            # a lower rate for the dynamics stage: a linear latent's units are large, and at
+            # the shared rate Adam's first steps on K0 sent three-step latent rollouts off the
+            # decoder's range (docs/studies/copy-baseline.md); the value itself:
+            # docs/studies/dynamics-rate.md
             lr_dynamics=6e-4,
             window=3,
             augment_shift=0,

@@ -27,7 +27,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from ropedyn.atomic import pid_alive, write_json_atomic
+from ropedyn.atomic import move_into_place, pid_alive, write_json_atomic
 from ropedyn.errors import CommandError
 from ropedyn.lock import LOCK_NAME, exclusive_lock
 
@@ -98,7 +98,7 @@ class ResultSet:
             source, target = self.staging / name, self.folder / name
             files[name] = {"bytes": source.stat().st_size, "sha256": sha256(source)}
             target.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(source, target)
+            move_into_place(source, target)
         for name in (old or {}).get("files", {}):
             if name not in files:  # the old set's, which the new one replaces
                 with contextlib.suppress(OSError, CommandError):

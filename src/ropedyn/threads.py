@@ -4,10 +4,10 @@ Every command that computes takes --threads: a count, 0 (torch's own default, on
 or `auto` (the default): the cores this process may use, less the machine's one-minute load,
 at least one. On an idle 2-core machine `auto` takes both cores; beside another busy process it
 takes one, because OpenMP threads that spin while another process holds a core fall off a
-cliff (a tiny epoch 80 times slower on 2 cores; docs/reliability.md, "Threads"). `auto` is
-decided once, when the work starts. On the CPU build measured here one and two threads give
-bit-identical results for these models (tests/test_threads.py), so the choice changes the
-time a run takes, not what it computes.
+cliff (docs/reliability.md, "Threads on a busy machine"). `auto` is decided once, when the
+work starts. On this project's CPU build one and two threads give bit-identical results for
+these models (tests/test_threads.py), so the choice changes the time a run takes, not what it
+computes.
 """
 
 from __future__ import annotations
@@ -50,9 +50,9 @@ def check_threads(threads: int | str) -> None:
 
 WORKERS_PER_CORE = 4
 """Local worker processes allowed per core: each simulates or trains at full speed on one
-core, so more than a few per core only adds memory (a simulation worker holds about 150 MB;
-100,000 of them were measured to exhaust 24 GB and take the machine's other processes with
-them)."""
+core, so more than a few per core only adds memory (each simulation worker holds its own
+simulator, and too many of them exhaust the memory and take the machine's other processes
+with them)."""
 
 
 def max_workers() -> int:

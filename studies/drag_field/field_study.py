@@ -58,7 +58,7 @@ def grid_fit(motion: torch.Tensor, weight: torch.Tensor, grid: int) -> torch.Ten
 
 def _scores(x0: torch.Tensor, x1: torch.Tensor, flow: torch.Tensor) -> dict[str, float]:
     from ropedyn.evaluation.metrics import chamfer_px, iou
-    from ropedyn.models.networks import DragWarp
+    from ropedyn.models.lld_warp import DragWarp
 
     moved = DragWarp.sample(x0, DragWarp.pixel_grid(x0.shape[-1]) - flow)
     return {
@@ -112,7 +112,7 @@ def field_study(
 
 
 def _run_rows(run, x0, x1, u, motion) -> dict[str, Any]:
-    from ropedyn.models.networks import DragWarp
+    from ropedyn.models.lld_warp import DragWarp
 
     flow = run_field(run, x0, u)
     rope = x1[:, 0] > 0

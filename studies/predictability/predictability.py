@@ -113,7 +113,7 @@ def true_motion_warp(data: Any, frames: np.ndarray, cut: float = 0.5) -> np.ndar
     the centrelines as the camera sees them, each segment split in four). What a predictor
     that moves the pixels of x(t), as `lld-warp` does, would score with a perfect field."""
     from ropedyn.data.flow import has_centrelines, rope_motion
-    from ropedyn.models.networks import DragWarp
+    from ropedyn.models.lld_warp import DragWarp
 
     if not has_centrelines(data):
         raise SystemExit("the data file has no centrelines: it needs a simulated file")

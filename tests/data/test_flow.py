@@ -10,8 +10,8 @@ import torch
 
 from ropedyn.data import DatasetError, RopeData, RopeWindows, flip_masks_horizontal, load_dataset
 from ropedyn.data.flow import dense_points, mirror_motion, rope_motion, rope_motion_on_rope
-from ropedyn.models.losses import motion_error
-from ropedyn.models.networks import DragWarp
+from ropedyn.models.lld_warp import DragWarp
+from ropedyn.models.lld_warp.losses import motion_error
 
 
 @pytest.fixture(scope="module")

@@ -44,6 +44,20 @@ def test_grid_jobs_one_per_combination_with_readable_names(tmp_path):
         grid_jobs(base, {"train.seed": [0, 0]}, "d.h5", tmp_path)
 
 
+def test_a_grid_over_models_gives_each_its_familys_preset(tmp_path):
+    """A family's own defaults (its registered preset keys) come with it when a grid varies
+    the model; what the base sets beyond its preset is kept for every job."""
+    import ropedyn.models  # noqa: F401  (registers the families)
+    from ropedyn.config import preset_for
+
+    base = preset_for("tiny", "lld").with_overrides({"train.seed": 5})
+    jobs = grid_jobs(base, {"model": ["lld", "centreline"]}, "d.h5", tmp_path)
+    lld, centreline = (j.config for j in jobs)
+    assert lld == base.to_dict()
+    assert centreline["model_config"]["centreline"]["hidden"] == 16  # the family's tiny preset
+    assert centreline["train"]["window"] == 2 and centreline["train"]["seed"] == 5
+
+
 def test_a_sweep_of_two_jobs_completes_and_resumes(tiny_h5, long_h5, tmp_path, capsys):
     out = tmp_path / "sweep"
     argv = [

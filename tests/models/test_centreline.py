@@ -197,9 +197,11 @@ def test_keyed_targets_are_mirrored_with_the_masks() -> None:
     np.testing.assert_array_equal(lines[1, ..., 1:], data.centrelines[:3, :, 1:])
     assert np.isnan(lines[2, 0]).all() and np.isfinite(lines[2, 1:]).all()
     with pytest.raises(ValueError, match="unknown target"):
-        windows.keyed_target("motion", keys)
+        windows.keyed_target("velocity", keys)
     masks_only = RopeWindows(RopeData(data.masks, data.actions, data.valid, [0]), k=2, split="all")
-    assert not masks_only.has_target("centrelines")
+    assert not masks_only.has_target("centrelines") and not masks_only.has_target("motion")
+    with pytest.raises(ValueError, match="this file has no motion"):
+        masks_only.keyed_target("motion", keys)
 
 
 def test_loss_trains_perception_and_dynamics_from_centrelines(model) -> None:

@@ -11,8 +11,7 @@ import torch
 
 from ropedyn.config import get_preset
 from ropedyn.models import MODEL_NAMES
-from ropedyn.models.lld import LocallyLinearSkipModel
-from ropedyn.models.networks import MaskRefiner
+from ropedyn.models.lld_skip import LocallyLinearSkipModel, MaskRefiner
 from ropedyn.models.summary import summary_table
 from ropedyn.planning import RopePlanner
 from ropedyn.training.checkpoint import (

@@ -77,14 +77,18 @@ def test_old_model_configs_read_without_the_new_fields() -> None:
     assert old == replace(preset, model_config=replace(preset.model_config, lld_warp=WarpConfig()))
     assert old.model_config.decoder_start == 3
     assert old.model_config.lld_warp.smooth_weight == 3000.0
-    warp = asdict(get_preset("default"))
+    from ropedyn.config import preset_for
+
+    warp_preset = preset_for("default", "lld-warp")  # the family's settings on the default
+    warp = asdict(warp_preset)
     later = ("detach_context", "flow_weight", "unet_channels", "crop", "crop_channels")
     for name in later:  # added to lld_warp later
         del warp["model_config"]["lld_warp"][name]
     read = RunConfig.from_dict(warp).model_config.lld_warp
     assert not read.detach_context and read.flow_weight == 0.0 and read.unet_channels == 0
     assert read.crop == 0  # no patch: the field those runs were trained with
-    assert preset.model_config.lld_warp.detach_context and preset.model_config.lld_warp.flow_weight
+    assert warp_preset.model_config.lld_warp.detach_context
+    assert warp_preset.model_config.lld_warp.flow_weight
     with pytest.raises(ValueError, match="decoder_refine"):
         replace(TINY, decoder_refine=-1)
     with pytest.raises(ValueError, match="encoder_coords"):

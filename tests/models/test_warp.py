@@ -10,8 +10,7 @@ import torch
 
 from ropedyn.config import RunConfig, WarpConfig, get_preset
 from ropedyn.models import build_model
-from ropedyn.models.lld import LocallyLinearWarpModel
-from ropedyn.models.networks import DragWarp
+from ropedyn.models.lld_warp import DragWarp, LocallyLinearWarpModel
 from ropedyn.training.checkpoint import model_from_checkpoint, save_checkpoint
 
 from .conftest import TINY, random_actions, random_masks
@@ -242,7 +241,7 @@ def test_blurred_error_falls_as_a_line_approaches_its_target() -> None:
     """The sharp masks of a line k >= 1 px off overlap nowhere, whatever k is; blurred, the
     error falls with every pixel closer, which is what tells the field which way to move."""
     from ropedyn.masks import gaussian_blur
-    from ropedyn.models.losses import blurred_error
+    from ropedyn.models.lld_warp.losses import blurred_error
 
     target = one_pixel(25, 10).repeat(1, 1, 1, 1)
     target[0, 0, 25, 10:35] = 1
@@ -259,7 +258,7 @@ def test_blurred_error_falls_as_a_line_approaches_its_target() -> None:
 
 
 def test_smooth_term_is_weighted_and_can_be_dropped() -> None:
-    from ropedyn.models.losses import blurred_error
+    from ropedyn.models.lld_warp.losses import blurred_error
 
     masks, u = random_masks(2, 2, seed=9), random_actions(2, 1, seed=10)
     model = warp_model()
@@ -446,12 +445,13 @@ def test_a_detached_context_keeps_the_warp_loss_out_of_the_dynamics() -> None:
 
 
 def test_the_motion_term_compares_the_field_with_the_true_motion() -> None:
-    from ropedyn.models.losses import motion_error
+    from ropedyn.models.lld_warp.losses import motion_error
 
     config = replace(WARP, lld_warp=WarpConfig(hidden=8, grid=5, flow_weight=2.0))
     torch.manual_seed(0)
     model = build_model("lld-warp", config)
-    assert model.uses_motion_targets and not warp_model().uses_motion_targets
+    assert model.extra_targets == ("motion",) and warp_model().extra_targets == ()
+    assert model.targets_for("autoencoder") == () and model.targets_for("dynamics") == ("motion",)
     constant_field(model.warp, (40.0, 0.0, 0.0, 40.0))
     masks, u = random_masks(2, 3, seed=7), random_actions(2, 2, seed=8)
     with torch.no_grad():
@@ -477,9 +477,13 @@ def test_the_motion_term_compares_the_field_with_the_true_motion() -> None:
     ).detach()
     assert truth.shape == (2, 2, 2, 50, 50) and flow.abs().max() > 0
     with torch.no_grad():
-        exact = model.loss(masks, u, "dynamics", motion=truth)
-        off = model.loss(masks, u, "dynamics", motion=truth + 1.0)  # 1 px off in x and y
-        unknown = model.loss(masks, u, "dynamics", motion=torch.full_like(truth, float("nan")))
+        exact = model.loss(masks, u, "dynamics", targets={"motion": truth})
+        off = model.loss(
+            masks, u, "dynamics", targets={"motion": truth + 1.0}
+        )  # 1 px off in x and y
+        unknown = model.loss(
+            masks, u, "dynamics", targets={"motion": torch.full_like(truth, float("nan"))}
+        )
         without = model.loss(masks, u, "dynamics")
     assert float(exact["pred_motion"]) == pytest.approx(0.0, abs=1e-6)
     want = 2.0 * 2 * float(masks[:, 1:].sum())  # weight x (1 + 1 px^2) x rope pixels at t+1
@@ -490,7 +494,7 @@ def test_the_motion_term_compares_the_field_with_the_true_motion() -> None:
     nan = truth.clone()
     nan[0] = float("nan")
     model.zero_grad(set_to_none=True)
-    model.loss(masks, u, "dynamics", motion=nan)["pred_motion"].backward()
+    model.loss(masks, u, "dynamics", targets={"motion": nan})["pred_motion"].backward()
     assert all(torch.isfinite(p.grad).all() for p in model.warp.parameters() if p.grad is not None)
     grads = torch.zeros(2, 2, 2, 50, 50, requires_grad=True)
     motion_error(grads, nan, masks[:, 1:]).backward()
@@ -501,8 +505,10 @@ def test_motion_is_refused_by_models_that_learn_nothing_from_it() -> None:
     masks, u = random_masks(2, 2, seed=1), random_actions(2, 1, seed=2)
     motion = torch.zeros(2, 1, 2, 50, 50)
     for model in (build_model("lld", TINY), warp_model()):
-        with pytest.raises(ValueError, match="learns nothing"):
-            model.loss(masks, u, "dynamics", motion=motion)
+        with pytest.raises(ValueError, match="takes no target 'motion'"):
+            model.loss(masks, u, "dynamics", targets={"motion": motion})
     config = replace(WARP, lld_warp=WarpConfig(hidden=8, grid=5, flow_weight=1.0))
     with pytest.raises(ValueError, match="motion must have shape"):
-        build_model("lld-warp", config).loss(masks, u, "dynamics", motion=motion[:, :, :1])
+        build_model("lld-warp", config).loss(
+            masks, u, "dynamics", targets={"motion": motion[:, :, :1]}
+        )

@@ -122,5 +122,5 @@ def test_read_run_config_names_the_file(run_dir) -> None:
 @pytest.mark.parametrize("run_dir", [None, 123, b"runs/lld", ["runs/lld"]])
 def test_a_run_dir_that_is_no_path_is_a_type_error_naming_it(run_dir) -> None:
     """`load_run(None)` and `load_run(123)` once failed inside pathlib."""
-    with pytest.raises(TypeError, match=r"run_dir must be a run folder's path or 'pretrained:NAME'"):
+    with pytest.raises(TypeError, match=r"run_dir must be a run folder's path or 'pretrained:"):
         load_run(run_dir)

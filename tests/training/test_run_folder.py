@@ -31,7 +31,7 @@ def snapshot(run: Path) -> dict[str, bytes]:
 
 def cli_args(data: Path, out: Path, *extra: str) -> list[str]:
     base = ["train", "--data", str(data), "--out", str(out), "--preset", "tiny", "--epochs", "1"]
-    return [*base, "--threads", "1", "--device", "cpu", "--no-tensorboard", *extra]
+    return [*base, "--threads", "1", "--device", "cpu", "--set", "train.tensorboard=false", *extra]
 
 
 @pytest.fixture

@@ -60,13 +60,17 @@ def add_device(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_threads(parser: argparse.ArgumentParser) -> None:
+def add_threads(
+    parser: argparse.ArgumentParser, default: int | str | None = DEFAULT_THREADS
+) -> None:
+    """--threads; `default` None leaves the count to the config preset."""
+    shown = "the preset's" if default is None else default
     parser.add_argument(
         "--threads",
         type=_threads,
-        default=DEFAULT_THREADS,
+        default=default,
         help="torch CPU threads: auto (the cores the machine's load leaves free, at least one), "
-        f"a count, or 0 for torch's default of one per core (default: {DEFAULT_THREADS})",
+        f"a count, or 0 for torch's default of one per core (default: {shown})",
     )
 
 

@@ -78,8 +78,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     options.add_checkpoint(parser, "--which")  # --which: its older spelling
     options.add_device(parser)
-    # One thread: a population of 100 small masks gains little from more, and on a shared
-    # 2-core machine two threads made every prediction about ten times slower.
+    # A population of 100 small masks gains little from a second thread, and beside a busy
+    # process two threads make every prediction far slower (docs/reliability.md, "Threads on a
+    # busy machine"), which `auto` avoids.
     options.add_threads(parser)
     defaults = CEMConfig()
     add("--population", type=int, default=defaults.population, help="CEM samples N")

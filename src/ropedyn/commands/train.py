@@ -13,7 +13,9 @@ needed (docs/scale-out.md):
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +32,12 @@ from ropedyn.config import (
     RunConfig,
     preset_for,
 )
-from ropedyn.errors import CommandError
+from ropedyn.errors import CommandError, Note
 from ropedyn.threads import resolve_threads
 
-# flag -> config key; a flag left at None keeps the preset's value
-OVERRIDES = {
+NAMED = {"seed": "train.seed", "device": "train.device", "threads": "train.num_threads"}
+"""The config keys with a named flag of their own: what every run chooses."""
+OLD_FLAGS = {
     "order": "train.order",
     "epochs_autoencoder": "train.epochs_autoencoder",
     "epochs_dynamics": "train.epochs_dynamics",
@@ -48,9 +51,6 @@ OVERRIDES = {
     "lr_schedule": "train.lr_schedule",
     "lr_schedule_dynamics": "train.lr_schedule_dynamics",
     "augment": "train.augment",
-    "seed": "train.seed",
-    "device": "train.device",
-    "threads": "train.num_threads",
     "latent_state": "model_config.latent_state",
     "latent_action": "model_config.latent_action",
     "image_loss": "model_config.image_loss",
@@ -62,7 +62,6 @@ OVERRIDES = {
     "decoder_refine": "model_config.decoder_refine",
     "decoder_start": "model_config.decoder_start",
     "window": "train.window",
-    "init_autoencoder": "train.init_autoencoder",
     "augment_shift": "train.augment_shift",
     "augment_vflip": "train.augment_vflip",
     "augment_world": "train.augment_world",
@@ -72,96 +71,83 @@ OVERRIDES = {
     "dice_weight": "model_config.dice_weight",
     "pos_weight": "model_config.pos_weight",
 }
+"""Flags of earlier versions, each one config key: still read (so older command lines and
+the studies' rerun commands work), not shown in --help, each use a note naming its --set."""
+OLD_SWITCHES = {
+    "no_progress": ("train.progress", False),
+    "no_tensorboard": ("train.tensorboard", False),
+}
+OLD_TYPES = {
+    "order": {"choices": ORDERS},
+    "lr_schedule": {"choices": LR_SCHEDULES},
+    "lr_schedule_dynamics": {"choices": LR_SCHEDULES},
+    "image_loss": {"choices": IMAGE_LOSSES},
+    "latent_activation": {"choices": LATENT_ACTIVATIONS},
+    "pred_rollout": {"choices": PRED_ROLLOUTS},
+    "action_loss_units": {"choices": ACTION_LOSS_UNITS},
+    "decoder_start": {"type": int, "choices": DECODER_STARTS},
+    "augment": {"action": argparse.BooleanOptionalAction},
+    "augment_vflip": {"action": argparse.BooleanOptionalAction},
+    "theta_as_trig": {"action": argparse.BooleanOptionalAction},
+    "encoder_coords": {"action": argparse.BooleanOptionalAction},
+}
+FLOAT_FLAGS = {
+    "lr",
+    "lr_dynamics",
+    "lr_finetune",
+    "w_action",
+    "w_dyn",
+    "w_pred",
+    "dice_weight",
+    "pos_weight",
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from ropedyn.models import MODEL_NAMES
 
     add = parser.add_argument
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = (
-        "Launched by torchrun with several processes (torchrun --nproc-per-node N -m ropedyn "
-        "train ...), train runs with DistributedDataParallel by itself: --batch-size stays the "
-        "global batch, split across the processes; rank 0 writes the run folder. "
-        "A flag without a default shown takes the value of --preset."
+        "Every other setting is a config key, set with --set KEY=VALUE (repeatable); the\n"
+        "preset's values are shown below for --model lld (ropedyn model-summary --preset NAME\n"
+        "--model NAME shows a model's parts). Launched by torchrun with several processes,\n"
+        "train runs with DistributedDataParallel by itself: train.batch_size stays the global\n"
+        "batch; rank 0 writes the run folder.\n\n" + config_keys_text()
     )
     add("--data", required=True, help="HDF5 dataset file")
     options.add_out(parser, "run folder (created; resumed when it holds a run)")
     add("--model", default="lld", choices=MODEL_NAMES, help="model name (default: lld)")
     add("--preset", default="default", choices=PRESET_NAMES, help="preset (default: default)")
-    add("--order", choices=ORDERS, help="two-stage (paper) or joint")
-    add("--epochs", type=int, help="maximum epochs of every stage")
-    add("--epochs-autoencoder", type=int, help="maximum epochs of the autoencoder stage")
-    add("--epochs-dynamics", type=int, help="maximum epochs of the dynamics stage")
-    add("--epochs-joint", type=int, help="maximum epochs of joint training")
-    add(
-        "--epochs-finetune",
-        type=int,
-        help="two-stage: epochs of joint fine-tuning after the dynamics stage (0: none)",
-    )
-    add("--patience", type=int, help="epochs without improvement before a stage stops (0: off)")
-    add("--batch-size", type=int, help="windows per optimiser step")
-    add("--lr", type=float, help="Adam learning rate")
-    add("--lr-dynamics", type=float, help="learning rate of the dynamics stage (0: --lr)")
-    add("--lr-finetune", type=float, help="learning rate of fine-tuning (0: --lr-dynamics)")
-    add("--lr-schedule", choices=LR_SCHEDULES, help="per stage: constant or cosine decay")
-    add(
-        "--lr-schedule-dynamics",
-        choices=LR_SCHEDULES,
-        help="the dynamics stage's schedule (default: --lr-schedule)",
-    )
-    add("--w-action", type=float, help="lambda_1, weight of the action loss (paper: 450)")
-    add("--w-dyn", type=float, help="lambda_2, weight of the dynamics loss (paper: 900)")
-    add("--w-pred", type=float, help="lambda_3, weight of the prediction loss (paper: 10)")
-    add("--dice-weight", type=float, help="weight of a soft Dice term per mask (0: none)")
-    add("--pos-weight", type=float, help="how many times a rope pixel counts in image losses (1)")
-    add("--latent-state", type=int, help="p, latent state size (paper: 80)")
-    add("--latent-action", type=int, help="q, latent action size (paper: 80)")
-    add("--image-loss", choices=IMAGE_LOSSES, help="summed BCE (reference) or squared error")
-    add("--latent-activation", choices=LATENT_ACTIVATIONS, help="state encoder's last activation")
-    add("--pred-rollout", choices=PRED_ROLLOUTS, help="dynamics stage: one-step or latent rollout")
-    add("--theta-as-trig", action=argparse.BooleanOptionalAction, help="theta as (cos, sin)")
-    add("--action-loss-units", choices=ACTION_LOSS_UNITS, help="units of the action loss")
-    add(
-        "--encoder-coords",
-        action=argparse.BooleanOptionalAction,
-        help="state encoder also sees each pixel's column and row",
-    )
-    add(
-        "--decoder-refine",
-        type=int,
-        metavar="N",
-        help="decoder ends in N channels and a 3x3 conv at 50 x 50 (0: the paper's)",
-    )
-    add(
-        "--decoder-start",
-        type=int,
-        choices=DECODER_STARTS,
-        metavar="SIDE",
-        help="side of the map the decoder's FC writes: 3 (the paper's), 5, 9, 15 or 27",
-    )
-    add("--window", type=int, help="transitions per training window (k)")
+    add("--epochs", type=int, help="maximum epochs of every stage (default: the preset's)")
     add(
         "--init-autoencoder",
         metavar="RUN",
         help="start from RUN's autoencoders (a run folder or pretrained:NAME), skip their stage",
     )
-    add("--augment", action=argparse.BooleanOptionalAction, help="shift/flip training windows")
-    add("--augment-shift", type=int, help="largest translation in pixels (0: none)")
-    add("--augment-vflip", action=argparse.BooleanOptionalAction, help="vertical flips too")
-    add(
-        "--augment-world",
-        type=int,
-        metavar="N",
-        help="N rigid copies of each training episode, turned and moved on the table (0: none)",
-    )
     options.add_seed(parser, default=None)
     options.add_device(parser)
-    options.add_threads(parser)
-    add("--no-progress", action="store_true", help="no progress bar")
-    add("--no-tensorboard", action="store_true", help="no TensorBoard logs")
+    options.add_threads(parser, default=None)  # the preset's: auto, or a family's measured count
     add("--force-new", action="store_true", help="discard a run already in --out")
     add("--max-epochs-this-call", type=int, help="stop after this many epochs (resumable)")
-    options.add_set(parser, "the run config, as section.field (model_config.rank=4, train.lr=1e-3)")
+    options.add_set(parser, "the run config, as section.field (train.lr=1e-3, model_config.rank=4)")
+    for flag in OLD_FLAGS:
+        kind = OLD_TYPES.get(flag, {"type": float if flag in FLOAT_FLAGS else int})
+        add("--" + flag.replace("_", "-"), help=argparse.SUPPRESS, **kind)
+    for flag in OLD_SWITCHES:
+        add("--" + flag.replace("_", "-"), action="store_true", help=argparse.SUPPRESS)
+
+
+def config_keys_text(preset: str = "default") -> str:
+    """The config keys a run has, with the preset's values, for --help."""
+    from ropedyn.config import flat_keys
+
+    keys = flat_keys(preset_for(preset, "lld").to_dict())
+    lines = [f"config keys (--set KEY=VALUE), with the {preset!r} preset's values:"]
+    for key, value in keys.items():
+        if key not in ("model", "preset"):
+            lines.append(f"  {key}={json.dumps(value)}")
+    return "\n".join(lines)
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
@@ -170,13 +156,26 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     if args.epochs is not None:
         for stage in ("autoencoder", "dynamics", "joint"):
             overrides[f"train.epochs_{stage}"] = args.epochs
-    for flag, key in OVERRIDES.items():
+    if args.init_autoencoder is not None:
+        overrides["train.init_autoencoder"] = args.init_autoencoder
+    for flag, key in NAMED.items():
         if getattr(args, flag) is not None:
             overrides[key] = getattr(args, flag)
-    if args.no_progress:
-        overrides["train.progress"] = False
-    if args.no_tensorboard:
-        overrides["train.tensorboard"] = False
+    old = []
+    for flag, key in OLD_FLAGS.items():
+        if getattr(args, flag) is not None:
+            overrides[key] = getattr(args, flag)
+            old.append(f"--{flag.replace('_', '-')} is --set {key}={json.dumps(overrides[key])}")
+    for flag, (key, value) in OLD_SWITCHES.items():
+        if getattr(args, flag):
+            overrides[key] = value
+            old.append(f"--{flag.replace('_', '-')} is --set {key}={json.dumps(value)}")
+    if old:
+        warnings.warn(
+            "; ".join(old) + " (the named flags are kept for older command lines)",
+            Note,
+            stacklevel=2,
+        )
     sets = options.set_values(args.set)
     for key, flag in (("preset", "--preset"), ("model", "--model")):
         if key in sets:  # a run records its preset and model: they come from the flags alone

@@ -110,7 +110,7 @@ def augment_batch(
 
     Under an oblique camera only the horizontal flip is exact (the camera is tilted about the
     image's x axis, so mirroring x is a symmetry of the scene); a vertical flip or a shift in y
-    changes how many pixels a drag of l metres covers (docs/models.md).
+    changes how many pixels a drag of l metres covers (docs/studies/copy-baseline.md).
     """
     masks = np.asarray(masks)
     actions = np.asarray(actions)

@@ -4,11 +4,10 @@ For the transition from frame f to f + 1, pixel p's motion is the displacement, 
 the centreline point nearest to p at f + 1 (the centrelines as the camera sees them, each
 segment split in four so that a point lies within a fraction of a pixel of every rope pixel).
 Moving x(f) by it (pixel p takes x(f) at p minus its motion) gives x(f + 1) up to the
-rasteriser's rounding: IoU 0.69 on held-out transitions against 0.32 for copying x(f)
-(docs/models.md, "How predictable one drag is from the mask"). `lld-warp` can learn its field
-from it (`lld_warp.flow_weight`); away from the rope at f + 1 the value is defined but
-carries no meaning, so losses weight it by the mask at f + 1, and training computes it only
-there (`rope_motion_on_rope`).
+rasteriser's rounding, far closer than copying x(f) does (docs/studies/lld-warp.md).
+`lld-warp` can learn its field from it (`lld_warp.flow_weight`); away from the rope at f + 1
+the value is defined but carries no meaning, so losses weight it by the mask at f + 1, and
+training computes it only there (`rope_motion_on_rope`).
 """
 
 from __future__ import annotations
@@ -92,9 +91,8 @@ def rope_motion_on_rope(
     """`rope_motion` at the rope's pixels of each next frame only (where losses read it), as a
     ragged table: `starts` (F + 1,) int64, frame i's entries being `starts[i]:starts[i + 1]`;
     `pixels` (N,) int32, each entry's pixel as row * W + column; `motion` (N, 2) float32
-    (column, row). The same values as `rope_motion` there, for about 1/30 of its time on
-    these masks (about 43 rope pixels of 2,500; 0.27 s against 8.9 s for 4,000 transitions
-    of `train20k.h5` on one core)."""
+    (column, row). The same values as `rope_motion` there, for a small fraction of its time:
+    a rope covers only a few dozen of a mask's 2,500 pixels."""
     frames = _checked_frames(data, frames)
     camera = Camera.from_dict(data.camera)
     w = data.masks.shape[-1]

@@ -5,8 +5,9 @@ is turned about the table normal or slid along the table: the physics has no pre
 or place on the table. So an episode whose centrelines are all turned by one angle phi about a
 vertical axis and moved by one offset t, then drawn through the same camera by the simulator's
 own rasteriser, is an episode the simulator could have produced. Unlike shifting or mirroring the
-image vertically, which the oblique camera does not allow (docs/models.md), these copies are
-exact: their masks are the simulator's masks of the moved rope, and their actions follow it.
+image vertically, which the oblique camera does not allow (docs/studies/copy-baseline.md), these
+copies are exact: their masks are the simulator's masks of the moved rope, and their actions
+follow it.
 The grasp pixel is back-projected onto the plane of the rope's axis, moved, and projected again.
 theta turns by phi, and l does not change.
 

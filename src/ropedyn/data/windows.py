@@ -251,10 +251,8 @@ class RopeWindows(Dataset):
         mask keys (`keyed_batch`) are `keys` (B, k + 1): B x k x 2 x 50 x 50 float32 pixels,
         mirrored with the masks; NaN where the motion is unknown (a shifted or vertically
         flipped window, key -1), and off the rope at t+1 (where losses weight it by zero).
-        Computed for all the dataset's windows at first use, only at the rope's pixels: the
-        14,622 training transitions of `train20k.h5` took 1.0 s on one core and 5 MB (with its
-        rigid copies five times that); the motion at every pixel took 1.5 minutes and 0.7 GB
-        there with the copies."""
+        Computed for all the dataset's windows at first use, only at the rope's pixels, which
+        takes a small fraction of the time and memory that the motion at every pixel would."""
         from ropedyn.data.flow import mirror_motion, rope_motion_on_rope
 
         keys = np.asarray(keys, dtype=np.int64)
@@ -282,22 +280,29 @@ class RopeWindows(Dataset):
         motion = np.where(mirrored[..., None, None, None], mirror_motion(motion), motion)
         return torch.from_numpy(np.ascontiguousarray(motion))
 
-    TARGETS = ("centrelines",)
-    """Per-frame targets that `keyed_target` gives, where the file has them."""
+    TARGETS = ("centrelines", "motion")
+    """Targets that `keyed_target` gives, where the file has them."""
 
     def has_target(self, name: str) -> bool:
         """Whether `keyed_target(name, ...)` can give values for this file."""
+        from ropedyn.data.flow import has_centrelines
+
+        if name == "motion":
+            return has_centrelines(self.data)
         return name == "centrelines" and self.data.centrelines is not None
 
     def keyed_target(self, name: str, keys: np.ndarray) -> torch.Tensor:
-        """A per-frame target of the masks whose keys (`keyed_batch`) are `keys` (B, T):
-        'centrelines', B x T x V x 3 float32 metres, mirrored with the masks (world x -> -x,
-        which is the image's left-right mirror under this camera); NaN for key -1 (a shifted
-        or vertically flipped mask, whose rope is no rigid motion of the stored one)."""
+        """A target of the masks whose keys (`keyed_batch`) are `keys` (B, T): 'centrelines',
+        B x T x V x 3 float32 metres, mirrored with the masks (world x -> -x, which is the
+        image's left-right mirror under this camera); NaN for key -1 (a shifted or vertically
+        flipped mask, whose rope is no rigid motion of the stored one). 'motion': the windows'
+        `keyed_motion`, keys (B, k + 1)."""
         if name not in self.TARGETS:
             raise ValueError(f"unknown target {name!r}: must be one of {', '.join(self.TARGETS)}")
         if not self.has_target(name):
             raise ValueError(f"this file has no {name} (a file of masks only)")
+        if name == "motion":
+            return self.keyed_motion(keys)
         keys = np.asarray(keys, dtype=np.int64)
         if keys.size and keys.max() >= self.n_keys:
             raise ValueError(f"keys must lie below {self.n_keys}, got {keys.max()}")

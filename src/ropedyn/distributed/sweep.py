@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from ropedyn.atomic import write_json_atomic, write_text_atomic
-from ropedyn.config import RunConfig
+from ropedyn.config import RunConfig, for_model
 from ropedyn.distributed.jobs import JobsFailed, TrainJob, run_jobs
 
 
@@ -58,7 +58,10 @@ def grid_jobs(
             raise ValueError(f"grid {key}: a value is given twice")
     jobs = []
     for values in grid_points(grid):
-        config = base.with_overrides(values)  # ValueError names an unknown key or bad value
+        start = base
+        if values.get("model", base.model) != base.model:  # that family's preset keys too
+            start = for_model(base, values["model"])
+        config = start.with_overrides(values)  # ValueError names an unknown key or bad value
         name = run_name(values)
         run_dir = Path(out) / name
         jobs.append(

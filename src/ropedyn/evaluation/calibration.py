@@ -4,12 +4,12 @@ A model predicts per-pixel probabilities; IoU, Chamfer distance, the centreline 
 count of empty predictions need a mask, and take the pixels above a threshold. 0.5 is the
 natural choice for a calibrated model, but where a rope one to two pixels wide may have moved
 a model trained with summed BCE spreads its probability over several pixels, each below 0.5:
-the default's one-step predictions put 54% of the true rope pixels below 0.5
-(docs/models.md, "Where the rope's pixels are cut"). `calibrate_threshold` picks, from a fixed
-grid, the threshold that gives the highest mean one-step IoU on windows of the *training*
-file's validation split, never on the held-out file; `ropedyn calibrate RUN` writes it to
-RUN/calibration.json, and `ropedyn evaluate` then binarises that run's predictions (and its
-reconstructions) there. A run without the file is binarised at 0.5, as before.
+the default's one-step predictions leave much of the true rope below 0.5
+(docs/studies/threshold.md). `calibrate_threshold` picks, from a fixed grid, the threshold
+that gives the highest mean one-step IoU on windows of the *training* file's validation
+split, never on the held-out file; `ropedyn calibrate RUN` writes it to RUN/calibration.json,
+and `ropedyn evaluate` then binarises that run's predictions (and its reconstructions) there.
+A run without the file is binarised at 0.5.
 """
 
 from __future__ import annotations

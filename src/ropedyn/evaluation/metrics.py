@@ -25,7 +25,7 @@ from ropedyn.actions import IMAGE_SIZE
 # charge the largest distance two pixels of the image can be apart (its diagonal).
 EMPTY_CHAMFER_PENALTY = IMAGE_SIZE * math.sqrt(2.0)
 # Batch chunk for the distance transform: its largest buffer is chunk x 50 x 50 x 50 floats
-# (16 -> 8 MB), which stays in cache; measured on 2 CPU cores, B = 1000 takes about 0.3 s.
+# (16 -> 8 MB), which stays in cache.
 _CHUNK = 16
 
 

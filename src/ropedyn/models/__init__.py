@@ -12,6 +12,9 @@ from ropedyn.models.lld import LocallyLinearModel
 from ropedyn.models.registry import MODEL_NAMES, build_model, register_model
 
 # isort: split
+from ropedyn.models import lld_skip, lld_warp  # noqa: F401  (beyond the paper, in their rooms)
+
+# isort: split
 from ropedyn.models import e2c  # noqa: F401  (registers e2c, e2c++, after ours)
 
 # isort: split

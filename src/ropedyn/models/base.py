@@ -234,7 +234,6 @@ class LatentDynamicsModel(nn.Module):
         actions: torch.Tensor,
         stage: str = "joint",
         latents: torch.Tensor | None = None,
-        motion: torch.Tensor | None = None,
         targets: dict[str, torch.Tensor] | None = None,
     ) -> dict[str, torch.Tensor]:
         """Loss terms of windows: masks B x (k+1) x 1 x 50 x 50, actions B x k x 4.
@@ -247,14 +246,14 @@ class LatentDynamicsModel(nn.Module):
         latents: the dynamics stage only, the frozen encoder's states of `masks`, B x (k+1) x p,
         as `ropedyn.training.latents.LatentCache` keeps them; they replace encoding the masks.
 
-        motion: the rope's true motion over each transition, B x k x 2 x 50 x 50 pixels (NaN
-        where unknown; `RopeWindows.keyed_motion`), for models that learn a field from it
-        (`uses_motion_targets`); others refuse it.
-
-        targets: per-frame targets beyond masks and actions, by name, for models that
-        declare them (`extra_targets`); these models take none."""
-        if targets:
-            raise ValueError(f"{type(self).__name__} takes no targets, got {sorted(targets)}")
+        targets: what the data gives beyond masks and actions, by name, for a model that
+        declares them (`targets_for`), e.g. 'motion', the rope's true motion over each
+        transition, B x k x 2 x 50 x 50 pixels (NaN where unknown; `RopeWindows.keyed_motion`),
+        for a model that learns a field from it."""
+        targets = dict(targets or {})
+        unknown = sorted(set(targets) - set(self.extra_targets))
+        if unknown:
+            raise ValueError(f"{type(self).__name__} takes no target {unknown[0]!r}")
         if stage not in STAGES:
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
         masks, actions = check_windows(masks, actions)
@@ -269,9 +268,8 @@ class LatentDynamicsModel(nn.Module):
                     f"latents must have shape {(b, k1, self.latent_state)} for these windows, "
                     f"got {tuple(latents.shape)}"
                 )
+        motion = targets.get("motion")
         if motion is not None:
-            if not self.uses_motion_targets:
-                raise ValueError(f"{type(self).__name__} learns nothing from the rope's motion")
             if tuple(motion.shape) != (b, k1 - 1, 2, *MASK_SHAPE[1:]):
                 raise ValueError(
                     f"motion must have shape {(b, k1 - 1, 2, *MASK_SHAPE[1:])} for these "
@@ -301,7 +299,7 @@ class LatentDynamicsModel(nn.Module):
             if self.has_action_autoencoder:
                 terms["action"] = action_loss(self._decode_action(a), u, cfg.action_loss_units)
         if stage in ("dynamics", "joint"):
-            terms.update(self._prediction_terms(masks, u.view(b, k, -1), u_in, a, g_all, motion))
+            terms.update(self._prediction_terms(masks, u.view(b, k, -1), u_in, a, g_all, targets))
         weights = {
             "state": 1.0,
             "action": cfg.w_action,
@@ -321,11 +319,11 @@ class LatentDynamicsModel(nn.Module):
         u_in: torch.Tensor,
         a: torch.Tensor,
         g_all: torch.Tensor,
-        motion: torch.Tensor | None = None,
+        targets: dict[str, torch.Tensor] | None = None,
     ) -> dict[str, torch.Tensor]:
         """The dyn and pred terms of windows (masks B x (k+1) x 1 x 50 x 50, u B x k x 4, u_in
-        and a flattened to (B k) x ..., g_all B x (k+1) x p, the encoded true masks; motion
-        as `loss` takes it).
+        and a flattened to (B k) x ..., g_all B x (k+1) x p, the encoded true masks; targets
+        as `loss` takes them).
 
         'one-step': every step from the true g(t) and x(t); 'latent': from g(0), each step from
         the previous predicted state (and the previous predicted mask where the model needs
@@ -356,15 +354,18 @@ class LatentDynamicsModel(nn.Module):
         if plain:
             terms["pred_decoder"] = self._image_loss(torch.stack(plain, dim=1), x_next)
         terms.update(
-            self._extra_prediction_terms(torch.stack(logits, dim=1), x_next, extras, motion)
+            self._extra_prediction_terms(torch.stack(logits, dim=1), x_next, extras, targets or {})
         )
         return terms
 
-    uses_motion_targets = False
-    """Whether `loss` takes the rope's true motion (trainers pass it only then)."""
     extra_targets: tuple[str, ...] = ()
-    """Names of per-frame targets that `loss` takes as `targets` (trainers read them from the
-    dataset by mask key, `RopeWindows.keyed_target`, where the file has them)."""
+    """Names of the targets beyond masks and actions that `loss` takes as `targets`
+    (trainers read them from the dataset by mask key, `RopeWindows.keyed_target`, where the
+    file has them); `check_data` refuses a file without one the model cannot do without."""
+
+    def targets_for(self, stage: str) -> tuple[str, ...]:
+        """The extra targets a stage's loss uses (a trainer reads only these)."""
+        return self.extra_targets
 
     def _predict_step(
         self, g_next: torch.Tensor, x_prev: torch.Tensor, u: torch.Tensor
@@ -378,11 +379,11 @@ class LatentDynamicsModel(nn.Module):
         logits: torch.Tensor,
         x_next: torch.Tensor,
         extras: list[Any],
-        motion: torch.Tensor | None = None,
+        targets: dict[str, torch.Tensor],
     ) -> dict[str, torch.Tensor]:
         """Further terms of the predicted masks (logits B x k x 1 x 50 x 50) against the true
-        ones, given each step's extra output of `_predict_step` and the true motion (when the
-        model uses it), each weighted by lambda_3 like 'pred'; none for most models."""
+        ones, given each step's extra output of `_predict_step` and the loss's targets, each
+        weighted by lambda_3 like 'pred'; none for most models."""
         return {}
 
     def module_groups(self) -> dict[str, nn.Module]:

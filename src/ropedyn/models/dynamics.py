@@ -60,13 +60,13 @@ class LatentDynamics(nn.Module):
 
     The control trunk sees the action as the networks see it (u_n) beside its latent code a,
     as the paper's psi_c(x, u) sees u: the action autoencoder's reconstruction loss alone
-    does not make a carry what the motion needs (docs/models.md).
+    does not make a carry what the motion needs (docs/studies/copy-baseline.md).
 
     K0 starts at the identity and L0, U, P at zero, so training starts from "nothing moves"
-    (a random L0 sent three-step latent rollouts far off the decoder's range, and the first
-    epoch's prediction loss to 10^6 per window, docs/models.md) and the
-    state-dependent part grows only as far as the data asks. The product K g costs
-    p^2 + 2pr instead of building K; a step costs about 2 H (p + q + 2 p r) multiply-adds."""
+    (a random L0 sends three-step latent rollouts far off the decoder's range, where the
+    prediction loss explodes; docs/studies/copy-baseline.md) and the state-dependent part grows
+    only as far as the data asks. The product K g costs p^2 + 2pr instead of building K; a
+    step costs about 2 H (p + q + 2 p r) multiply-adds."""
 
     needs_image = False
 

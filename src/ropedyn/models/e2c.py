@@ -68,8 +68,9 @@ class GaussianStateEncoder(nn.Module):
     def init_from_point_encoder(self, encoder: nn.Module) -> None:
         """Start from a trained StateEncoder (a linear latent): its convs, its FC as the mean,
         and log sigma^2 = 0 on every frame (a unit variance: small beside the spread of a
-        trained linear latent, docs/models.md), so that E2C and the other models can start
-        from one autoencoder. Raises ValueError when the encoder is not the same network."""
+        trained linear latent, docs/studies/e2c-fairness.md), so that E2C and the other models
+        can start from one autoencoder. Raises ValueError when the encoder is not the same
+        network."""
         if not isinstance(encoder, StateEncoder) or encoder.activation != "none":
             raise ValueError("E2C's encoder starts only from a state encoder with a linear latent")
         if (encoder.coords is None) != (self.coords is None):

@@ -134,7 +134,8 @@ def verdicts(pred: dict[str, dict], planned: dict[str, dict], sizes: dict) -> li
 
 LEVEL = {"IoU": 0.005, "Chamfer": 0.05, "closed-loop": 0.02}
 """Differences smaller than these are 'level', not a win: about the spread between two seeds
-of one run (docs/models.md) and the standard error of 100 closed-loop trials (IoU std 0.2)."""
+of one run (docs/studies/default-second-seed.md) and the standard error of 100 closed-loop
+trials."""
 
 
 def _level(what: str) -> float:

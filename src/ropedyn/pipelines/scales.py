@@ -76,7 +76,7 @@ SCALES = {
         400,
         epochs={"autoencoder": 30, "dynamics": 20, "joint": 30},
         e2c_epochs=30,
-        augment_world=0,  # its time was measured without copies (5 times the windows)
+        augment_world=0,  # its documented time is without copies (5 times the windows)
         plan_trials=30,
         goal_trials=8,
     ),

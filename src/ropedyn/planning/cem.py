@@ -60,7 +60,7 @@ class CEMConfig:
     """Lowest-cost candidates K the next Gaussian is fitted to (Algorithm 1: K = 50)."""
     max_iterations: int = 20
     """Safety cap on iterations (the paper gives none); the KL stop usually ends a 4-D search
-    (H = 1) within 8-13 iterations, so the cap rarely binds there."""
+    (H = 1) well before it, so the cap rarely binds there."""
     kl_threshold: float = 0.1
     """Stop when KL(Q_new || Q_old) < this (Algorithm 1; the paper gives no value). 0.1 nats is
     above the noise of refitting 50 elites in 4 dimensions near convergence (a few 0.01) and
@@ -81,8 +81,8 @@ class CEMConfig:
     max_resamples: int = 10
     """Rounds of redrawing infeasible samples from the same Gaussian (rejection sampling, as
     Algorithm 1 intends) before the rest are repaired by the constraint. With the Gaussian
-    pulled 2.5 px off a rope (tests/planning/test_sampling_costs.py), 67 % of draws needed a
-    repair without resampling and 8 % with ten rounds."""
+    pulled off the rope, redrawing leaves only a small share of the draws to repair, where
+    without it most would be (tests/planning/test_sampling_costs.py)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_resamples, int) or self.max_resamples < 0:

@@ -7,10 +7,10 @@ to the goal's rope (`closed_loop.centreline_distance_m`, metres). Its prediction
 exact; what it still misses is what the search misses. The gap between a model and the oracle
 is model error, the gap between the oracle and the goal search error.
 
-Each candidate costs one simulated pick-and-drag (about 0.27 s with the default simulator on
-one core), so the oracle's population is smaller than the model planners' (`ORACLE_POPULATION`,
-with half of it as elites, as in Algorithm 1) and its iterations are capped
-(`ORACLE_MAX_ITERATIONS`); `ropedyn plan --oracle-population` changes both.
+Each candidate costs one simulated pick-and-drag, far more than a model's prediction, so the
+oracle's population is smaller than the model planners' (`ORACLE_POPULATION`, with half of it
+as elites, as in Algorithm 1) and its iterations are capped (`ORACLE_MAX_ITERATIONS`);
+`ropedyn plan --oracle-population` changes both.
 """
 
 from __future__ import annotations

@@ -83,9 +83,9 @@ class RopePlanner:
     re-encode each step); for H = 1 both are the same one-step prediction. generator: the only
     random stream (sampling and grasp jitter), on `device`; None -> seeded 0.
     cpu_onednn: let torch use its oneDNN (mkldnn) CPU kernels while predicting. Off by default:
-    on the 2-core test machine the default preset's transposed-conv decoder, which takes most
-    of a plan's time, ran about twice as fast at batch 100 with torch's native kernels
-    (benchmarks/plan.py measures both); the results agree to float rounding.
+    the default preset's transposed-conv decoder, which takes most of a plan's time, runs
+    faster on a CPU with torch's native kernels (benchmarks/plan.py measures both); the
+    results agree to float rounding.
     cost: one of `rope_cost.COSTS` ('bce' is the paper's); 'latent' compares latent states and
     never decodes a candidate.
     """
@@ -160,8 +160,8 @@ class RopePlanner:
         )
         if latent:
             # What rollout(x0, u, "latent")[:, -1] computes, without encoding N copies of one
-            # mask and decoding the H - 1 intermediate states: encoding the copies took over
-            # half of each population's time (benchmarks/plan.py).
+            # mask and decoding the H - 1 intermediate states: encoding the copies would take
+            # much of each population's time (benchmarks/plan.py).
             with torch.no_grad(), self._cpu_kernels():
                 g0 = self.model.encode(current)  # shape 1 x p
 

@@ -39,8 +39,8 @@ from ropedyn.masks import as_mask, as_mask_batch, gaussian_blur, pixel_bce
 COSTS = ("bce", "blur", "chamfer", "latent", "mixed")
 COST_INPUT = {"bce": "mask", "blur": "mask", "chamfer": "mask", "latent": "latent"}
 COST_INPUT["mixed"] = "both"
-# Chosen by closed-loop results on held-out data (docs/planning-study.md): `latent` planned as
-# well as any other cost, one-step and multi-step, at a tenth of their time per plan.
+# Chosen by closed-loop results (docs/planning-study.md): `latent` plans as well as any other
+# cost, one-step and multi-step, in far less time per plan, as it decodes nothing.
 DEFAULT_COST = "latent"
 # Floors of the `mixed` cost's no-op scales: a current state already at the goal must not
 # divide by zero (a quarter pixel of Chamfer distance; latent states are O(1) per unit).

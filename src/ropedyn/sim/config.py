@@ -18,7 +18,7 @@ from ropedyn.actions import ACTION_HIGH, IMAGE_SIZE
 
 MAX_STEPS_PER_ACTION = 200_000
 """Physics steps one action may take at most (lift, the longest drag, lower, the longest
-settle); the defaults take about 260. A timestep or drag speed near zero would otherwise pass
+settle); the defaults take a few hundred. A timestep or drag speed near zero would otherwise pass
 as positive and never finish an episode."""
 
 
@@ -36,20 +36,20 @@ class SimConfig:
     bend_stiffness: float = 1e5
     """Cable plugin `bend` (Young's modulus like, Pa). EI = E pi r^4 / 4 = 1e-4 N m^2, a bending
     length (EI / weight per metre)^(1/3) of about 5 cm, as for a cotton rope: a drag bends the
-    rope in arcs. The earlier 3e3 (bending length 1.4 cm) folded it into zigzag kinks: mean
-    turning angle between neighbouring capsules 33 degrees, 99th percentile 145, against 14 and
-    47 now (docs/simulator.md)."""
+    rope in arcs. A much softer cable (a bending length near 1 cm) folds it into zigzag kinks
+    instead (docs/simulator.md)."""
     twist_stiffness: float = 1e5
     """Cable plugin `twist` (shear modulus like, Pa)."""
     joint_damping: float = 1e-4
-    """Damping of the cable's ball joints (N m s / rad): damps wiggles without slowing the fall;
-    at this stiffness 2e-5 was measured to go unstable at 2e5 Pa, 1e-4 is stable to 3e5."""
+    """Damping of the cable's ball joints (N m s / rad): damps wiggles without slowing the fall,
+    and keeps the cable stable with room above the default stiffness, where much less damping
+    does not."""
     friction: float = 0.9
     """Sliding friction between rope and table."""
 
     # --- integration ---
     timestep: float = 0.006
-    """Physics timestep in seconds (8 ms was measured to go unstable now and then)."""
+    """Physics timestep in seconds (a longer step goes unstable now and then)."""
 
     # --- gripper and action execution ---
     grasp_radius: float = 0.03

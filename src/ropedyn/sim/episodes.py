@@ -2,8 +2,8 @@
 
 An episode starts from a random smooth rope and runs for `max_episode_actions` actions. The data
 is the no-loop subset: an action that drives the rope out of view or makes it cross itself is
-not recorded. Such actions are common (about one in five random drags passes the grasped point
-across the rope), and ending the episode at each would leave episodes too short for ten-step
+not recorded. Such actions are common (a random drag often passes the grasped point across
+the rope), and ending the episode at each would leave episodes too short for ten-step
 windows, so they are avoided in two bounded ways: a drag whose straight path crosses the rope or
 ends outside the view is redrawn before it is simulated, and one that still loops the rope or
 leaves the view is undone (the exact state is restored) and redrawn, up to `max_redraws` times;

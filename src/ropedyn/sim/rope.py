@@ -111,8 +111,8 @@ class RopeSim:
         root_adr = self.model.jnt_qposadr[self.model.body_jntadr[self.body_ids[0]]]
         # Lay the rope slightly into the table (about its rest depth under gravity) rather than
         # exactly touching it: at distance 0 round-off decides which capsule-table contacts
-        # exist at the first step, so a mirrored or shifted copy of a shape settled up to 0.1 mm
-        # apart and then drifted by up to 1 cm over one drag.
+        # exist at the first step, so a mirrored or shifted copy of a shape would settle a
+        # little apart and then drift far apart over one drag.
         z = self.config.rope_radius - LAY_DEPTH
         qpos[root_adr : root_adr + 3] = [vertices[0, 0], vertices[0, 1], z]
         qpos[root_adr + 3 : root_adr + 7] = _zquat(heading[0])

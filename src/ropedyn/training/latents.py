@@ -1,15 +1,16 @@
 """Latent states of a frozen state encoder, kept by frame so that each is computed once.
 
-In the dynamics stage of two-stage training the state encoder is frozen, yet every batch
-encoded all k + 1 masks of each window again: with three-step windows that was about 60% of a
-dynamics step of the default model on a CPU, for values that do not change during the stage.
+In the dynamics stage of two-stage training the state encoder is frozen, yet encoding all
+k + 1 masks of each window again in every batch would take much of a dynamics step of the
+default model on a CPU, for values that do not change during the stage
+(docs/studies/training-speed.md).
 A `LatentCache` encodes every mask a dataset's batches can hold once, when the stage first
 uses the dataset (`fill`: its frames, and their mirrors when it flips), in fixed chunks in key
 order, so an uninterrupted run and a resumed one hold the same bits. Batches then look their
 latents up by the keys of `RopeWindows.keyed_batch`; masks without a key (shifted or flipped
-vertically: new masks every epoch) are encoded with their batch, as before. The encoder has
-no batch statistics or dropout, so a kept latent is the latent its batch would have computed,
-up to the float rounding of another batch size.
+vertically: new masks every epoch) are encoded with their batch. The encoder has no batch
+statistics or dropout, so a kept latent is the latent its batch would have computed, up to the
+float rounding of another batch size.
 
 A cache is valid for one set of encoder weights: the trainer makes a new one when a dynamics
 stage starts (and on resume) and drops it when the stage ends.

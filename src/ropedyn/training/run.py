@@ -52,7 +52,7 @@ from ropedyn.training.checkpoint import (
     load_checkpoint,
     model_from_checkpoint,
 )
-from ropedyn.training.trainer import Trainer, stage_plan, wants_motion
+from ropedyn.training.trainer import Trainer, stage_plan
 
 RUN_FILES = ("config.json", "checkpoints", "metrics.csv", "tb", "calibration.json", "evaluate")
 """What a run writes into its folder, and `force_new` removes: its config, checkpoints and
@@ -165,7 +165,6 @@ def _build_trainer(
     data = load_dataset(data_path)
     model.check_data(data)  # a file this model cannot learn from: before any stage
     train_set, val_set = training_windows(data, config.train)
-    wants_motion(model, train_set, "dynamics")  # data that cannot teach it: before any stage
 
     if run_dir is not None:
         if force_new:  # the new run can start: only now does the old one go

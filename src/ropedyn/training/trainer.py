@@ -6,12 +6,11 @@ stage (state and action losses), keeps its best validation weights, freezes them
 all four losses.
 A stage ends after its maximum epochs or `patience` epochs without validation improvement, where
 an epoch improves when any of the stage's loss terms improves on its best validation value by
-the relative `min_delta`. (Watching the weighted total alone let the action term, weighted 450
-and noisy around its plateau, end the autoencoder stage while the state loss was still
+the relative `min_delta`. (Watching the weighted total alone lets the action term, weighted
+450 and noisy around its plateau, end the autoencoder stage while the state loss is still
 falling.) The weights that go forward, and checkpoints/best.pt, are those of the epoch with the
-lowest validation total of the stage, the loss it minimises. (Taking the last improving epoch
-instead once kept an autoencoder whose last epoch had bettered only the action term, by
-0.0003, while its state loss rose from 43.2 to 54.5: held-out reconstruction IoU 0.566.)
+lowest validation total of the stage, the loss it minimises: the last improving epoch may have
+bettered only the action term while the state loss rose (docs/studies/training-speed.md).
 
 All randomness of a run after initialisation (shuffling, augmentation) comes from one
 np.random.Generator whose state is checkpointed every epoch, so an interrupted run continues
@@ -61,8 +60,7 @@ class LossForward(torch.nn.Module):
         self.model = model
 
     def forward(self, *args: Any) -> dict[str, torch.Tensor]:
-        """`model_loss`'s arguments after the model: masks, actions, stage, latents, motion,
-        targets."""
+        """`model_loss`'s arguments after the model: masks, actions, stage, latents, targets."""
         return model_loss(self.model, *args)
 
 
@@ -72,44 +70,25 @@ def model_loss(
     actions: torch.Tensor,
     stage: str,
     latents: torch.Tensor | None = None,
-    motion: torch.Tensor | None = None,
     targets: dict[str, torch.Tensor] | None = None,
 ) -> dict[str, torch.Tensor]:
-    """`model.loss`, passing cached latents, the rope's motion and extra targets only when
-    given (models that take none keep their own signature)."""
+    """`model.loss`, passing cached latents and extra targets only when given (models that
+    take none keep their own signature)."""
     extra: dict[str, Any] = {}
     if latents is not None:
         extra["latents"] = latents
-    if motion is not None:
-        extra["motion"] = motion
     if targets:
         extra["targets"] = targets
     return model.loss(masks, actions, stage, **extra)
 
 
-def wanted_targets(model: LatentDynamicsModel, dataset: Any) -> tuple[str, ...]:
-    """The model's extra targets (`extra_targets`) that the dataset can give."""
+def wanted_targets(model: LatentDynamicsModel, dataset: Any, stage: str) -> tuple[str, ...]:
+    """The extra targets the model's loss uses in `stage` (`targets_for`) that the dataset
+    can give (a model that cannot do without one refuses the file in `check_data`)."""
     has = getattr(dataset, "has_target", None)
-    names = getattr(model, "extra_targets", ())
+    targets_for = getattr(model, "targets_for", None)
+    names = targets_for(stage) if targets_for is not None else ()
     return tuple(name for name in names if has is not None and has(name))
-
-
-def wants_motion(model: LatentDynamicsModel, dataset: Any, stage: str) -> bool:
-    """Whether a stage's loss gets the rope's true motion: a model that learns from it
-    (`uses_motion_targets`), in a stage that trains its dynamics. Raises ValueError when
-    the data cannot give it (no centrelines: an imported reference folder), which
-    `ropedyn.training.run` asks before the first stage."""
-    if stage == "autoencoder" or not getattr(model, "uses_motion_targets", False):
-        return False
-    from ropedyn.data.flow import has_centrelines
-
-    if not hasattr(dataset, "keyed_motion") or not has_centrelines(dataset.data):
-        raise ValueError(
-            "lld_warp.flow_weight > 0 learns the field from the rope's true motion, which "
-            "needs a simulated file (centrelines and camera); for this data set "
-            "model_config.lld_warp.flow_weight to 0"
-        )
-    return True
 
 
 def shard(n: int, rank: int, world: int) -> slice:
@@ -150,7 +129,7 @@ class Trainer:
     ) -> None:
         self.model, self.config, self.cfg = model, config, config.train
         # the dynamics stage keeps the frozen encoder's latents by frame (training.latents);
-        # False encodes every batch again, as before (the same run up to float rounding)
+        # False encodes every batch again (the same run up to float rounding)
         self.cache_latents = cache_latents
         self.caches: dict[str, LatentCache] = {}
         self.train_set, self.val_set = train_set, val_set
@@ -365,24 +344,22 @@ class Trainer:
         show = self.cfg.progress and train and sys.stderr.isatty() and self.rank == 0
         bar = tqdm(total=n, desc=desc, unit="win", leave=False, disable=not show)
         cache = self._latent_cache(dataset, stage, "train" if train else "val")
-        motion_wanted = wants_motion(self.model, dataset, stage)
-        target_names = wanted_targets(self.model, dataset)
+        target_names = wanted_targets(self.model, dataset, stage)
         with torch.set_grad_enabled(train):
             for i in range(0, n, bs):
                 indices = order[i : i + bs]
                 masks, actions, keys, weight = self._local_batch(
-                    dataset, indices, train, cache, motion_wanted or bool(target_names)
+                    dataset, indices, train, cache, bool(target_names)
                 )
                 masks, actions = masks.to(self.device), actions.to(self.device)
                 latents = None if cache is None else cache.encode(self.model, masks, keys)
-                motion = dataset.keyed_motion(keys).to(self.device) if motion_wanted else None
                 targets = {
                     name: dataset.keyed_target(name, keys).to(self.device) for name in target_names
                 }
                 if train and self.ddp is not None:
-                    terms = self.ddp(masks, actions, stage, latents, motion, targets)
+                    terms = self.ddp(masks, actions, stage, latents, targets)
                 else:
-                    terms = model_loss(self.model, masks, actions, stage, latents, motion, targets)
+                    terms = model_loss(self.model, masks, actions, stage, latents, targets)
                 if weight != 1:
                     terms = {k: v * weight for k, v in terms.items()}
                 if self.world > 1 and "dyn" in terms:

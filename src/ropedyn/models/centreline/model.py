@@ -172,7 +172,6 @@ class CentrelineModel(LatentDynamicsModel):
         actions: Tensor,
         stage: str = "joint",
         latents: Tensor | None = None,
-        motion: Tensor | None = None,
         targets: dict[str, Tensor] | None = None,
     ) -> dict[str, Tensor]:
         """'state' (perception) and 'pred' (dynamics) terms, mm, summed over the batch; see
@@ -180,8 +179,9 @@ class CentrelineModel(LatentDynamicsModel):
         window whose frames have none."""
         if stage not in STAGES:
             raise ValueError(f"stage={stage!r}: must be one of {', '.join(STAGES)}")
-        if motion is not None:
-            raise ValueError("the centreline model takes no motion")
+        unknown = sorted(set(targets or {}) - set(TARGETS))
+        if unknown:
+            raise ValueError(f"the centreline model takes no target {unknown[0]!r}")
         masks, actions = check_windows(masks, actions)
         b, k1 = masks.shape[:2]
         if latents is not None and (
