@@ -317,6 +317,27 @@ def test_bad_values(data):
         replaced(data, masks=m)
 
 
+def test_centrelines_and_states_must_be_finite_and_physical(tmp_path, data):
+    """NaN or 1e30 centrelines once loaded unchecked, and plan.json then held a bare NaN,
+    which is not JSON."""
+    for value in (np.nan, 1e30):
+        lines = data.centrelines.copy()
+        lines[2, 5, 0] = value
+        with pytest.raises(DatasetError, match=r"centrelines row 2 holds values that are NaN, inf"):
+            replaced(data, centrelines=lines)
+    states = data.sim_states.copy()
+    states[4, 0] = np.inf
+    with pytest.raises(
+        DatasetError, match=r"sim_states row 4 holds values that are NaN or infinite"
+    ):
+        replaced(data, sim_states=states)
+    p = save_dataset(tmp_path / "d.h5", data)
+    with h5py.File(p, "r+") as f:
+        f["centrelines"][1, 0, 1] = np.nan
+    with pytest.raises(DatasetError, match=r"d.h5: centrelines row 1 holds values"):
+        load_dataset(p)
+
+
 @pytest.mark.parametrize(
     "starts, message",
     [

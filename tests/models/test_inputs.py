@@ -73,3 +73,30 @@ def test_complex_inputs_are_refused(model) -> None:
     env.reset(seed=0)
     with pytest.raises((ActionError, TypeError, ValueError), match="action"):
         env.step(np.array([25.5, 25.5, 0.05, 1.0]) + 1j)
+
+
+@pytest.mark.parametrize(
+    "g, error, message",
+    [
+        (
+            torch.full((2, 16), float("nan")),
+            ValueError,
+            r"g0 must be finite; nan at index \(0, 0\)",
+        ),
+        (torch.zeros(2, 7), ValueError, r"g0 must have shape B x 16, got \(2, 7\)"),
+        (torch.zeros(2, 16, dtype=torch.long), TypeError, r"g0 must hold floating-point"),
+        ([[0.0] * 16] * 2, TypeError, r"g0 must be a torch.Tensor, got list"),
+        (torch.zeros(3, 16), ValueError, r"g0 has 3 states for 2 action sequences"),
+    ],
+)
+def test_latent_states_are_checked_by_name(model, g, error, message) -> None:
+    """`latent_rollout`, `transition` and `decode` once took NaN or misshapen latent states
+    and failed inside a matrix product, or not at all."""
+    u = torch.tensor([[[25.0, 25.0, 0.05, 1.0]]] * 2)
+    with pytest.raises(error, match=message):
+        model.latent_rollout(g, u)
+    if not isinstance(g, list) and g.shape[0] == 2:
+        with pytest.raises(error, match=message.replace("g0", "g")):
+            model.transition(g, u[:, 0])
+        with pytest.raises(error, match=message.replace("g0", "g")):
+            model.decode(g)

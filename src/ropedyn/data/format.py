@@ -26,6 +26,8 @@ FORMAT_NAME = "ropedyn-dataset"
 FORMAT_VERSION = 1
 MASK_CHUNK_FRAMES = 256  # 256 x 50 x 50 bytes = 640 kB per chunk: small reads stay cheap
 REQUIRED_DATASETS = ("masks", "actions", "valid", "episode_starts")
+MAX_METRES = 100.0
+"""The largest centreline coordinate accepted (m): the table scene spans about one metre."""
 
 
 class DatasetError(ValueError):
@@ -159,7 +161,19 @@ class RopeData:
         if a.ndim != ndim or a.shape[0] != n or (ndim == 3 and a.shape[2] != 3):
             want = f"({n}, V, 3)" if ndim == 3 else f"({n}, S)"
             raise DatasetError(f"{name} must have shape {want}, got {a.shape}")
-        return a.astype(dtype, copy=False)
+        a = a.astype(dtype, copy=False)
+        limit = MAX_METRES if name == "centrelines" else np.inf
+        bad = ~(np.isfinite(a) & (np.abs(a) <= limit)).reshape(n, -1).all(axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            what = (
+                f"NaN, infinite or beyond {MAX_METRES:g} m" if limit < np.inf else "NaN or infinite"
+            )
+            raise DatasetError(
+                f"{name} row {i} holds values that are {what} ({int(bad.sum())} rows do): "
+                "a simulated file's states are finite, and the scene is about a metre across"
+            )
+        return a
 
     @property
     def n_frames(self) -> int:

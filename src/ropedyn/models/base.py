@@ -123,11 +123,24 @@ class LatentDynamicsModel(nn.Module):
         """Masks B x 1 x 50 x 50 -> latent states g, B x p."""
         return self._encode(check_masks(x, "x", 1))
 
+    def check_latents(self, g: torch.Tensor, name: str = "g") -> torch.Tensor:
+        """g must be a real tensor of latent states B x p with finite values; returns it."""
+        if not isinstance(g, torch.Tensor):
+            raise TypeError(f"{name} must be a torch.Tensor, got {type(g).__name__}")
+        if g.ndim != 2 or g.shape[1] != self.latent_state:
+            raise ValueError(
+                f"{name} must have shape B x {self.latent_state}, got {tuple(g.shape)}"
+            )
+        if not g.is_floating_point():
+            raise TypeError(f"{name} must hold floating-point latent states, got {g.dtype}")
+        if g.numel() and not bool(torch.isfinite(g).all()):
+            idx = tuple(int(i) for i in (~torch.isfinite(g)).nonzero()[0])
+            raise ValueError(f"{name} must be finite; {g[idx].item()} at index {idx}")
+        return g
+
     def decode_logits(self, g: torch.Tensor) -> torch.Tensor:
         """Latent states B x p -> logits B x 1 x 50 x 50 (before the decoder's Sigmoid)."""
-        if g.ndim != 2 or g.shape[1] != self.latent_state:
-            raise ValueError(f"g must have shape B x {self.latent_state}, got {tuple(g.shape)}")
-        return self._decode_logits(g)
+        return self._decode_logits(self.check_latents(g))
 
     def decode(self, g: torch.Tensor) -> torch.Tensor:
         """Latent states B x p -> mask probabilities B x 1 x 50 x 50."""
@@ -149,6 +162,7 @@ class LatentDynamicsModel(nn.Module):
         g: B x p, u: B x 4 canonical, x: B x 1 x 50 x 50, the mask g came from; needed only
         when `supports_latent_rollout` is False (K and L computed from the image)."""
         u = check_actions(u, "u", 1)
+        g = self.check_latents(g)
         if x is not None:
             x = check_masks(x, "x", 1)
         elif not self.supports_latent_rollout:
@@ -171,6 +185,9 @@ class LatentDynamicsModel(nn.Module):
         the first step and the decoded prediction for later ones; the latent state itself is
         carried forward, not re-encoded from that decoded mask."""
         u = check_actions(u, "u", 2)
+        g0 = self.check_latents(g0, "g0")
+        if g0.shape[0] != u.shape[0]:
+            raise ValueError(f"g0 has {g0.shape[0]} states for {u.shape[0]} action sequences")
         if x0 is not None:
             x0 = check_masks(x0, "x0", 1)
         elif not self.supports_latent_rollout:
