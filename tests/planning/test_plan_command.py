@@ -250,6 +250,13 @@ def test_plan_each_matches_plan_and_resumes(run_dir, data_file, tmp_path) -> Non
     assert "plan tiny-latent-H1: planning ..." in messages
     again = json.loads((out / "tiny-latent-H1.json").read_text())
     assert again["closed_loop"] == entry["closed_loop"]
+    # one candidate's entry damaged (cut mid-write by something else): planned again, named
+    (out / "tiny-latent-H1.json").write_text('{"closed_loop": ')
+    plan()
+    assert any("cannot be read as a planned run; planning it again" in m for m in messages)
+    assert (
+        json.loads((out / "tiny-latent-H1.json").read_text())["closed_loop"] == entry["closed_loop"]
+    )
 
 
 @pytest.mark.parametrize(

@@ -45,10 +45,11 @@ def plan_each(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     refs_path = out / "baselines.json"
-    if refs_path.is_file() and all((out / f"{label}.json").is_file() for label in candidates):
+    kept = {label: _read_entry(out / f"{label}.json") for label in candidates}
+    refs = _read_entry(refs_path)
+    if refs is not None and all(entry is not None for entry in kept.values()):
         log("plan: every candidate was planned before, kept")
-        read = {label: json.loads((out / f"{label}.json").read_text()) for label in candidates}
-        return json.loads(refs_path.read_text()), read
+        return refs, kept
     frames, starts = choose_trials(study, data)
     result = StudyResult(study, frames, starts, data.episode_of_frame())
     loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
@@ -66,10 +67,12 @@ def plan_each(
     summaries = {}
     for label, (run_dir, changes) in candidates.items():
         path = out / f"{label}.json"
-        if path.exists():
-            summaries[label] = json.loads(path.read_text())
+        if kept[label] is not None:
+            summaries[label] = kept[label]
             log(f"plan {label}: done before, kept")
             continue
+        if path.exists():
+            log(f"plan {label}: {path} cannot be read as a planned run; planning it again")
         log(f"plan {label}: planning ...")
         changes = dict(changes)
         with_goals = changes.pop("goals", True)
@@ -88,3 +91,13 @@ def plan_each(
         summaries[label] = entry
         log(f"plan {label}: {entry['seconds']:.0f} s")
     return refs, summaries
+
+
+def _read_entry(path: Path) -> dict | None:
+    """A planned run's (or the references') kept entry, or None when it is missing or cannot
+    be read as one (damaged, cut, not an object): that entry is planned again."""
+    try:
+        entry = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    return entry if isinstance(entry, dict) else None
