@@ -36,10 +36,9 @@ def main(argv: list[str] | None = None) -> int:
     result.update(data=Path(args.data).name, split="val", machine=machine_info())
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_json_atomic(args.out, result)
-    row = result["iou_step1"][result["sigmas"].index(result["sigma"])]
-    best = row[result["grid"].index(result["threshold"])]
     print(
-        f"blur {result['sigma']} px, threshold {result['threshold']}: step-1 IoU {best:.4f} on "
+        f"blur {result['sigma']} px, threshold {result['threshold']}: step-1 IoU "
+        f"{result['iou_step1_best']:.4f} on "
         f"{result['n_windows']} windows (the raw copy: {result['iou_step1_copy']:.4f})"
     )
     print(f"wrote {args.out}")

@@ -22,8 +22,7 @@ def page() -> str:
     m = r["machine"]
     grid, sigmas, ious = r["grid"], r["sigmas"], r["iou_step1"]
     shown = [t for t in grid if t in (0.1, 0.2, 0.25, 0.3, 0.4, 0.5, 0.6)]
-    best_row = ious[sigmas.index(r["sigma"])]
-    best = best_row[grid.index(r["threshold"])]
+    best = r["iou_step1_best"]
     lines = [
         "# A fair copy: the copy baseline through a calibration",
         "",

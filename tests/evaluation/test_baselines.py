@@ -101,6 +101,7 @@ def test_calibrate_copy_finds_the_dilation_that_pays(camera_rope_file) -> None:
     ious = np.array(chosen["iou_step1"])
     i, j = chosen["sigmas"].index(chosen["sigma"]), chosen["grid"].index(chosen["threshold"])
     assert ious[i, j] == ious.max() and chosen["n_windows"] == len(windows)
+    assert chosen["iou_step1_best"] == ious[i, j]  # the chosen pair's score, reported once
     masks, _ = windows.batch(np.arange(len(windows)))
     scores, _ = evaluate_windows(CopyBaseline(), windows, np.arange(len(windows)))
     assert chosen["iou_step1_copy"] == pytest.approx(scores["iou"][:, 0].double().mean().item())

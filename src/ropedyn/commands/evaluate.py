@@ -192,10 +192,9 @@ def _calibrate_copy(path: str) -> dict[str, Any]:
     data = load_dataset(path)
     windows = options.open_windows(data, 1, "val", path)
     chosen = calibrate_copy(windows)
-    best = chosen["iou_step1"][chosen["sigmas"].index(chosen["sigma"])]
     return {
         "sigma": chosen["sigma"],
         "threshold": chosen["threshold"],
         "source": f"{path} (validation split)",
-        "iou_step1_best": best[chosen["grid"].index(chosen["threshold"])],
+        "iou_step1_best": chosen["iou_step1_best"],
     }

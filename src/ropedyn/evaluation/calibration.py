@@ -101,6 +101,7 @@ def calibrate_copy(
     return {
         "sigma": float(sigmas[best[0]]),
         "threshold": grid[best[1]],
+        "iou_step1_best": means[best[0]][best[1]],
         "sigmas": [float(s) for s in sigmas],
         "grid": list(grid),
         "iou_step1": means,
