@@ -55,7 +55,7 @@ def test_demo_runs_end_to_end(tmp_path, monkeypatch, capsys) -> None:
     bigger = [*argv]
     bigger[bigger.index("--test-transitions") + 1] = "30"
     assert main(bigger) == 2
-    assert "holds a run of 20 transitions, not the 30" in capsys.readouterr().err
+    assert "holds a run of 20 transitions, not 30; remove it" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

@@ -135,7 +135,7 @@ def test_a_data_file_of_another_seed_is_refused(done, tmp_path):
     out = tmp_path / "seed"
     (out / "data").mkdir(parents=True)
     shutil.copy(done[0] / "data" / "test.h5", out / "data" / "train.h5")  # seed 1, 24
-    with pytest.raises(ValueError, match="holds 24 transitions of seed 1, not 40 of seed 0"):
+    with pytest.raises(ValueError, match="train.h5 was simulated with seed 1, not 0; move it away"):
         run_reproduce(TINY, out, workers=1, log=lambda _: None)
 
 

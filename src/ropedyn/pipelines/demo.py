@@ -205,40 +205,16 @@ def _data_files(settings: DemoSettings, out: Path) -> list[tuple[Path, int, int]
 
 
 def reuse_problem(settings: DemoSettings, out: str | Path) -> str | None:
-    """Why a data file already in `out` cannot be reused for these settings (it holds another
-    number of transitions, or was simulated with other simulator settings), or None. The demo
-    raises it as a ValueError before it simulates or loads anything."""
-    import dataclasses
+    """Why a data file already in `out` cannot be reused for these settings (another seed,
+    number of transitions, simulator settings or code: `collect.kept_file_problem`), or None.
+    The demo raises it as a ValueError before it simulates or loads anything."""
+    from ropedyn.sim.collect import kept_file_problem
 
-    from ropedyn.data.format import read_attrs
-    from ropedyn.sim.config import SimConfig
-
-    wanted = dataclasses.asdict(settings.sim_config())
+    config = settings.sim_config()
     for path, n, seed in _data_files(settings, Path(out)):
-        if not path.exists():
-            continue
-        try:
-            attrs = read_attrs(path)
-        except (OSError, ValueError) as err:
-            return f"{path} exists but cannot be read ({err}); remove it or use another --out"
-        stored = attrs["settings"]
-        if attrs["seed"] != seed:
-            return (
-                f"{path} was simulated with seed {attrs['seed']}, not {seed}; remove it or use "
-                "another --out"
-            )
-        if stored.get("transitions") != n:
-            return (
-                f"{path} holds a run of {stored.get('transitions')} transitions, not the {n} "
-                "asked for; remove it or use another --out"
-            )
-        have = {**dataclasses.asdict(SimConfig()), **stored.get("sim", {})}
-        differ = sorted(k for k in wanted if have.get(k) != wanted[k])
-        if differ:
-            return (
-                f"{path} was simulated with other simulator settings ({', '.join(differ)}); "
-                "remove it or use another --out"
-            )
+        problem = path.exists() and kept_file_problem(path, n, seed, config)
+        if problem:
+            return f"{problem}; remove it or use another --out"
     return None
 
 

@@ -282,23 +282,12 @@ def _check_same_scale(out: Path, scale: Scale) -> None:
 
 
 def _simulate(path: Path, n: int, seed: int, workers: int, ray_address, log, config) -> None:
-    from ropedyn.data.format import load_dataset
-    from ropedyn.sim.collect import SIM_DATA_VERSION, collect
+    from ropedyn.sim.collect import collect, kept_file_problem
 
     if path.is_file():
-        data = load_dataset(path)
-        found = (data.seed, data.settings.get("transitions"))
-        if found != (seed, n):
-            raise ValueError(
-                f"{path} holds {found[1]} transitions of seed {found[0]}, not {n} of seed {seed}; "
-                "move it away to simulate it again"
-            )
-        version = data.settings.get("sim_data_version")
-        if version != SIM_DATA_VERSION or data.settings.get("sim") != config.to_dict():
-            raise ValueError(
-                f"{path} was simulated with other simulator settings or code (data version "
-                f"{version}, this code's {SIM_DATA_VERSION}); move it away to simulate it again"
-            )
+        problem = kept_file_problem(path, n, seed, config)
+        if problem:
+            raise ValueError(f"{problem}; move it away to simulate it again")
         log(f"      {path}: simulated before, kept")
         return
     log(f"      {path}: {n} transitions, seed {seed}")

@@ -369,6 +369,36 @@ def collect(
         )
 
 
+def kept_file_problem(path: Path, transitions: int, seed: int, config: SimConfig) -> str | None:
+    """Why the data file at `path` is not what `collect(path, transitions, seed, config=config)`
+    would write (another seed, size, simulator settings or simulation code), or None. Pipelines
+    that keep a simulated file between calls (the demo, the reproduction) ask this first."""
+    import dataclasses
+
+    from ropedyn.data.format import read_attrs
+
+    try:
+        attrs = read_attrs(path)
+    except (OSError, ValueError) as err:
+        return f"{path} exists but cannot be read ({err})"
+    stored = attrs["settings"]
+    if attrs["seed"] != seed:
+        return f"{path} was simulated with seed {attrs['seed']}, not {seed}"
+    if stored.get("transitions") != transitions:
+        return f"{path} holds a run of {stored.get('transitions')} transitions, not {transitions}"
+    if stored.get("sim_data_version") != SIM_DATA_VERSION:
+        return (
+            f"{path} was simulated by other simulation code (data version "
+            f"{stored.get('sim_data_version')}, this code's {SIM_DATA_VERSION})"
+        )
+    wanted = dataclasses.asdict(config)
+    have = {**dataclasses.asdict(SimConfig()), **stored.get("sim", {})}
+    differ = sorted(k for k in wanted if have.get(k) != wanted[k])
+    if differ:
+        return f"{path} was simulated with other simulator settings ({', '.join(differ)})"
+    return None
+
+
 def lock_path(out: Path) -> Path:
     """The lock a simulation into `out` holds: `.NAME.lock` beside the file (the shard folder
     is removed once the file is written)."""
