@@ -26,12 +26,11 @@ from torch import Tensor
 
 from ropedyn.actions import ACTION_DIM, ACTION_HIGH, ACTION_LOW
 from ropedyn.data.format import RopeData
-from ropedyn.evaluation.metrics import pixel_mse, pixel_sse
 from ropedyn.planning.cem import CEMConfig, CEMOptimizer
 from ropedyn.planning.closed_loop import ClosedLoop, centreline_distance_m
 from ropedyn.planning.goals import IDLE
 from ropedyn.planning.rope_cost import GraspOnRope
-from ropedyn.planning.trials import ONE_STEP, OneStep, action_scores, trial_seed
+from ropedyn.planning.trials import ONE_STEP, OneStep, add_replay, one_step_row, trial_seed
 
 if TYPE_CHECKING:
     from ropedyn.sim.rope import RopeSim
@@ -163,30 +162,13 @@ def run_oracle_one_step(
         plan = oracle.plan(data.sim_states[t], data.masks[t], data.centrelines[t + 1])
         seconds = time.perf_counter() - start
         truth = data.actions[t].astype(np.float64)
-        raw, wrapped = action_scores(plan.action[None], truth[None])
         predicted = torch.as_tensor(plan.final_mask).float()[None]
         _, truth_mask = oracle.simulate(data.sim_states[t], truth[None])
         truth_pred = torch.as_tensor(truth_mask).float()[None]
-        goal_line = data.centrelines[t + 1]
-        result = loop.replay(data.sim_states[t], plan.action, data.masks[t + 1], goal_line)
-        row = {
-            "trial": i,
-            "frame": int(t),
-            **{f"planned_{n}": float(v) for n, v in zip("xylt", plan.action, strict=True)},
-            **{f"true_{n}": float(v) for n, v in zip("xylt", truth, strict=True)},
-            "action_score": float(raw[0]),
-            "action_score_wrapped": float(wrapped[0]),
-            "state_score": float(pixel_mse(predicted, goal)[0]),
-            "state_score_sum": float(pixel_sse(predicted, goal)[0]),
-            "state_score_true_action": float(pixel_mse(truth_pred, goal)[0]),
-            "cost": plan.cost,
-            "iterations": plan.iterations,
-            "plan_seconds": seconds,
-            "simulated": plan.simulated,
-            **{f"sim_{k}": v for k, v in result.metrics().items()},
-            "sim_valid": result.valid,
-        }
+        row = one_step_row(i, t, plan.action, truth, predicted, truth_pred, goal, plan, seconds)
+        row["simulated"] = plan.simulated
+        simulated = add_replay(row, loop, data, t, plan.action)
         out.rows.append(row)
         out.predictions.append(plan.final_mask.astype(np.float32))
-        out.simulated.append(result.mask)
+        out.simulated.append(simulated)
     return out

@@ -19,9 +19,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from ropedyn.data.format import RopeData
 from ropedyn.data.windows import split_frames
@@ -116,6 +118,47 @@ class OneStep:
     simulated: list[np.ndarray | None] = field(default_factory=list)  # 50 x 50 uint8
 
 
+def one_step_row(
+    i: int,
+    t: int,
+    action: np.ndarray,
+    truth: np.ndarray,
+    predicted: Tensor,
+    predicted_true: Tensor,
+    goal: Tensor,
+    plan: Any,
+    seconds: float,
+) -> dict[str, Any]:
+    """trials.csv's row of one-step trial i at frame t: the planned and true actions, Table
+    I's action and state scores (the prediction under the planned action and under the true
+    one, each 1 x 50 x 50, against the goal) and the plan's cost and search; the simulated
+    outcome is added by `add_replay`. Every planner's rows (models and the oracle) are these."""
+    raw, wrapped = action_scores(action[None], truth[None])
+    return {
+        "trial": i,
+        "frame": int(t),
+        **{f"planned_{n}": float(v) for n, v in zip("xylt", action, strict=True)},
+        **{f"true_{n}": float(v) for n, v in zip("xylt", truth, strict=True)},
+        "action_score": float(raw[0]),
+        "action_score_wrapped": float(wrapped[0]),
+        "state_score": float(pixel_mse(predicted, goal)[0]),
+        "state_score_sum": float(pixel_sse(predicted, goal)[0]),
+        "state_score_true_action": float(pixel_mse(predicted_true, goal)[0]),
+        "cost": plan.cost,
+        "iterations": plan.iterations,
+        "plan_seconds": seconds,
+    }
+
+
+def add_replay(row: dict[str, Any], loop: ClosedLoop, data: RopeData, t: int, action) -> Any:
+    """Execute `action` from frame t's simulator state; add its scores to `row` (sim_*) and
+    return the simulated mask."""
+    result = loop.replay(data.sim_states[t], action, data.masks[t + 1], data.centrelines[t + 1])
+    row.update({f"sim_{k}": v for k, v in result.metrics().items()})
+    row["sim_valid"] = result.valid
+    return result.mask
+
+
 def run_one_step(
     planner: RopePlanner,
     data: RopeData,
@@ -139,29 +182,8 @@ def run_one_step(
         # plan.predicted_final; for longer horizons that is the prediction after H steps).
         both = torch.stack([plan.action, torch.as_tensor(truth, device=dev).to(plan.action)])
         pred = planner.predict_final(x0, both[:, None])[:, 0]  # shape 2 x 50 x 50
-        raw, wrapped = action_scores(action[None], truth[None])
-        row = {
-            "trial": i,
-            "frame": int(t),
-            **{f"planned_{n}": float(v) for n, v in zip("xylt", action, strict=True)},
-            **{f"true_{n}": float(v) for n, v in zip("xylt", truth, strict=True)},
-            "action_score": float(raw[0]),
-            "action_score_wrapped": float(wrapped[0]),
-            "state_score": float(pixel_mse(pred[:1], goal)[0]),
-            "state_score_sum": float(pixel_sse(pred[:1], goal)[0]),
-            "state_score_true_action": float(pixel_mse(pred[1:], goal)[0]),
-            "cost": plan.cost,
-            "iterations": plan.iterations,
-            "plan_seconds": seconds,
-        }
-        simulated = None
-        if loop is not None:
-            result = loop.replay(
-                data.sim_states[t], action, data.masks[t + 1], data.centrelines[t + 1]
-            )
-            row.update({f"sim_{k}": v for k, v in result.metrics().items()})
-            row["sim_valid"] = result.valid
-            simulated = result.mask
+        row = one_step_row(i, t, action, truth, pred[:1], pred[1:], goal, plan, seconds)
+        simulated = None if loop is None else add_replay(row, loop, data, t, action)
         out.rows.append(row)
         out.predictions.append(pred[0].float().cpu().numpy())
         out.simulated.append(simulated)
