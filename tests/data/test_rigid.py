@@ -149,7 +149,7 @@ def test_configs_saved_before_augment_world_load_without_it() -> None:
     )
 
 
-def test_train_flag_sets_augment_world() -> None:
+def test_train_sets_augment_world() -> None:
     from ropedyn.cli import build_parser
     from ropedyn.commands.train import config_from_args
     from ropedyn.config import get_preset
@@ -158,8 +158,8 @@ def test_train_flag_sets_augment_world() -> None:
         argv = ["train", "--data", "x.h5", "--out", "r", *flags]
         return config_from_args(build_parser("train").parse_args(argv)).train.augment_world
 
-    assert augment_world("--augment-world", "7") == 7
-    assert augment_world("--augment-world", "0") == 0
+    assert augment_world("--set", "train.augment_world=7") == 7
+    assert augment_world("--set", "train.augment_world=0") == 0
     assert augment_world() == get_preset("default").train.augment_world
     assert augment_world("--preset", "tiny") == 0
 
