@@ -75,3 +75,15 @@ def test_older_named_flags_still_work_with_a_note_naming_their_set() -> None:
         config = config_from_args(build_parser("train").parse_args(argv + ["--no-progress"]))
     assert config.train.lr_dynamics == 3e-4 and config.train.window == 4
     assert config.train.progress is False
+
+
+def test_train_threads_default_to_the_presets_count() -> None:
+    """`--threads` left out takes the preset's count: once the flag's own default (auto)
+    overrode the `tiny` preset's one thread."""
+
+    def threads(*flags: str):
+        argv = ["train", "--data", "x.h5", "--out", "r", *flags]
+        return config_from_args(build_parser("train").parse_args(argv)).train.num_threads
+
+    assert threads() == "auto" and threads("--preset", "tiny") == 1
+    assert threads("--preset", "tiny", "--threads", "2") == 2
