@@ -63,7 +63,9 @@ def test_other_bad_inputs(model) -> None:
     with pytest.raises(TypeError, match="torch.Tensor"):
         model.encode([[0.0]])
     with pytest.raises(ValueError, match="needs the mask x"):
-        build_model("lld", TINY_IMAGE).transition(torch.zeros(1, TINY_IMAGE.latent_state), random_actions(1))
+        build_model("lld", TINY_IMAGE).transition(
+            torch.zeros(1, TINY_IMAGE.latent_state), random_actions(1)
+        )
 
 
 def test_registry_names_and_errors() -> None:
