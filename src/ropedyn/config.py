@@ -72,11 +72,11 @@ def preset_for(preset: str, model: str) -> RunConfig:
 def for_model(config: RunConfig, model: str) -> RunConfig:
     """`config` turned to another model: that model's preset (`preset_for`, its family's keys
     included), with every key `config` sets beyond its own model's preset kept."""
-    own = preset_for(config.preset, config.model).to_dict()
+    own = flat_keys(preset_for(config.preset, config.model).to_dict())
     changed = {
         key: value
         for key, value in flat_keys(config.to_dict()).items()
-        if key != "model" and flat_keys(own).get(key) != value
+        if key != "model" and own.get(key) != value
     }
     return preset_for(config.preset, model).with_overrides(changed)
 

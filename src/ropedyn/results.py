@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime
-import hashlib
 import json
 import os
 import re
@@ -27,7 +26,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from ropedyn.atomic import move_into_place, pid_alive, write_json_atomic
+from ropedyn.atomic import file_sha256, move_into_place, pid_alive, write_json_atomic
 from ropedyn.errors import CommandError
 from ropedyn.lock import LOCK_NAME, exclusive_lock
 
@@ -96,7 +95,7 @@ class ResultSet:
         files = {}
         for name in staged:
             source, target = self.staging / name, self.folder / name
-            files[name] = {"bytes": source.stat().st_size, "sha256": sha256(source)}
+            files[name] = {"bytes": source.stat().st_size, "sha256": file_sha256(source)}
             target.parent.mkdir(parents=True, exist_ok=True)
             move_into_place(source, target)
         for name in (old or {}).get("files", {}):
@@ -129,14 +128,6 @@ def _check_inside(folder: Path, name: str) -> None:
             )
 
 
-def sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def read_manifest(folder: str | Path) -> dict[str, Any] | None:
     """The folder's record as written, or None when it is missing or unreadable."""
     try:
@@ -163,7 +154,7 @@ def complete_set(
         try:
             if not isinstance(entry, dict) or path.stat().st_size != entry.get("bytes"):
                 return None
-            if verify and sha256(path) != entry.get("sha256"):
+            if verify and file_sha256(path) != entry.get("sha256"):
                 return None
         except OSError:
             return None

@@ -390,12 +390,12 @@ def _check_layout(path: Path, f: h5py.File) -> None:
             raise DatasetError(
                 f"{path}: '{name}' has {ds.shape[0]} rows for {frames} frames of masks"
             )
-        declared += ds.size * ds.dtype.itemsize
+        bound = ds.size * ds.dtype.itemsize
+        declared += bound
         stored = ds.id.get_storage_size()
         filters = {ds.compression, "shuffle" if ds.shuffle else None}
         if ds.fletcher32:
             filters.add("fletcher32")
-        bound = ds.size * ds.dtype.itemsize
         if ds.size and filters <= PLAIN_FILTERS and bound > MAX_COMPRESSION * max(stored, 1) + 4096:
             raise DatasetError(
                 f"{path}: '{name}' declares {_size(bound)} but the file stores {_size(stored)} of "

@@ -47,28 +47,27 @@ MAX_PARAMETERS = 1_000_000_000
 latent state of 300, beyond the sizes the paper found useful, 764 M)."""
 
 
-def parameter_count(name: str, model_config: ModelConfig) -> int:
-    """The parameters model `name` would have, counted on torch's meta device: no memory is
-    allocated and the global RNG is left as it was."""
+def _on_meta(name: str, model_config: ModelConfig) -> LatentDynamicsModel:
+    """Model `name` built on torch's meta device: shapes only, no memory allocated, and the
+    global RNG left as it was."""
     import torch
 
     if name not in _BUILDERS:
         raise ValueError(f"model={name!r}: must be one of {', '.join(MODEL_NAMES)}")
     with torch.random.fork_rng(devices=[]), torch.device("meta"):
-        model = _BUILDERS[name](model_config)
-    return sum(p.numel() for p in model.parameters())
+        return _BUILDERS[name](model_config)
+
+
+def parameter_count(name: str, model_config: ModelConfig) -> int:
+    """The parameters model `name` would have, counted on the meta device (`_on_meta`)."""
+    return sum(p.numel() for p in _on_meta(name, model_config).parameters())
 
 
 def state_shapes(name: str, model_config: ModelConfig) -> dict[str, tuple[int, ...]]:
-    """The state dict's entries and their shapes of model `name`, from the meta device (no
-    memory allocated): what a checkpoint's weights must hold to load into it."""
-    import torch
-
-    if name not in _BUILDERS:
-        raise ValueError(f"model={name!r}: must be one of {', '.join(MODEL_NAMES)}")
-    with torch.random.fork_rng(devices=[]), torch.device("meta"):
-        model = _BUILDERS[name](model_config)
-    return {key: tuple(value.shape) for key, value in model.state_dict().items()}
+    """The state dict's entries and their shapes of model `name`, from the meta device: what a
+    checkpoint's weights must hold to load into it."""
+    state = _on_meta(name, model_config).state_dict()
+    return {key: tuple(value.shape) for key, value in state.items()}
 
 
 def build_model(name: str, model_config: ModelConfig) -> LatentDynamicsModel:

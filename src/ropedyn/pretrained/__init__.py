@@ -13,11 +13,12 @@ byte of weights. `python -m ropedyn.pretrained.export` writes an entry from a ru
 
 from __future__ import annotations
 
-import hashlib
 import json
 from importlib import resources
 from pathlib import Path
 from typing import Any
+
+from ropedyn.atomic import file_sha256 as sha256  # the digest the manifest records
 
 PREFIX = "pretrained:"
 MANIFEST = "manifest.json"
@@ -41,14 +42,6 @@ def entry(name: str) -> dict[str, Any]:
     if name not in weights:
         raise ValueError(f"no pretrained weights named {name!r}; shipped: {', '.join(weights)}")
     return weights[name]
-
-
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def path(name: str) -> Path:

@@ -348,6 +348,9 @@ def collect(
     `task_hook` (Ray only, for fault-injection tests): called in the worker with the episode's
     index before it is simulated, on every attempt.
     """
+    from ropedyn.data.format import RopeData, save_dataset
+    from ropedyn.sim.camera import Camera
+
     out = Path(out)
     if out.is_dir():  # checked now, not after the simulation
         raise ValueError(f"{out} is a folder; the dataset is written to a file")
@@ -364,9 +367,71 @@ def collect(
     config = config or SimConfig()
     out.parent.mkdir(parents=True, exist_ok=True)
     with exclusive_lock(lock_path(out), f"data file {out}"):  # one simulation per file
-        return _collect(
-            out, transitions, seed, workers, config, progress, max_episodes, ray_address, task_hook
+        parts = shard_dir(out)
+        meta = {
+            "format": SHARD_FORMAT,
+            "code_version": SIM_DATA_VERSION,
+            "seed": int(seed),
+            "sim": config.to_dict(),
+        }
+        remove_stale_temps(out.parent, out.name)  # of processes killed while writing
+        remove_stale_temps(parts)
+        _check_meta(parts, meta)
+
+        # Reuse finished shards in episode order; the first gap is where simulation resumes.
+        counts: list[int] = []
+        while sum(counts) < transitions:
+            episode = _read_shard(_shard_path(parts, len(counts)))
+            if episode is None:
+                break
+            counts.append(episode.n_transitions)
+
+        if sum(counts) < transitions:
+            limit = len(counts) + max_episodes if max_episodes is not None else None
+            if ray_address is None:
+                source = _pool_source(workers, seed, config, parts)
+            else:
+                source = _ray_source(ray_address, workers, seed, config, parts, task_hook)
+            with source as started:  # before the bar: a cluster out of reach is an error alone
+                bar = _progress_bar(sum(counts), transitions, progress)
+                _run_episodes(started, counts, transitions, limit, bar)
+        else:
+            bar = _progress_bar(sum(counts), transitions, progress)
+        bar.close()
+        if sum(counts) < transitions:
+            return out  # interrupted on purpose (max_episodes); resume later
+
+        episodes, total = [], 0
+        for index, _ in enumerate(counts):
+            episode = _read_shard(_shard_path(parts, index))
+            if episode is None:
+                raise RuntimeError(f"shard {index} disappeared from {parts} while collecting")
+            if total + episode.n_transitions > transitions:
+                episode = episode.truncated(transitions - total)
+            episodes.append(episode)
+            total += episode.n_transitions
+
+        starts = np.cumsum([0] + [len(e.masks) for e in episodes[:-1]]).astype(np.int64)
+        data = RopeData(
+            masks=np.concatenate([e.masks for e in episodes]),
+            actions=np.concatenate([e.actions for e in episodes]),
+            valid=np.concatenate([e.valid for e in episodes]),
+            episode_starts=starts,
+            centrelines=np.concatenate([e.centrelines for e in episodes]),
+            sim_states=np.concatenate([e.sim_states for e in episodes]),
+            source="simulation",
+            seed=int(seed),
+            settings={
+                "sim": config.to_dict(),
+                "transitions": int(transitions),
+                "sim_data_version": SIM_DATA_VERSION,
+                "mujoco": _mujoco_version(),
+            },
+            camera=Camera.from_config(config).to_dict(),
         )
+        save_dataset(out, data)
+        shutil.rmtree(parts, ignore_errors=True)
+        return out
 
 
 def kept_file_problem(path: Path, transitions: int, seed: int, config: SimConfig) -> str | None:
@@ -403,87 +468,6 @@ def lock_path(out: Path) -> Path:
     """The lock a simulation into `out` holds: `.NAME.lock` beside the file (the shard folder
     is removed once the file is written)."""
     return out.with_name(f".{out.name}.lock")
-
-
-def _collect(
-    out: Path,
-    transitions: int,
-    seed: int,
-    workers: int,
-    config: SimConfig,
-    progress: bool,
-    max_episodes: int | None,
-    ray_address: str | None,
-    task_hook: Callable[[int], None] | None,
-) -> Path:
-    from ropedyn.data.format import RopeData, save_dataset
-    from ropedyn.sim.camera import Camera
-
-    parts = shard_dir(out)
-    meta = {
-        "format": SHARD_FORMAT,
-        "code_version": SIM_DATA_VERSION,
-        "seed": int(seed),
-        "sim": config.to_dict(),
-    }
-    remove_stale_temps(out.parent, out.name)  # of processes killed while writing
-    remove_stale_temps(parts)
-    _check_meta(parts, meta)
-
-    # Reuse finished shards in episode order; the first gap is where simulation resumes.
-    counts: list[int] = []
-    while sum(counts) < transitions:
-        episode = _read_shard(_shard_path(parts, len(counts)))
-        if episode is None:
-            break
-        counts.append(episode.n_transitions)
-
-    if sum(counts) < transitions:
-        limit = len(counts) + max_episodes if max_episodes is not None else None
-        if ray_address is None:
-            source = _pool_source(workers, seed, config, parts)
-        else:
-            source = _ray_source(ray_address, workers, seed, config, parts, task_hook)
-        with source as started:  # before the bar: a cluster out of reach is an error alone
-            bar = _progress_bar(sum(counts), transitions, progress)
-            _run_episodes(started, counts, transitions, limit, bar)
-    else:
-        bar = _progress_bar(sum(counts), transitions, progress)
-    bar.close()
-    if sum(counts) < transitions:
-        return out  # interrupted on purpose (max_episodes); resume later
-
-    episodes, total = [], 0
-    for index, _ in enumerate(counts):
-        episode = _read_shard(_shard_path(parts, index))
-        if episode is None:
-            raise RuntimeError(f"shard {index} disappeared from {parts} while collecting")
-        if total + episode.n_transitions > transitions:
-            episode = episode.truncated(transitions - total)
-        episodes.append(episode)
-        total += episode.n_transitions
-
-    starts = np.cumsum([0] + [len(e.masks) for e in episodes[:-1]]).astype(np.int64)
-    data = RopeData(
-        masks=np.concatenate([e.masks for e in episodes]),
-        actions=np.concatenate([e.actions for e in episodes]),
-        valid=np.concatenate([e.valid for e in episodes]),
-        episode_starts=starts,
-        centrelines=np.concatenate([e.centrelines for e in episodes]),
-        sim_states=np.concatenate([e.sim_states for e in episodes]),
-        source="simulation",
-        seed=int(seed),
-        settings={
-            "sim": config.to_dict(),
-            "transitions": int(transitions),
-            "sim_data_version": SIM_DATA_VERSION,
-            "mujoco": _mujoco_version(),
-        },
-        camera=Camera.from_config(config).to_dict(),
-    )
-    save_dataset(out, data)
-    shutil.rmtree(parts, ignore_errors=True)
-    return out
 
 
 def _mujoco_version() -> str:

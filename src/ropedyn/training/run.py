@@ -25,7 +25,6 @@ the same paths on every node.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import shutil
@@ -36,7 +35,7 @@ from typing import Any
 
 import torch
 
-from ropedyn.atomic import remove_stale_temps, write_json_atomic
+from ropedyn.atomic import file_sha256, remove_stale_temps, write_json_atomic
 from ropedyn.config import RunConfig, TrainConfig, config_differences
 from ropedyn.data.format import DatasetError, RopeData, load_dataset
 from ropedyn.data.windows import RopeWindows, split_frames
@@ -238,11 +237,7 @@ def _results(run_dir: Path) -> list[str]:
 def data_fingerprint(path: str | Path) -> dict[str, Any]:
     """{"data": path, "data_bytes": size, "data_sha256": hex digest} of a data file."""
     path = Path(path)
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        while chunk := fh.read(1 << 20):
-            digest.update(chunk)
-    return {"data": str(path), "data_bytes": path.stat().st_size, "data_sha256": digest.hexdigest()}
+    return {"data": str(path), "data_bytes": path.stat().st_size, "data_sha256": file_sha256(path)}
 
 
 def check_same_data(run_dir: str | Path, data_file: dict[str, Any]) -> None:
