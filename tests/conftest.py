@@ -70,3 +70,10 @@ def held_out_ropes() -> Path:
 def short_ropes() -> Path:
     """120 simulated transitions in episodes of at most 6 actions (seed 3): about 20 episodes."""
     return simulated("short-120")
+
+
+@pytest.fixture(scope="session")
+def tiny_reproduction_files() -> dict[str, Path]:
+    """The data of `ropedyn reproduce --scale tiny` ('train', 'test'), byte for byte what its
+    simulate stage writes (MuJoCo states included)."""
+    return {"train": simulated("tiny-train-40"), "test": simulated("tiny-test-24")}

@@ -5,9 +5,11 @@ from __future__ import annotations
 import json
 import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
+from fixtures.make_fixtures import FIXTURES, sim_config
 from ropedyn.pipelines import reproduce_report
 from ropedyn.pipelines.reproduce import run_reproduce, training_jobs
 from ropedyn.pipelines.scales import COMPARED, SCALES
@@ -17,12 +19,44 @@ TINY = SCALES["tiny"]
 
 
 @pytest.fixture(scope="module")
-def done(tmp_path_factory):
-    """One tiny reproduction, run once for the module: (folder, its log lines)."""
+def done(tmp_path_factory, tiny_reproduction_files):
+    """One tiny reproduction, run once for the module: (folder, its log lines). Its data are
+    the files its simulate stage writes, simulated once into tests/fixtures/ (byte for byte
+    the same: `make_fixtures.py --check`), so the stage keeps them; the stage's own call of
+    the simulator is tested apart (test_the_simulate_stage_simulates_what_the_scale_names)."""
     out = tmp_path_factory.mktemp("repro") / "tiny"
+    (out / "data").mkdir(parents=True)
+    for split, path in tiny_reproduction_files.items():
+        shutil.copyfile(path, out / "data" / f"{split}.h5")
     lines: list[str] = []
     run_reproduce(TINY, out, workers=2, log=lines.append)
     return out, lines
+
+
+def test_the_simulate_stage_simulates_what_the_scale_names(tmp_path, monkeypatch):
+    """Without data, the stage simulates each file with the scale's size, seed and simulator
+    settings (and the --workers count); with it, kept_file_problem decides (tests below)."""
+    import importlib
+
+    collect = importlib.import_module("ropedyn.sim.collect")  # the module, not the function
+
+    calls = []
+
+    def record(path, n, seed, workers, config, **kwargs):
+        calls.append((Path(path).name, n, seed, workers, config))
+        raise KeyboardInterrupt  # stop the pipeline there
+
+    monkeypatch.setattr(collect, "collect", record)
+    with pytest.raises(KeyboardInterrupt):
+        run_reproduce(TINY, tmp_path / "r", workers=2, log=lambda _: None)
+    assert calls == [("train.h5", TINY.transitions, 0, 2, TINY.sim_config())]
+    for name, n, seed in (
+        ("tiny-train-40", TINY.transitions, 0),
+        ("tiny-test-24", TINY.test_transitions, 1),
+    ):
+        fixture = FIXTURES[name]
+        assert (fixture.transitions, fixture.seed) == (n, seed)
+        assert sim_config(fixture) == TINY.sim_config()
 
 
 def test_every_stage_writes_its_files(done):
@@ -111,19 +145,6 @@ def test_a_rerun_redoes_nothing(done, tmp_path):
     assert metrics.stat().st_mtime_ns == before
 
 
-def test_a_lost_run_is_trained_evaluated_and_planned_again(done, tmp_path):
-    out = tmp_path / "lost"
-    shutil.copytree(done[0], out)
-    shutil.rmtree(out / "runs" / "global")
-    lines: list[str] = []
-    run_reproduce(TINY, out, workers=1, log=lines.append)
-    text = "\n".join(lines)
-    assert "train global: 1 epochs" in text
-    assert "train lld: finished before, kept" in text
-    assert "image: evaluating" in text  # global's checkpoint is newer than metrics.json
-    assert "plan global: planning" in text and "plan lld: done before, kept" in text
-
-
 def test_a_folder_of_another_scale_is_refused(done, tmp_path):
     out = tmp_path / "other"
     shutil.copytree(done[0], out)
@@ -194,7 +215,7 @@ def test_reproduce_flags_are_checked_before_anything_runs(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
-def test_a_partial_report_leaves_unfinished_runs_out_and_trains_nothing(done, tmp_path):
+def test_a_partial_report_leaves_unfinished_runs_out_and_the_full_call_trains_them(done, tmp_path):
     out = tmp_path / "partial"
     shutil.copytree(done[0], out)
     shutil.rmtree(out / "runs" / "lld-q4")  # as if its job had not started yet
@@ -211,6 +232,18 @@ def test_a_partial_report_leaves_unfinished_runs_out_and_trains_nothing(done, tm
     assert "**Partial report**: 2 runs had not finished training" in report
     assert "| `e2c` |" not in report and "| `e2c++` |" in report
     assert [r["run"] for r in tree["ablations"]["latent_action"]] == ["lld"]
+    # the full call then trains the lost runs and redoes what depends on them, keeping every
+    # other run and plan
+    shutil.rmtree(out / "runs" / "e2c")  # results without checkpoints are refused, not resumed
+    lines.clear()
+    run_reproduce(TINY, out, workers=1, log=lines.append)
+    text = "\n".join(lines)
+    assert "train lld-q4: 2 epochs" in text and "train e2c: 1 epochs" in text
+    assert "train lld: finished before, kept" in text
+    assert "image: evaluating" in text  # the new checkpoints are newer than metrics.json
+    assert "plan lld-q4: planning" in text and "plan e2c: planning" in text
+    assert "plan lld: done before, kept" in text
+    assert "| `e2c` |" in (out / "report.md").read_text()
 
 
 def test_stage_time_survives_a_killed_call(tmp_path) -> None:

@@ -17,6 +17,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ropedyn.atomic import save_figure_atomic
+from ropedyn.plotting import set_margins
 
 LABELS = {
     "iou": "IoU (higher is better)",
@@ -59,8 +60,11 @@ def draw_rollout(
 
     truth: (k + 1) x 50 x 50; pred: k x 50 x 50 probabilities; ious: k values (step titles)."""
     k = len(pred)
-    fig = Figure(figsize=(_CELL * (k + 1) + 0.6, 2 * _CELL + 0.9), layout="constrained")
+    fig = Figure(figsize=(_CELL * (k + 1) + 0.6, 2 * _CELL + 0.9))
     axes = fig.subplots(2, k + 1, squeeze=False)
+    set_margins(
+        fig, left=0.35, right=0.1, top=0.6 if title else 0.3, bottom=0.1, wspace=0.1, hspace=0.3
+    )
     for t in range(k + 1):
         _show(axes[0, t], truth[t])
         axes[0, t].set_title(f"t={t}", fontsize=8)
@@ -92,8 +96,9 @@ def draw_metric_curves(metrics: dict[str, Any], path: str | Path) -> Path:
     names = [m for m in LABELS if any(m in r for _, r, _ in entries)]
     cols = min(3, len(names))
     rows = math.ceil(len(names) / cols)
-    fig = Figure(figsize=(4.0 * cols, 3.0 * rows), layout="constrained")
+    fig = Figure(figsize=(4.0 * cols, 3.0 * rows))
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    set_margins(fig, left=0.55, top=0.65, bottom=0.5, wspace=0.25, hspace=0.5)
     for ax, metric in zip(axes, names, strict=False):
         for run, result, is_baseline in entries:
             if metric not in result:

@@ -24,6 +24,7 @@ from typing import Any
 from ropedyn.atomic import save_figure_atomic, write_json_atomic, write_text_atomic
 from ropedyn.evaluation.tables import fixed, markdown_steps
 from ropedyn.pipelines.scales import COMPARED, ablation_runs
+from ropedyn.plotting import set_margins
 
 CLAIMS = (
     ("local", "Locally linear dynamics predict better than globally linear ones", "lld", "global"),
@@ -222,8 +223,9 @@ def draw_ablations(ablations: dict, pred: dict, planned: dict, path: Path) -> No
     """IoU and Chamfer (steps 1 and 10) and closed-loop IoU against each latent size."""
     from matplotlib.figure import Figure  # no pyplot: no global figure state in the library
 
-    fig = Figure(figsize=(12, 3.2 * len(ablations)), layout="constrained")
+    fig = Figure(figsize=(12, 3.2 * len(ablations)))
     axes = fig.subplots(len(ablations), 3, squeeze=False)
+    set_margins(fig, left=0.7, top=0.2, bottom=0.55, wspace=0.3, hspace=0.45)
     copy, no_op = pred["copy"], planned["no_op"]["iou"]
     for row, (axis, rows) in zip(axes, ablations.items(), strict=True):
         sizes = [r["size"] for r in rows]

@@ -11,6 +11,7 @@ from matplotlib.figure import Figure
 
 from ropedyn.atomic import save_figure_atomic
 from ropedyn.camera import Camera
+from ropedyn.plotting import set_margins
 from ropedyn.sim.config import SimConfig
 
 TRUE_COLOUR, PLAN_COLOUR = "tab:blue", "tab:red"
@@ -78,8 +79,9 @@ def overlay_figure(cases: list[OverlayCase], ppm: float, path: str | Path) -> Pa
         raise ValueError("overlay_figure needs at least one case")
     with_sim = any(c.simulated is not None for c in cases)
     cols = 4 if with_sim else 3
-    fig = Figure(figsize=(2.2 * cols, 2.3 * len(cases)), layout="constrained")
+    fig = Figure(figsize=(2.2 * cols, 2.3 * len(cases)))
     axes = fig.subplots(len(cases), cols, squeeze=False)
+    set_margins(fig, left=0.1, right=0.1, top=0.3, bottom=0.1, wspace=0.1, hspace=0.2)
     for row, case in zip(axes, cases, strict=True):
         _show(row[0], case.current, f"{case.label}: x(t)")
         _arrow(row[0], case.true_action, ppm, TRUE_COLOUR, "true action")
@@ -109,8 +111,9 @@ def episode_figure(
     panels.append((goal_mask, "goal"))
     cols = min(EPISODE_COLUMNS, len(panels))
     rows = -(-len(panels) // cols)
-    fig = Figure(figsize=(1.9 * cols, 2.0 * rows + 0.3), layout="constrained")
+    fig = Figure(figsize=(1.9 * cols, 2.0 * rows + 0.3))
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    set_margins(fig, left=0.1, right=0.1, top=0.6, bottom=0.1, wspace=0.1, hspace=0.2)
     for j, ax in enumerate(axes):
         if j >= len(panels):
             ax.axis("off")
@@ -150,8 +153,9 @@ def success_figure(curves: dict[str, dict[str, dict]], path) -> Path:
     ks = sorted({k for by_k in curves.values() for k in by_k}, key=int)
     if not ks:
         raise ValueError("success_figure needs at least one goal distance")
-    fig = Figure(figsize=(3.6 * len(ks), 3.0), layout="constrained")
+    fig = Figure(figsize=(3.6 * len(ks), 3.0))
     axes = fig.subplots(1, len(ks), squeeze=False)[0]
+    set_margins(fig, left=0.6, top=0.3, bottom=0.5, wspace=0.3)
     for ax, k in zip(axes, ks, strict=True):
         for name, by_k in curves.items():
             if k not in by_k:
