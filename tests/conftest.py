@@ -77,3 +77,19 @@ def tiny_reproduction_files() -> dict[str, Path]:
     """The data of `ropedyn reproduce --scale tiny` ('train', 'test'), byte for byte what its
     simulate stage writes (MuJoCo states included)."""
     return {"train": simulated("tiny-train-40"), "test": simulated("tiny-test-24")}
+
+
+def pytest_collection_modifyitems(config, items):
+    """The files of slow tests first (those whose every test is slow before the rest): the
+    two workers (`-n 2 --dist loadfile`) take whole files in this order, so the longest start
+    early and the end of the run is short files on both workers, not one long file on one."""
+
+    def weight(item) -> int:
+        marks = getattr(getattr(item, "module", None), "pytestmark", [])
+        marks = marks if isinstance(marks, list) else [marks]
+        if any(m.name == "slow" for m in marks):
+            return 0
+        return 1 if item.path in slow_files else 2
+
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=weight)  # stable: the order within a file is kept

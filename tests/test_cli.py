@@ -37,6 +37,7 @@ def test_ctrl_c_is_one_line_and_exit_130(data_file, monkeypatch, capsys) -> None
     assert err == "ropedyn info: interrupted; rerun the same command to resume\n"
 
 
+@pytest.mark.slow
 def test_a_closed_stdout_ends_quietly(data_file) -> None:
     """`ropedyn info F | head -1`, with the reader gone before the first byte is written."""
     read, write = os.pipe()

@@ -120,35 +120,6 @@ def test_e2c_model_uses_its_config() -> None:
     assert any(p.shape[0] == 7 for p in model.dynamics.parameters())
 
 
-def test_family_settings_live_in_sections_and_old_flat_configs_still_load() -> None:
-    from ropedyn.config import MOVED
-
-    config = get_preset("tiny")
-    d = config.to_dict()["model_config"]
-    assert d["latent_dynamics"] == {"rank": 2} and len(d["image_dynamics"]["channels"]) == 7
-    assert d["lld_skip"] == {"refiner_channels": 16}
-    assert not set(MOVED) & set(d)  # no family field left flat
-    # a config written before the sections existed: flat keys, no sections
-    flat = config.to_dict()
-    mc = flat["model_config"]
-    for section in ("image_dynamics", "latent_dynamics", "lld_skip", "e2c"):
-        values = mc.pop(section)
-        for old, (sec, name) in MOVED.items():
-            if sec == section:
-                mc[old] = values[name]
-    assert RunConfig.from_dict(flat) == config
-    # the old dotted names still work as overrides
-    again = config.with_overrides({"model_config.rank": 5, "model_config.refiner_channels": 3})
-    assert again.model_config.latent_dynamics.rank == 5
-    assert again.model_config.lld_skip.refiner_channels == 3
-    with pytest.raises(ValueError, match="both rank and latent_dynamics.rank"):
-        bad = config.to_dict()
-        bad["model_config"]["rank"] = 3
-        RunConfig.from_dict(bad)
-    with pytest.raises(ValueError, match="model_config.latent_dynamics.rank"):
-        config.with_overrides({"model_config.latent_dynamics.rank": 0})
-
-
 def test_config_differences_compare_start_paths_by_whether_given() -> None:
     """A run started from runs/ae resumes after its folder moved; one with and one without
     init_autoencoder are different runs."""

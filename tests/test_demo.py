@@ -90,6 +90,7 @@ def test_bad_arguments_are_refused_before_simulating(
     assert f"--out {out} is a file, not a folder" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_demo_uses_the_shipped_weights_by_default(tmp_path, capsys) -> None:
     """No training: a fresh held-out set, the shipped lld beside copy and no-op, report.md."""
     out = tmp_path / "demo"

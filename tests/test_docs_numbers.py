@@ -42,6 +42,7 @@ def _python_blocks(text: str) -> list[str]:
     return blocks
 
 
+@pytest.mark.slow
 def test_readme_python_blocks_run_as_written(tmp_path) -> None:
     """The quickstart (shipped model, ten-step prediction, one planned drag executed in the
     simulator) and the data-format example, each in a fresh interpreter in an empty folder."""

@@ -63,6 +63,7 @@ def test_the_examples_are_found():
             assert first[len(NOT_RUN) :].strip(), f"{name}: '# not run:' without a reason"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, code", RUNNABLE, ids=[name for name, _ in RUNNABLE])
 def test_python_example_runs(name, code, tmp_path):
     script = tmp_path / "example.py"
@@ -100,6 +101,7 @@ def test_every_page_is_in_the_nav():
     assert "studies/index.md" in listed
 
 
+@pytest.mark.slow
 def test_site_builds_strictly(tmp_path):
     if not all(importlib.util.find_spec(name) for name in ("mkdocs", "mkdocstrings")):
         pytest.skip("mkdocs and mkdocstrings are not installed: pip install -e '.[dev]'")

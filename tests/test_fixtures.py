@@ -21,6 +21,7 @@ from ropedyn.sim.rope import RopeSim
 STEPS = 3  # transitions simulated again per file
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(FIXTURES))
 def test_fixture_starts_as_the_simulator_starts_it_now(name: str) -> None:
     fixture = FIXTURES[name]

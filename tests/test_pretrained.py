@@ -75,6 +75,7 @@ def held_out(held_out_ropes):
     return held_out_ropes
 
 
+@pytest.mark.slow
 def test_shipped_default_beats_copy_on_fresh_held_out_data(held_out, tmp_path) -> None:
     """Step 1 and step 3: Chamfer distance and centreline error below `copy`'s (README)."""
     argv = ["evaluate", "--runs", "pretrained:default", "--data", str(held_out), "--split"]

@@ -5,7 +5,8 @@ Architecture); each field says where its value comes from. `paper` reproduces th
 design exactly, `default` is this project's fast CPU design (docs/models.md), `tiny` is for
 tests.
 A config round-trips through JSON with `to_dict` / `from_dict`; `with_overrides` applies the
-command line's `section.field=value` changes and validates again.
+command line's `section.field=value` changes and validates again. Configs of older versions
+are read through `ropedyn.migrations`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from ropedyn import migrations
 from ropedyn.threads import MAX_THREADS, check_threads
 
 IMAGE_LOSSES = ("bce", "mse")
@@ -622,9 +624,7 @@ class RunConfig:
         """Copy with 'section.field' (or top-level 'model') keys replaced, then validated."""
         d = self.to_dict()
         for key, value in overrides.items():
-            old = key.removeprefix("model_config.")
-            if key.startswith("model_config.") and old in MOVED:  # its name before the move
-                key = "model_config." + ".".join(MOVED[old])
+            key = migrations.moved_key(key)  # a key under its name before a move
             *path, leaf = key.split(".")
             node = d
             for part in path:
@@ -648,12 +648,13 @@ def _to_plain(value: Any) -> Any:
 def _from_dict(cls: type, d: dict[str, Any], owner: str) -> Any:
     if not isinstance(d, dict):
         raise ValueError(f"{owner} must be a mapping, got {type(d).__name__}")
-    d = _moved_in(cls, d)
+    if cls is ModelConfig:
+        d = migrations.move_into_sections(d, dataclasses.asdict(ModelConfig()))
     known = {f.name: f for f in fields(cls)}
     unknown = sorted(set(d) - set(known))
     if unknown:
         raise ValueError(f"{owner}: unknown key(s) {', '.join(unknown)}")
-    missing = sorted(set(known) - set(d) - set(_ADDED_SINCE.get(cls, ())))
+    missing = sorted(set(known) - set(d) - set(migrations.may_lack(cls.__name__)))
     if missing:
         raise ValueError(f"{owner}: missing key(s) {', '.join(missing)}")
     kwargs = {}
@@ -676,67 +677,6 @@ _NESTED = {
     (ModelConfig, "lld_warp"): WarpConfig,
     (ModelConfig, "centreline"): CentrelineConfig,
 }
-# Fields that moved from the flat ModelConfig into a section: old key -> (section, field).
-# A config saved before the move (config.json, a checkpoint, `--set model_config.rank=4`) is
-# read as if written after it.
-MOVED = {
-    "dynamics_channels": ("image_dynamics", "channels"),
-    "dynamics_action_hidden": ("image_dynamics", "action_hidden"),
-    "rank": ("latent_dynamics", "rank"),
-    "refiner_channels": ("lld_skip", "refiner_channels"),
-}
-# Keys a saved config may lack because they were added later; they take their defaults, the
-# values every earlier run used (E2C's settings were fixed class attributes until then).
-_ADDED_SINCE = {
-    ModelConfig: (
-        "e2c",
-        "image_dynamics",
-        "latent_dynamics",
-        "lld_skip",
-        "encoder_coords",
-        "decoder_refine",
-        "decoder_start",
-        "lld_warp",
-        "pos_weight",
-        "centreline",
-    ),
-    WarpConfig: (
-        "mask_channels",
-        "detach_context",
-        "flow_weight",
-        "unet_channels",
-        "crop",
-        "crop_channels",
-    ),
-    CentrelineConfig: ("drawing",),
-    TrainConfig: (
-        "augment_world",
-        "lr_schedule",
-        "lr_final",
-        "lr_schedule_dynamics",
-        "epochs_finetune",
-        "lr_finetune",
-    ),
-}
-
-
-def _moved_in(cls: type, d: dict[str, Any]) -> dict[str, Any]:
-    """A ModelConfig dict with the MOVED flat keys put into their sections."""
-    if cls is not ModelConfig or not any(k in d for k in MOVED):
-        return d
-    d = dict(d)
-    for old, (section, name) in MOVED.items():
-        if old in d:
-            sub = dict(d.get(section) or {})
-            if name in sub:
-                raise ValueError(f"model_config: both {old} and {section}.{name} are given")
-            sub[name] = d.pop(old)
-            d[section] = sub
-    defaults = dataclasses.asdict(ModelConfig())
-    for section in {s for s, _ in MOVED.values()}:  # a section given in part: the rest default
-        if section in d:
-            d[section] = {**defaults[section], **d[section]}
-    return d
 
 
 def config_differences(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:

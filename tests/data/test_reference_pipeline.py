@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from ropedyn.cli import main
 from ropedyn.data import load_dataset, split_frames, write_reference_layout
@@ -36,6 +37,7 @@ def reference_folder(path):
     return write_reference_layout(path, data.masks, actions, valid)
 
 
+@pytest.mark.slow
 def test_import_train_evaluate_plan_with_default_flags(tmp_path, capsys) -> None:
     folder = reference_folder(tmp_path / "ref")
     h5 = tmp_path / "ref.h5"

@@ -47,6 +47,7 @@ def test_jobs_run_after_what_they_need_and_rerun_keeps_them(tiny_h5, tmp_path):
     assert "train dyn: finished before, kept [2/2 done]" in lines
 
 
+@pytest.mark.slow
 def test_a_failed_job_stops_only_the_jobs_after_it(tiny_h5, tmp_path):
     bad = _job("bad", tmp_path / "missing.h5", tmp_path)
     after_bad = _job("after", tiny_h5, tmp_path, ("bad",))

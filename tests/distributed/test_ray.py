@@ -67,6 +67,7 @@ def ray_collect(out: Path, **kwargs) -> Path:
     )
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_retried(cluster: None, reference: Path, tmp_path: Path) -> None:
     """Episode 1's first attempt kills its worker process outright; Ray runs it again."""
     killed, attempts = tmp_path / "killed", tmp_path / "attempts"
@@ -153,6 +154,7 @@ def test_importing_ropedyn_does_not_import_ray() -> None:
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_local_ray_cluster_completes_and_resumes(cluster, tiny_h5, tmp_path):
     """Two tiny training jobs as Ray tasks: run folders as `train` writes them, kept on a
     rerun. (`run_sweep` asked for a local cluster uses the one this process is connected to.)"""

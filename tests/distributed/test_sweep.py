@@ -58,6 +58,7 @@ def test_a_grid_over_models_gives_each_its_familys_preset(tmp_path):
     assert centreline["train"]["window"] == 2 and centreline["train"]["seed"] == 5
 
 
+@pytest.mark.slow
 def test_a_sweep_of_two_jobs_completes_and_resumes(tiny_h5, long_h5, tmp_path, capsys):
     out = tmp_path / "sweep"
     argv = [

@@ -40,6 +40,7 @@ def without_figures(monkeypatch) -> None:
     monkeypatch.setattr(figures, "draw_rollout", lambda *args: Path(args[3]))
 
 
+@pytest.mark.slow
 def test_evaluate_writes_results_and_figures(
     tmp_path, camera_rope_file, tiny_runs, capsys, monkeypatch
 ) -> None:
@@ -155,6 +156,7 @@ def test_evaluate_writes_results_and_figures(
     assert (again / "metrics.json").read_text() == (out / "metrics.json").read_text()
 
 
+@pytest.mark.slow
 def test_evaluate_defaults_and_data_without_centrelines(
     tmp_path, camera_rope_file, plain_rope_file, tiny_runs
 ) -> None:

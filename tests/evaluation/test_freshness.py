@@ -2,6 +2,8 @@
 
 import shutil
 
+import pytest
+
 from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_run_folders, fresh_metrics
 from ropedyn.results import MANIFEST
 
@@ -34,6 +36,7 @@ def test_a_cut_or_empty_file_is_redone_not_an_error(tmp_path, tiny_runs):
         assert fresh_metrics(out, runs) is None
 
 
+@pytest.mark.slow
 def test_a_set_that_is_mixed_or_has_no_record_is_redone(tmp_path, tiny_runs, camera_rope_file):
     """A kill while a set was published leaves no record; a file changed since is not the
     set's: either way the evaluation is not kept, even when metrics.json itself reads well."""

@@ -198,6 +198,7 @@ def test_sampling_uses_the_generator() -> None:
     assert total(1) == total(1) != total(2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_tiny_e2c_fits_a_small_batch(name: str) -> None:
     torch.manual_seed(0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from ropedyn.models import build_model
@@ -44,6 +45,7 @@ def fit(model: LatentDynamicsModel, stage: str, masks, u, steps: int) -> tuple[d
     return first, last
 
 
+@pytest.mark.slow
 def test_tiny_model_fits_a_small_batch() -> None:
     torch.manual_seed(0)
     model = build_model("lld", TINY)

@@ -126,6 +126,7 @@ def test_planner_latent_mode_matches_skip_rollout() -> None:
     assert (got - plain).abs().max() > 1e-2  # the plain models' shortcut would be wrong here
 
 
+@pytest.mark.slow
 def test_refiner_alone_learns_to_shift_the_previous_mask() -> None:
     """Lines moved down one pixel: copying x(t) overlaps x(t+1) nowhere, yet the refiner
     alone (everything else frozen at its initialisation) learns the edit."""

@@ -152,6 +152,7 @@ def test_warp_parameters_per_stage_and_gradients() -> None:
     assert all(p.grad is None for p in model.state_encoder.parameters())  # frozen stage
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("config", [WARP, UNET], ids=["grid", "unet"])
 def test_warp_alone_learns_a_drag(config) -> None:
     """Lines dragged down by 1 or 2 px (theta = pi / 2, l 0.02 or 0.04 m, a camera of 50 px

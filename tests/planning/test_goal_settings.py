@@ -30,6 +30,7 @@ def short_file(tmp_path_factory):
     return collect(path, transitions=6, seed=0, workers=1, config=config, progress=False)
 
 
+@pytest.mark.slow
 def test_goals_farther_than_any_run_are_an_error_and_fewer_trials_a_note(
     short_file, tmp_path, capsys
 ) -> None:

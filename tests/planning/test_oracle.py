@@ -32,6 +32,7 @@ def test_oracle_settings() -> None:
         oracle_cem(1)
 
 
+@pytest.mark.slow
 def test_oracle_reaches_a_one_step_goal_and_its_cost_is_what_happens(setting) -> None:
     """Frame 13's goal lies 4 cm away; with this seed the oracle's best candidate ends within
     the 2 cm success radius (at 40 simulated candidates it does not always: other seeds end
@@ -76,6 +77,7 @@ def test_oracle_policy_reads_the_executing_state_without_changing_it(setting) ->
     assert min(sc["centreline_m"] for sc in episode.scores) < no_op
 
 
+@pytest.mark.slow
 def test_plan_oracle_writes_the_upper_bound(data_file, tmp_path, capsys) -> None:
     out = tmp_path / "oracle"
     args = ["plan", "--oracle", "--oracle-population", "4", "--data", str(data_file)]

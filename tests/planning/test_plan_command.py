@@ -59,6 +59,7 @@ def numbers(node, path="plan.json"):
         yield path, node
 
 
+@pytest.mark.slow
 def test_plan_writes_documented_results(planned) -> None:
     report = json.loads((planned / "plan.json").read_text())
     assert set(report) == {"runs", "baselines", "settings"}
@@ -199,6 +200,7 @@ def test_arrows_follow_the_camera() -> None:
     assert dx == pytest.approx(0.0, abs=1e-9) and dy == pytest.approx(-0.1 * ppm)
 
 
+@pytest.mark.slow
 def test_plan_each_matches_plan_and_resumes(run_dir, data_file, tmp_path) -> None:
     """`pipelines.planning.plan_each` (the reproduction's plan stage) plans each candidate on
     the same trials as `ropedyn plan`, and resumes."""

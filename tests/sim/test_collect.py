@@ -131,6 +131,7 @@ def start_simulation(out: Path, *extra: str, **popen) -> subprocess.Popen:
     )
 
 
+@pytest.mark.slow
 def test_kill_and_rerun(reference: Path, tmp_path: Path) -> None:
     """SIGKILL mid-run leaves only complete shards; rerunning the command completes the data."""
     out = tmp_path / "killed.h5"
@@ -265,6 +266,7 @@ def running(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 def test_workers_stop_when_the_parent_is_killed(tmp_path: Path) -> None:
     """SIGKILL of the main process alone (not its group): its workers stop within a second."""
@@ -310,6 +312,7 @@ def _sigint_as_a_terminal_leaves_it() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.mark.slow
 def test_ctrl_c_is_a_message_and_the_shards_stay(tmp_path: Path) -> None:
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) exits 130 quietly."""
     out = tmp_path / "interrupted.h5"
@@ -344,6 +347,7 @@ def test_collect_refuses_more_local_workers_than_the_machine_runs(tmp_path) -> N
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_sigterm_is_a_clean_interruption_and_the_rerun_resumes(reference, tmp_path) -> None:
     """`kill PID` (SIGTERM) ends a simulation as Ctrl-C does: one line, status 143, only
     complete shards left, and the rerun completes the same data."""

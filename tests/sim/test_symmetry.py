@@ -113,6 +113,7 @@ def test_translation_is_close(sim: RopeSim, params, dx: int, dy: int) -> None:
         assert score_iou >= 0.5 and score_chamfer <= 1.0, (score_iou, score_chamfer)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("params", CASES)
 @pytest.mark.parametrize("degrees", [90, 30])
 def test_rigid_motion_is_close(sim: RopeSim, params, degrees: int) -> None:

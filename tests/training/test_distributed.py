@@ -165,6 +165,7 @@ def two_process_run(rope_file: Path, tmp_path_factory: pytest.TempPathFactory) -
     return run
 
 
+@pytest.mark.slow
 def test_two_processes_follow_one(tmp_path, rope_file, tiny_config, two_process_run) -> None:
     config = tiny_config.with_overrides({"train.batch_size": 37})
     train(config, rope_file, tmp_path / "one")
@@ -180,6 +181,7 @@ def test_two_processes_follow_one(tmp_path, rope_file, tiny_config, two_process_
     assert len(rows(two_process_run)) == 4
 
 
+@pytest.mark.slow
 def test_two_processes_follow_one_with_augmentation(
     tmp_path, rope_file, tiny_config, launch
 ) -> None:
@@ -192,6 +194,7 @@ def test_two_processes_follow_one_with_augmentation(
     assert_same_curve(tmp_path / "one", run)
 
 
+@pytest.mark.slow
 def test_resumed_distributed_run_ends_where_an_uninterrupted_one_does(
     tmp_path, rope_file, two_process_run, launch
 ) -> None:

@@ -107,6 +107,7 @@ def test_loss_with_latents_equals_loss_that_encodes(rope_file, tiny_config) -> N
         model.loss(masks, actions, "dynamics", latents=g[:, :2])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["lld", "global", "lld-skip"])
 def test_cached_run_is_the_run_that_encodes_every_batch(rope_file, tiny_config, name) -> None:
     config = tiny_config.with_overrides({**FLIPS_ONLY, "model": name})

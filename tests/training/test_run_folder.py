@@ -41,6 +41,7 @@ def finished(tmp_path, rope_file, tiny_config) -> Path:
     return run
 
 
+@pytest.mark.slow
 def test_results_without_last_pt_are_refused(finished, rope_file, tiny_config) -> None:
     (finished / "checkpoints" / "last.pt").unlink()
     before = snapshot(finished)

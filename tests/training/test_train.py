@@ -319,6 +319,7 @@ def test_train_threads_default_to_the_free_cores_and_the_run_records_them(
     assert "threads: 1 (auto: 2 cores, one-minute load 1.30)" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_finetune_stage_trains_every_part_from_the_two_stages(
     tmp_path, rope_file, tiny_config
 ) -> None:
