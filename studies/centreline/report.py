@@ -118,9 +118,11 @@ def drawing_table() -> list[str]:
 
 def _machine(m: dict) -> str:
     load = m.get("load_average_at_start") or [None]
+    # a benchmark's machine is its parent process's: the command's threads are in its entry
+    threads = f"torch {m['torch_threads']} thread(s), " if "torch_threads" in m else ""
     return (
-        f"{m.get('cpu', '?')}, {m.get('cores_available', '?')} cores, torch "
-        f"{m.get('torch_threads', '?')} thread(s), load {_f(load[0], 1)} at the start"
+        f"{m.get('cpu', '?')}, {m.get('cores_available', '?')} cores, {threads}"
+        f"load {_f(load[0], 1)} at the start"
     )
 
 
