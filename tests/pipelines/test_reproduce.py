@@ -12,7 +12,7 @@ import pytest
 from fixtures.make_fixtures import FIXTURES, sim_config
 from ropedyn.pipelines import reproduce_report
 from ropedyn.pipelines.reproduce import run_reproduce, training_jobs
-from ropedyn.pipelines.scales import COMPARED, SCALES
+from ropedyn.pipelines.scales import BEYOND, COMPARED, SCALES
 
 pytestmark = pytest.mark.slow
 TINY = SCALES["tiny"]
@@ -87,7 +87,7 @@ def test_every_job_trained_and_evaluated(done):
     jobs = training_jobs(TINY, out / "data" / "train.h5", out / "runs")
     trained = json.loads((out / "runs" / "jobs.json").read_text())
     assert list(trained) == [j.name for j in jobs]
-    assert {"ae", *COMPARED, "lld-p8", "lld-q4"} == set(trained)
+    assert {"ae", *COMPARED, "lld-p8", "lld-q4", *BEYOND} == set(trained)
     assert all(t["epochs"] >= 1 for t in trained.values())
     for mode in ("image", "latent"):
         metrics = json.loads((out / "evaluate" / mode / "metrics.json").read_text())
@@ -115,6 +115,16 @@ def test_report_numbers_are_those_of_the_result_files(done):
         assert f"| `{name}` |" in report
     # the compared runs are planned on goals, the ablation runs on one-step goals only
     assert results["planning"]["lld"]["goals"] and not results["planning"]["lld-p8"]["goals"]
+    # the models beyond the paper: their own section, after the claims, with lld and copy
+    beyond = report[report.index("## Beyond the paper") : report.index("## Run")]
+    assert report.index("## The paper's claims") < report.index("## Beyond the paper")
+    iou = metrics["runs"]["centreline"]["iou"]["mean"]  # its first table: IoU, image mode
+    row = next(line for line in beyond.splitlines() if line.startswith("| `centreline` |"))
+    assert row.split("|")[2].strip().strip("*") == f"{iou[0]:.3f}"
+    for name in ("centreline", "lld", "copy"):
+        assert f"| `{name}` |" in beyond
+    assert results["planning"]["centreline"]["goals"]
+    assert not any(c["claim"] == "centreline" for c in results["claims"])
 
 
 def test_report_has_ablations_and_a_verdict_per_claim(done):
@@ -225,7 +235,7 @@ def test_a_partial_report_leaves_unfinished_runs_out_and_the_full_call_trains_th
     lines: list[str] = []
     tree = run_reproduce(TINY, out, workers=1, log=lines.append, partial=True)
     assert tree["missing_runs"] == ["e2c", "lld-q4"]
-    assert "partial: 7 of 9 runs finished" in "\n".join(lines)
+    assert "partial: 8 of 10 runs finished" in "\n".join(lines)
     assert not (out / "runs" / "lld-q4").exists()  # nothing trained
     assert (out / "stages.json").read_text() == stages  # left to the call that trains
     report = (out / "report.md").read_text()
@@ -268,13 +278,18 @@ def test_stage_time_survives_a_killed_call(tmp_path) -> None:
 
 
 def test_a_scale_sets_rigid_copies_of_every_job_or_leaves_the_presets() -> None:
-    from ropedyn.config import get_preset
+    from ropedyn.config import for_model, get_preset
 
     full = training_jobs(SCALES["full"], "x.h5", "runs")
     small = training_jobs(SCALES["small"], "x.h5", "runs")
     preset = get_preset("default").train.augment_world
     assert preset > 0
-    assert {job.config["train"]["augment_world"] for job in full} == {preset}
+    paper = [job for job in full if job.name not in BEYOND]
+    assert {job.config["train"]["augment_world"] for job in paper} == {preset}
+    (centreline,) = [job for job in full if job.name == "centreline"]
+    family = for_model(get_preset("default"), "centreline").train.augment_world
+    assert centreline.config["train"]["augment_world"] == family == 0
+    assert centreline.config["model"] == "centreline"
     assert {job.config["train"]["augment_world"] for job in small} == {0}
     with pytest.raises(ValueError, match="augment_world"):
         replace(SCALES["small"], augment_world=-1)

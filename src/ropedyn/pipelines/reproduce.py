@@ -35,7 +35,7 @@ from typing import Any
 from ropedyn.atomic import write_json_atomic
 from ropedyn.config import DEFAULT_THREADS
 from ropedyn.lock import LOCK_NAME, exclusive_lock
-from ropedyn.pipelines.scales import COMPARED, Scale
+from ropedyn.pipelines.scales import BEYOND, COMPARED, Scale
 from ropedyn.results import ResultSet
 
 REPORT_LOCK = ".report.lock"
@@ -50,8 +50,9 @@ def training_jobs(scale: Scale, data: str | Path, runs: str | Path) -> list:
     `lld`, `global` and `lld-noact` train their dynamics from it. `lld-joint` trains
     everything at once; `e2c` and `e2c++` train jointly with their own VAE. The ablations
     `lld-pN` (latent state N) and `lld-qN` (latent action N) each train their own
-    autoencoders, then their dynamics, as `lld` does in two runs."""
-    from ropedyn.config import get_preset
+    autoencoders, then their dynamics, as `lld` does in two runs. The models beyond the paper
+    (`BEYOND`: `centreline`) train with their own family's settings."""
+    from ropedyn.config import for_model, get_preset
     from ropedyn.distributed.jobs import TrainJob
 
     runs = Path(runs)
@@ -86,6 +87,12 @@ def training_jobs(scale: Scale, data: str | Path, runs: str | Path) -> list:
     jobs += [
         job(f"lld-q{n}", **{"model_config.latent_action": n}) for n in scale.action_sizes if n != q
     ]
+    # beyond the paper: each with its family's settings and the scale's budget and seed; the
+    # scale's rigid copies are the image models' (the family presets decide their own)
+    beyond = {k: v for k, v in common.items() if k != "train.augment_world"}
+    for name in BEYOND:
+        config = for_model(base, name).with_overrides(beyond)
+        jobs.append(TrainJob(name, config.to_dict(), str(data), str(runs / name)))
     return jobs
 
 
@@ -325,7 +332,8 @@ def _plan(scale: Scale, out: Path, data_path: Path, runs: Path, names, log):
         goal_steps=scale.goal_steps,
         max_actions=scale.max_actions,
     )
-    candidates = {name: (str(runs / name), {"goals": name in COMPARED}) for name in names}
+    goals = (*COMPARED, *BEYOND)
+    candidates = {name: (str(runs / name), {"goals": name in goals}) for name in names}
     stale = [
         name
         for name in names

@@ -23,7 +23,7 @@ from typing import Any
 
 from ropedyn.atomic import save_figure_atomic, write_json_atomic, write_text_atomic
 from ropedyn.evaluation.tables import fixed, markdown_steps
-from ropedyn.pipelines.scales import COMPARED, ablation_runs
+from ropedyn.pipelines.scales import BEYOND, COMPARED, ablation_runs
 from ropedyn.plotting import set_margins
 
 CLAIMS = (
@@ -293,6 +293,7 @@ def write(
     ablations = {axis: _ablation_rows(image, planned, runs) for axis, runs in sizes.items()}
     claims = verdicts(image, planned, sizes)
     compared = [n for n in COMPARED if n in image]
+    beyond = [n for n in BEYOND if n in image]
     machine = machine_info()
     tree = {
         "scale": asdict(scale),
@@ -337,12 +338,40 @@ def write(
         from ropedyn.planning.figures import success_figure
 
         success_figure(curves, out / "success.png")
-    text = _markdown(scale, tree, pred, planned, ablations, claims, compared, machine_line(machine))
+    extra = _beyond_markdown(pred, planned, beyond) if beyond else []
+    line = machine_line(machine)
+    text = _markdown(scale, tree, pred, planned, ablations, claims, compared, line, extra)
     write_text_atomic(out / "report.md", text)
     return tree
 
 
-def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine) -> str:
+def _beyond_markdown(pred: dict, planned: dict, beyond: list[str]) -> list[str]:
+    """The models beyond the paper beside the reproduction's `lld` and `copy`, on the same
+    held-out windows and planning trials."""
+    mine = [n for n in ("lld",) if n in pred["image"]]
+    lines = [
+        "## Beyond the paper",
+        "",
+        f"{', '.join(f'`{n}`' for n in beyond)}: "
+        "trained on the same data with its own family's settings (docs/centreline.md), "
+        "evaluated on the same windows and planned on the same trials; no claim above "
+        "depends on it. Bold: better than `copy`.",
+        "",
+    ]
+    for mode, title in (("image", "image-feedback mode"), ("latent", "latent mode")):
+        for key, label, better in (("iou", "IoU", "higher"), ("chamfer_px", "Chamfer px", "lower")):
+            lines += [f"{label} ({better} is better), {title}:", ""]
+            rows = {name: pred[mode][name][key] for name in [*beyond, *mine, "copy"]}
+            steps = range(1, len(rows["copy"]) + 1)
+            lines += markdown_steps(rows, steps, reference="copy", better=better)
+            lines.append("")
+    lines += ["Planning in closed loop, as above:", ""]
+    lines += _planning_table(planned, [*beyond, *mine])
+    lines.append("")
+    return lines
+
+
+def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine, extra) -> str:
     data = tree["data"]
     recon = pred["image"]
     lines = [f"# ropedyn reproduction, scale `{scale.name}`", ""]
@@ -434,8 +463,8 @@ def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine) 
         "",
     ]
     lines += [f"- {c['sentence']}" for c in claims]
+    lines += ["", *extra]
     lines += [
-        "",
         "## Run",
         "",
         "| stage | wall time |",

@@ -15,6 +15,9 @@ ACTION_SIZES = (2, 5, 10, 20, 80)
 """The paper's latent action sizes q: below 10 fails (docs/design.md)."""
 COMPARED = ("lld", "global", "lld-noact", "lld-joint", "e2c", "e2c++")
 """The runs of the main comparison; they are also planned on multi-step goals."""
+BEYOND = ("centreline",)
+"""Models beyond the paper, trained with their family's settings and reported in their own
+section beside `lld` and `copy`; planned on multi-step goals too, judged in no claim."""
 
 
 @dataclass(frozen=True)
