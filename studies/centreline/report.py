@@ -286,12 +286,69 @@ def cost_lines() -> list[str]:
     return out or ["(not run yet)"]
 
 
+HORIZON = RESULTS / "horizon"
+
+
+def horizon_table() -> list[str]:
+    """One row per planning horizon H: one-step closed-loop IoU and centreline error, goals
+    3 and 5 away (success, final error, actions), and the planner's seconds per step."""
+    plans = sorted(HORIZON.glob("H*/plan.json"), key=lambda p: int(p.parent.name[1:]))
+    if not plans:
+        return ["(not run yet)"]
+    out = [
+        "| H | one-step IoU | centreline cm | k = 3: success | cm | actions | "
+        "k = 5: success | cm | actions | s per plan |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    first = None
+    for path in plans:
+        plan = json.loads(path.read_text())
+        first = first or plan
+        r = plan["runs"]["centreline"]
+        c = r["closed_loop"]
+        cells = [
+            str(plan["settings"]["horizon"]),
+            _stat(c["iou"]),
+            _f(100 * c["centreline_m"]["mean"], 2),
+        ]
+        for k in ("3", "5"):
+            g = r["goals"][k]
+            cells += [
+                _with_ci(g["success_rate"], {"ci": g.get("success_rate_ci")}, 2),
+                _f(100 * g["centreline_m"]["mean"], 2),
+                _f(g["actions_taken"]["mean"], 1),
+            ]
+        cells.append(_f(r["plan_seconds"]["mean"], 2))
+        out.append("| " + " | ".join(cells) + " |")
+    settings = first["settings"]
+    goals = settings["goal_trials"]  # one count, or one per k
+    goals = (
+        ", ".join(sorted({str(v) for v in goals.values()})) if isinstance(goals, dict) else goals
+    )
+    no_op = first["baselines"]["no_op"]["closed_loop"]
+    out += [
+        "",
+        f"On the same trials no-op scores one-step IoU {_stat(no_op['iou'])}. "
+        f"{settings['trials']} one-step trials and {goals} goals per k "
+        f"(success: the centreline within {100 * settings['success_m']:.0f} cm of the goal's, "
+        f"within {settings['max_actions']} actions); 95% intervals resample whole episodes; "
+        f"seconds per plan at {settings['torch_threads']} torch thread(s) on the 2-core "
+        "machine of the other studies, beside one other job.",
+    ]
+    return out
+
+
+def _stat(stat: dict, digits: int = 3) -> str:
+    return _with_ci(stat["mean"], stat, digits)
+
+
 def page() -> str:
     text = (HERE / "page.md").read_text()
     blocks = {
         "PERCEPTION": perception_table(),
         "NETWORK": network_table(),
         "DRAWING": drawing_table(),
+        "HORIZON": horizon_table(),
         "SEALED": sealed_tables(),
         "COST": cost_lines(),
     }
