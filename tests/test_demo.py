@@ -14,11 +14,27 @@ FAST_SIM = ["--set", "sim.settle_max_time=0.15"]
 
 @pytest.mark.slow
 def test_demo_runs_end_to_end(tmp_path, monkeypatch, capsys) -> None:
+    """First as a user runs it (the shipped weights, no training: a fresh held-out set, the
+    shipped lld beside copy and no-op, report.md), then with --train in the same folder,
+    which keeps the held-out file and trains beside the shipped model."""
     out = tmp_path / "demo"
+    shipped = ["demo", "--out", str(out), "--test-transitions", "20", "--trials", "2", *FAST_SIM]
+    assert main([*shipped, "--workers", "1", "--models", "lld"]) == 0
+    assert not (out / "data" / "train.h5").exists() and not (out / "runs").exists()
+    metrics = json.loads((out / "evaluate" / "metrics.json").read_text())
+    assert metrics["runs"]["lld"]["run_dir"] == "pretrained:default"
+    plan = json.loads((out / "plan" / "plan.json").read_text())
+    assert set(plan["baselines"]) == {"ground_truth", "random", "no_op"}
+    report = (out / "report.md").read_text()
+    for text in ("`copy`", "`no_op`", "pretrained", "plan/success.png", "Wall time"):
+        assert text in report
+    assert f"report: {out / 'report.md'}" in capsys.readouterr().out
+
     argv = ["demo", "--out", str(out), "--transitions", "40", "--test-transitions", "20"]
     argv += ["--epochs", "1", "--trials", "2", "--workers", "1", "--models", "lld", "--train"]
     argv += FAST_SIM
     assert main(argv) == 0
+    assert capsys.readouterr().out.count("exists, reused") == 1  # the held-out file
     metrics = json.loads((out / "evaluate" / "metrics.json").read_text())["runs"]["lld"]
     assert metrics["steps"] == list(range(1, 11))
     plan = json.loads((out / "plan" / "plan.json").read_text())
@@ -91,22 +107,6 @@ def test_bad_arguments_are_refused_before_simulating(
 
 
 @pytest.mark.slow
-def test_demo_uses_the_shipped_weights_by_default(tmp_path, capsys) -> None:
-    """No training: a fresh held-out set, the shipped lld beside copy and no-op, report.md."""
-    out = tmp_path / "demo"
-    argv = ["demo", "--out", str(out), "--test-transitions", "20", "--trials", "2", *FAST_SIM]
-    assert main(argv + ["--workers", "1", "--models", "lld"]) == 0
-    assert not (out / "data" / "train.h5").exists() and not (out / "runs").exists()
-    metrics = json.loads((out / "evaluate" / "metrics.json").read_text())
-    assert metrics["runs"]["lld"]["run_dir"] == "pretrained:default"
-    plan = json.loads((out / "plan" / "plan.json").read_text())
-    assert set(plan["baselines"]) == {"ground_truth", "random", "no_op"}
-    report = (out / "report.md").read_text()
-    for text in ("`copy`", "`no_op`", "pretrained", "plan/success.png", "Wall time"):
-        assert text in report
-    assert f"report: {out / 'report.md'}" in capsys.readouterr().out
-
-
 def test_models_without_shipped_weights_need_train(tmp_path, capsys) -> None:
     assert main(["demo", "--out", str(tmp_path / "d"), "--models", "e2c"]) == 2
     assert "--models: no shipped weights for 'e2c'" in capsys.readouterr().err
