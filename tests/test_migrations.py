@@ -46,10 +46,9 @@ def test_every_migration_names_a_config_class_and_its_fields() -> None:
         cls = getattr(config_module, name)
         assert dataclasses.is_dataclass(cls), name
         assert set(added) <= {f.name for f in dataclasses.fields(cls)}, name
-    sections = {f.name: f.type for f in dataclasses.fields(config_module.ModelConfig)}
     fields = {f.name for f in dataclasses.fields(config_module.ModelConfig)}
     for old, (section, name) in MOVED.items():
-        assert old not in fields and section in sections
+        assert old not in fields and section in fields
         section_cls = type(getattr(config_module.ModelConfig(), section))
         assert name in {f.name for f in dataclasses.fields(section_cls)}
 

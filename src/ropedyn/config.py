@@ -649,7 +649,7 @@ def _from_dict(cls: type, d: dict[str, Any], owner: str) -> Any:
     if not isinstance(d, dict):
         raise ValueError(f"{owner} must be a mapping, got {type(d).__name__}")
     if cls is ModelConfig:
-        d = migrations.move_into_sections(d, dataclasses.asdict(ModelConfig()))
+        d = migrations.move_into_sections(d, lambda: dataclasses.asdict(ModelConfig()))
     known = {f.name: f for f in fields(cls)}
     unknown = sorted(set(d) - set(known))
     if unknown:

@@ -15,6 +15,7 @@ Nothing here imports the config classes: the sections are named by their class n
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 MOVED: dict[str, tuple[str, str]] = {
@@ -73,13 +74,14 @@ def moved_key(key: str) -> str:
     return key
 
 
-def move_into_sections(d: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+def move_into_sections(d: dict[str, Any], defaults: Callable[[], dict[str, Any]]) -> dict[str, Any]:
     """A `model_config` dict with the MOVED flat keys put into their sections (a new dict;
-    `d` itself is not changed). defaults: the current `ModelConfig().to_dict()`-style dict, whose
-    section values fill a section given only in part. A key given both flat and in its
-    section is an error naming both."""
+    `d` itself is not changed); `d` itself when it has none. defaults: returns the current
+    `ModelConfig` as a dict, whose section values fill a section given only in part (called
+    only then). A key given both flat and in its section is an error naming both."""
     if not any(k in d for k in MOVED):
         return d
+    defaults_now = defaults()
     d = dict(d)
     for old, (section, name) in MOVED.items():
         if old in d:
@@ -90,5 +92,5 @@ def move_into_sections(d: dict[str, Any], defaults: dict[str, Any]) -> dict[str,
             d[section] = sub
     for section in {s for s, _ in MOVED.values()}:
         if section in d:
-            d[section] = {**defaults[section], **d[section]}
+            d[section] = {**defaults_now[section], **d[section]}
     return d

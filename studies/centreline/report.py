@@ -223,27 +223,34 @@ def plan_table(plan: dict, intervals: dict | None, oracle: dict | None = None) -
         "|---|---|---|" + "---|---|---|" * len(ks),
     ]
     for name, r in entries.items():
-        c = r.get("closed_loop")
-        cells = ["-", "-"]
-        if c is not None:
-            cells = [
-                _with_ci(c["iou"]["mean"], _plan_ci(name, c["iou"], intervals, "one_step_iou"), 3),
-                _f(100 * c["centreline_m"]["mean"], 2),
-            ]
-        for k in ks:
-            g = (r.get("goals") or {}).get(k)
-            if g is None:
-                cells += ["-", "-", "-"]
-                continue
-            inline = {"ci": g.get("success_rate_ci")}
-            ci = _plan_ci(name, inline, intervals, f"goal_{k}_success")
-            cells += [
-                _with_ci(g["success_rate"], ci, 2),
-                _f(100 * g["centreline_m"]["mean"], 2),
-                _f(g["actions_taken"]["mean"], 1),
-            ]
-        rows.append(f"| `{name}` | " + " | ".join(cells) + " |")
+        rows.append(f"| `{name}` | " + " | ".join(_plan_cells(name, r, ks, intervals)) + " |")
     return rows
+
+
+def _plan_cells(name: str, r: dict, ks, intervals: dict | None = None) -> list[str]:
+    """One policy's closed-loop cells of a plan.json entry: one-step IoU (with its interval)
+    and centreline cm, then per goal distance k its success rate (with its interval), final
+    centreline cm and actions taken; '-' where the entry has none."""
+    c = r.get("closed_loop")
+    cells = ["-", "-"]
+    if c is not None:
+        cells = [
+            _with_ci(c["iou"]["mean"], _plan_ci(name, c["iou"], intervals, "one_step_iou"), 3),
+            _f(100 * c["centreline_m"]["mean"], 2),
+        ]
+    for k in ks:
+        g = (r.get("goals") or {}).get(k)
+        if g is None:
+            cells += ["-", "-", "-"]
+            continue
+        inline = {"ci": g.get("success_rate_ci")}
+        ci = _plan_ci(name, inline, intervals, f"goal_{k}_success")
+        cells += [
+            _with_ci(g["success_rate"], ci, 2),
+            _f(100 * g["centreline_m"]["mean"], 2),
+            _f(g["actions_taken"]["mean"], 1),
+        ]
+    return cells
 
 
 def cost_lines() -> list[str]:
@@ -305,19 +312,7 @@ def horizon_table() -> list[str]:
         plan = json.loads(path.read_text())
         first = first or plan
         r = plan["runs"]["centreline"]
-        c = r["closed_loop"]
-        cells = [
-            str(plan["settings"]["horizon"]),
-            _stat(c["iou"]),
-            _f(100 * c["centreline_m"]["mean"], 2),
-        ]
-        for k in ("3", "5"):
-            g = r["goals"][k]
-            cells += [
-                _with_ci(g["success_rate"], {"ci": g.get("success_rate_ci")}, 2),
-                _f(100 * g["centreline_m"]["mean"], 2),
-                _f(g["actions_taken"]["mean"], 1),
-            ]
+        cells = [str(plan["settings"]["horizon"]), *_plan_cells("centreline", r, ("3", "5"))]
         cells.append(_f(r["plan_seconds"]["mean"], 2))
         out.append("| " + " | ".join(cells) + " |")
     settings = first["settings"]

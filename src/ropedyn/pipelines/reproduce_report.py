@@ -345,6 +345,20 @@ def write(
     return tree
 
 
+def _prediction_tables(pred: dict, titles: dict[str, str], names) -> list[str]:
+    """Per mode (titles: mode -> its title) an IoU and a Chamfer table over the ten steps,
+    beside `copy`: one row per name of names(mode), in that order."""
+    lines: list[str] = []
+    for mode, title in titles.items():
+        for key, label, better in (("iou", "IoU", "higher"), ("chamfer_px", "Chamfer px", "lower")):
+            lines += [f"{label} ({better} is better), {title}:", ""]
+            rows = {name: pred[mode][name][key] for name in names(mode)}
+            steps = range(1, len(rows["copy"]) + 1)
+            lines += markdown_steps(rows, steps, reference="copy", better=better)
+            lines.append("")
+    return lines
+
+
 def _beyond_markdown(pred: dict, planned: dict, beyond: list[str]) -> list[str]:
     """The models beyond the paper beside the reproduction's `lld` and `copy`, on the same
     held-out windows and planning trials."""
@@ -358,13 +372,8 @@ def _beyond_markdown(pred: dict, planned: dict, beyond: list[str]) -> list[str]:
         "depends on it. Bold: better than `copy`.",
         "",
     ]
-    for mode, title in (("image", "image-feedback mode"), ("latent", "latent mode")):
-        for key, label, better in (("iou", "IoU", "higher"), ("chamfer_px", "Chamfer px", "lower")):
-            lines += [f"{label} ({better} is better), {title}:", ""]
-            rows = {name: pred[mode][name][key] for name in [*beyond, *mine, "copy"]}
-            steps = range(1, len(rows["copy"]) + 1)
-            lines += markdown_steps(rows, steps, reference="copy", better=better)
-            lines.append("")
+    titles = {"image": "image-feedback mode", "latent": "latent mode"}
+    lines += _prediction_tables(pred, titles, lambda mode: [*beyond, *mine, "copy"])
     lines += ["Planning in closed loop, as above:", ""]
     lines += _planning_table(planned, [*beyond, *mine])
     lines.append("")
@@ -392,14 +401,11 @@ def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine, 
         "## Prediction, ten steps, beside `copy` (x(t+k) = x(t)); bold: better than `copy`",
         "",
     ]
-    for mode, title in (("image", "image-feedback mode (the paper's)"), ("latent", "latent mode")):
-        for key, label, better in (("iou", "IoU", "higher"), ("chamfer_px", "Chamfer px", "lower")):
-            lines += [f"{label} ({better} is better), {title}:", ""]
-            baselines = [n for n in ("copy", "copy_calibrated") if n in pred[mode]]
-            rows = {name: pred[mode][name][key] for name in [*compared, *baselines]}
-            steps = range(1, len(rows["copy"]) + 1)
-            lines += markdown_steps(rows, steps, reference="copy", better=better)
-            lines.append("")
+    titles = {"image": "image-feedback mode (the paper's)", "latent": "latent mode"}
+    baselines = ("copy", "copy_calibrated")
+    lines += _prediction_tables(
+        pred, titles, lambda mode: [*compared, *(n for n in baselines if n in pred[mode])]
+    )
     lines += [
         "Each run's autoencoder on the true held-out frames (the ceiling of its predictions):",
         "",
