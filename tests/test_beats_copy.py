@@ -1,17 +1,19 @@
-"""A model trained for a minute on simulated ropes beats copying the input on held-out ropes.
+"""A model trained for half a minute on simulated ropes beats copying the input on held-out ropes.
 
 The data is simulated with MuJoCo (tests/fixtures/, checked against the simulator by
 tests/test_fixtures.py): 500 training transitions (seed 0) and 150 held-out ones (seed 12345,
 another seed than training). `lld-skip` with a tiny autoencoder, whose refiner starts
-as an exact copy of x(t), is trained for 10 + 25 epochs; it must then predict the next mask
-better than `copy` (x(t+1) = x(t)) in the symmetric Chamfer distance and in the centreline
-error, at step 1. If it learnt nothing about the actions' effect it would score exactly as
-`copy` (the refiner's start), and fail.
+as an exact copy of x(t), is trained for 10 + 12 epochs (the dynamics at a rate of 3e-3); it
+must then predict the next mask better than `copy` (x(t+1) = x(t)) in the symmetric Chamfer
+distance and in the centreline error, at step 1. If it learnt nothing about the actions' effect
+it would score exactly as `copy` (the refiner's start), and fail.
 
-Measured when this test was written (seeds 0, 1, 2 of training): Chamfer 1.159, 1.147, 1.171 px
-against copy's 1.200. Its IoU (0.306, 0.320, 0.307) stays below copy's 0.325 at this size: a
-minute of training moves the dragged part in roughly the right direction, but not confidently
-enough to add pixels above 0.5 (docs/models.md, where the full-size runs are).
+Measured for this budget (training seeds 0, 1, 2; ratio to copy's score, lower is better):
+Chamfer 0.931, 0.936, 0.974 and centreline error 0.945, 0.948, 0.981, in 27 s of training at
+one thread. The earlier budget of 10 + 25 epochs at the tiny preset's rate scored 0.966 and
+0.968 at seed 0 in twice the time. Its IoU (0.30-0.32) stays below copy's 0.325 at this size:
+a few epochs move the dragged part in roughly the right direction, but not confidently enough
+to add pixels above 0.5 (the full-size runs are in docs/studies/).
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ def test_trained_model_beats_copy_at_step_one(rope_files, tmp_path) -> None:
         {
             "model": "lld-skip",
             "train.epochs_autoencoder": 10,
-            "train.epochs_dynamics": 25,
+            "train.epochs_dynamics": 12,
+            "train.lr_dynamics": 3e-3,
             "train.batch_size": 16,
             "model_config.refiner_channels": 8,
             "model_config.dice_weight": 100.0,

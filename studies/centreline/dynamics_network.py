@@ -29,12 +29,17 @@ from ropedyn.training.run import load_run, train
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import one_step_iou, rollout_errors_mm  # noqa: E402
 
+DEFAULT_EPOCHS = 12
+"""The family's default (`train.epochs_dynamics`); other counts are tagged `-eN`."""
+
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True, help="the training file (its val split decides)")
     parser.add_argument("--network", required=True, choices=CENTRELINE_NETWORKS)
-    parser.add_argument("--epochs", type=int, default=12, help="dynamics epochs (default 12)")
+    parser.add_argument(
+        "--epochs", type=int, default=DEFAULT_EPOCHS, help="dynamics epochs (default 12)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--runs", type=Path, default=Path("runs/study-dynamics"))
@@ -63,6 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     tag = f"{args.network}-s{args.seed}" + "".join(
         f"-{k.split('.')[-1]}{v}" for k, v in extra.items()
     )
+    if args.epochs != DEFAULT_EPOCHS:
+        tag += f"-e{args.epochs}"
     train_file = args.data
     if args.masks_only:
         tag += "-masks-only"

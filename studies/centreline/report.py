@@ -60,8 +60,13 @@ def perception_table() -> list[str]:
     return rows
 
 
+def _network_results() -> list[tuple[Path, dict]]:
+    return [(p, json.loads(p.read_text())) for p in sorted(RESULTS.glob("dynamics_network-*.json"))]
+
+
 def network_table() -> list[str]:
-    files = sorted(RESULTS.glob("dynamics_network-*.json"))
+    """The candidates at the family's 12 epochs (other budgets: `budget_table`)."""
+    files = [p for p, r in _network_results() if r["epochs"] == 12]
     if not files:
         return ["(not run yet)"]
     rows = [
@@ -90,6 +95,43 @@ def network_table() -> list[str]:
         f"Decided on {_file(first['decided_on'])} ({first['rollout']['windows']} ten-step windows; "
         f"step-1 IoU on {first['one_step']['windows']} windows). Machine: "
         f"{_machine(first['machine'])}.",
+    ]
+    return rows
+
+
+def budget_table() -> list[str]:
+    """The chosen network (seed 0, no overrides) at each epoch count that was trained."""
+    runs = sorted(
+        (
+            r
+            for _, r in _network_results()
+            if r["network"] == "transformer"
+            and r["seed"] == 0
+            and not r.get("overrides")
+            and not r.get("masks_only")
+        ),
+        key=lambda r: r["epochs"],
+    )
+    if len(runs) < 2:
+        return ["(not run yet)"]
+    rows = [
+        "| epochs | train s (threads) | s per epoch | validation error mm, last epoch | "
+        "rollout mm, step 1 | step 5 | step 10 | IoU at step 1 (copy) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in runs:
+        err, seconds = r["rollout"]["vertex_error_mm"], [h["seconds"] for h in r["history"]]
+        rows.append(
+            f"| {r['epochs']} | {r['train_seconds']:.0f} ({r['threads']}) | "
+            f"{min(seconds):.0f}-{max(seconds):.0f} | {r['history'][-1]['val_pred_mm']:.2f} | "
+            f"{err[0]:.2f} | {err[4]:.2f} | {err[9]:.2f} | "
+            f"{r['one_step']['iou']:.3f} ({r['one_step']['copy_iou']:.3f}) |"
+        )
+    rows += [
+        "",
+        f"Decided on {_file(runs[0]['decided_on'])}. Machines: "
+        + "; ".join(f"{r['epochs']} epochs: {_machine(r['machine'])}" for r in runs)
+        + ".",
     ]
     return rows
 
@@ -342,6 +384,7 @@ def page() -> str:
     blocks = {
         "PERCEPTION": perception_table(),
         "NETWORK": network_table(),
+        "BUDGET": budget_table(),
         "DRAWING": drawing_table(),
         "HORIZON": horizon_table(),
         "SEALED": sealed_tables(),
