@@ -136,3 +136,27 @@ def test_top_level_help_is_written_for_users() -> None:
     assert "ropedyn.commands" not in text
     assert "Learn how a rope moves from 50 x 50 binary masks" in text
     assert "ropedyn COMMAND --help" in text
+
+
+def test_ci_runs_the_readme_command_and_the_suite_benchmark_times_it() -> None:
+    """.ci/run is the README's first command, line for line, and benchmarks/suite.py splits
+    that same command into its set-up and its tests (so the recorded times are of it)."""
+    import importlib.util
+
+    readme = (ROOT / "README.md").read_text()
+    command = readme.split("```bash\n", 1)[1].split("# 2.", 1)[0].split("\n", 1)[1]
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert command.strip() and command in ci
+    spec = importlib.util.spec_from_file_location("suite", ROOT / "benchmarks" / "suite.py")
+    suite = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        spec.loader.exec_module(suite)
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    setup, tests = suite.readme_command()
+    assert tests == [".venv/bin/python", "-m", "pytest", "-q"]
+    assert setup.startswith("python3 -m venv .venv && ") and "pip install" in setup
+    assert " ".join(f"{setup} && {' '.join(tests)}".split()) == " ".join(
+        command.replace("\\\n", " ").split()
+    )
