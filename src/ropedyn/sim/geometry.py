@@ -12,12 +12,20 @@ def point_segment_distance(
 
     Returns (distances P x S, parameters t P x S in [0, 1] of the nearest point a + t (b - a)).
     """
-    ab = b - a  # S x 2
-    ap = points[:, None, :] - a[None, :, :]  # P x S x 2
+    return paired_segment_distance(points[:, None, :], a[None], b[None])
+
+
+def paired_segment_distance(
+    points: np.ndarray, a: np.ndarray, b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distances from points (..., 2) to the segments a -> b (..., 2) of the same index (the
+    shapes broadcast), and the parameters t in [0, 1] of the nearest points a + t (b - a)."""
+    ab = b - a
+    ap = points - a
     denom = np.maximum((ab * ab).sum(-1), 1e-18)
-    t = np.clip((ap * ab[None]).sum(-1) / denom, 0.0, 1.0)
-    nearest = a[None] + t[..., None] * ab[None]
-    return np.linalg.norm(points[:, None, :] - nearest, axis=-1), t
+    t = np.clip((ap * ab).sum(-1) / denom, 0.0, 1.0)
+    nearest = a + t[..., None] * ab
+    return np.linalg.norm(points - nearest, axis=-1), t
 
 
 def polyline_self_intersects(vertices: np.ndarray) -> bool:

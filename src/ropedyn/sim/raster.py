@@ -12,7 +12,7 @@ import numpy as np
 
 from ropedyn.camera import Camera
 from ropedyn.sim.config import SimConfig
-from ropedyn.sim.geometry import point_segment_distance
+from ropedyn.sim.geometry import paired_segment_distance
 
 
 class MaskRasteriser:
@@ -34,6 +34,13 @@ class MaskRasteriser:
         rows = (np.arange(camera.height)[:, None] + offsets[None]).reshape(-1)  # H*s
         grid = np.stack(np.meshgrid(cols, rows, indexing="xy"), axis=-1)  # (H*s) x (W*s) x 2
         self._plane = camera.backproject(grid, plane_height)[..., :2]  # table points of sub-pixels
+        # Sub-pixels a segment's bounding box is widened by: the drawn half width in sub-pixels
+        # where the view is finest (the smallest table step between neighbours), plus one.
+        step = min(
+            np.linalg.norm(np.diff(self._plane, axis=0), axis=-1).min(),
+            np.linalg.norm(np.diff(self._plane, axis=1), axis=-1).min(),
+        )
+        self._pad = int(np.ceil(halfwidth / step)) + 1
 
     @classmethod
     def from_config(cls, camera: Camera, config: SimConfig) -> MaskRasteriser:
@@ -54,17 +61,22 @@ class MaskRasteriser:
         px = self.camera.project(centreline) * s  # sub-pixel coordinates
         xy = centreline[:, :2]
         # Test each segment only against the sub-pixels of its own projected bounding box
-        # (widened by a generous bound on the drawn half width): a few hundred points each.
-        pad = 2 * s
-        for i in range(len(xy) - 1):
-            lo = np.floor(np.minimum(px[i], px[i + 1])).astype(int) - pad
-            hi = np.ceil(np.maximum(px[i], px[i + 1])).astype(int) + pad
-            c0, r0 = max(lo[0], 0), max(lo[1], 0)
-            c1, r1 = min(hi[0], w * s), min(hi[1], h * s)
-            if c0 >= c1 or r0 >= r1:
-                continue
-            window = self._plane[r0:r1, c0:c1].reshape(-1, 2)
-            dist, _ = point_segment_distance(window, xy[i : i + 1], xy[i + 1 : i + 2])
-            covered[r0:r1, c0:c1] |= (dist[:, 0] <= self.halfwidth).reshape(r1 - r0, c1 - c0)
+        # (widened by the drawn half width): a few hundred points each, all in one pass.
+        pad = self._pad
+        lo = np.floor(np.minimum(px[:-1], px[1:])).astype(int) - pad
+        hi = np.ceil(np.maximum(px[:-1], px[1:])).astype(int) + pad
+        c0, r0 = np.maximum(lo[:, 0], 0), np.maximum(lo[:, 1], 0)
+        c1, r1 = np.minimum(hi[:, 0], w * s), np.minimum(hi[:, 1], h * s)
+        segments = np.flatnonzero((c0 < c1) & (r0 < r1))
+        if len(segments) == 0:
+            return np.zeros((h, w), dtype=np.uint8)
+        cells = [
+            (np.arange(r0[i], r1[i])[:, None] * (w * s) + np.arange(c0[i], c1[i])).ravel()
+            for i in segments
+        ]
+        index = np.concatenate(cells)
+        seg = np.repeat(segments, [len(c) for c in cells])
+        dist, _ = paired_segment_distance(self._plane.reshape(-1, 2)[index], xy[seg], xy[seg + 1])
+        covered.reshape(-1)[index[dist <= self.halfwidth]] = True
         coverage = covered.reshape(h, s, w, s).mean(axis=(1, 3))
         return (coverage > self.threshold).astype(np.uint8)
