@@ -8,7 +8,7 @@ the importer must find three boundaries itself; four episodes are too few to spl
 episode, so the split is by blocks of frames. Every command runs with its default flags,
 except `train` (the tiny preset, one epoch per stage) and `plan`, which has no simulator
 states to execute plans from (--no-closed-loop) and no goals without them (--goal-steps with
-no value).
+no value), and plans with a small CEM of two iterations.
 """
 
 from __future__ import annotations
@@ -66,9 +66,9 @@ def test_import_train_evaluate_plan_with_default_flags(tmp_path, capsys) -> None
 
     plan = tmp_path / "plan"
     argv = ["plan", "--runs", str(run), "--data", str(h5), "--out", str(plan)]
-    # the default trials and split; a small CEM population, since what is checked is which
+    # the default trials and split; a small, short CEM, since what is checked is which
     # trials an imported file gives, not how well they are planned
-    argv += ["--population", "10", "--elites", "5"]
+    argv += ["--population", "10", "--elites", "5", "--max-iterations", "2"]
     assert main([*argv, "--no-closed-loop", "--goal-steps"]) == 0
     report = json.loads((plan / "plan.json").read_text())
     frames = report["settings"]["frames"]
