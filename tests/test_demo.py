@@ -1,9 +1,12 @@
 """The main job end to end at a small size: simulate, train, predict, evaluate, plan."""
 
 import json
+import shutil
+from pathlib import Path
 
 import pytest
 
+from fixtures.make_fixtures import FIXTURES, sim_config
 from ropedyn.cli import main
 from ropedyn.pipelines import demo
 
@@ -12,13 +15,45 @@ from ropedyn.pipelines import demo
 FAST_SIM = ["--set", "sim.settle_max_time=0.15"]
 
 
+def test_the_simulate_stage_simulates_the_files_the_flags_name(tmp_path, monkeypatch) -> None:
+    """The held-out file (seed + 1, never the shipped weights' seed 0) and, with --train, the
+    training file first, each with the flags' size, workers and simulator settings; the
+    fixtures the end-to-end test starts from are exactly those files."""
+    import importlib
+
+    collect = importlib.import_module("ropedyn.sim.collect")  # the module, not the function
+    calls = []
+
+    def record(path, n, seed, workers, config, **kwargs):
+        calls.append((Path(path).name, n, seed, workers, config))
+        raise KeyboardInterrupt  # stop the demo there
+
+    monkeypatch.setattr(collect, "collect", record)
+    sim = {"settle_max_time": 0.15}
+    shipped = demo.DemoSettings(test_transitions=24, workers=1, sim=sim)
+    trained = demo.DemoSettings(transitions=40, test_transitions=24, workers=1, sim=sim, train=True)
+    for settings, expected in ((shipped, ("test.h5", 24, 1)), (trained, ("train.h5", 40, 0))):
+        calls.clear()
+        with pytest.raises(KeyboardInterrupt):
+            demo.run_demo(settings, tmp_path / "d", log=lambda _: None)
+        assert calls == [(*expected, 1, settings.sim_config())]
+    for name, n, seed in (("tiny-train-40", 40, 0), ("tiny-test-24", 24, 1)):
+        fixture = FIXTURES[name]
+        assert (fixture.transitions, fixture.seed) == (n, seed)
+        assert sim_config(fixture) == shipped.sim_config()
+
+
 @pytest.mark.slow
-def test_demo_runs_end_to_end(tmp_path, monkeypatch, capsys) -> None:
-    """First as a user runs it (the shipped weights, no training: a fresh held-out set, the
+def test_demo_runs_end_to_end(tmp_path, monkeypatch, capsys, tiny_reproduction_files) -> None:
+    """First as a user runs it (the shipped weights, no training: the held-out set, the
     shipped lld beside copy and no-op, report.md), then with --train in the same folder,
-    which keeps the held-out file and trains beside the shipped model."""
+    which keeps the held-out file and trains beside the shipped model. The data are the files
+    the simulate stage writes (the tiny reproduction's, simulated once into tests/fixtures/),
+    so the demo keeps them; the stage's own call of the simulator is tested above."""
     out = tmp_path / "demo"
-    shipped = ["demo", "--out", str(out), "--test-transitions", "20", "--trials", "2", *FAST_SIM]
+    (out / "data").mkdir(parents=True)
+    shutil.copyfile(tiny_reproduction_files["test"], out / "data" / "test.h5")
+    shipped = ["demo", "--out", str(out), "--test-transitions", "24", "--trials", "2", *FAST_SIM]
     assert main([*shipped, "--workers", "1", "--models", "lld"]) == 0
     assert not (out / "data" / "train.h5").exists() and not (out / "runs").exists()
     metrics = json.loads((out / "evaluate" / "metrics.json").read_text())
@@ -30,11 +65,12 @@ def test_demo_runs_end_to_end(tmp_path, monkeypatch, capsys) -> None:
         assert text in report
     assert f"report: {out / 'report.md'}" in capsys.readouterr().out
 
-    argv = ["demo", "--out", str(out), "--transitions", "40", "--test-transitions", "20"]
+    shutil.copyfile(tiny_reproduction_files["train"], out / "data" / "train.h5")
+    argv = ["demo", "--out", str(out), "--transitions", "40", "--test-transitions", "24"]
     argv += ["--epochs", "1", "--trials", "2", "--workers", "1", "--models", "lld", "--train"]
     argv += FAST_SIM
     assert main(argv) == 0
-    assert capsys.readouterr().out.count("exists, reused") == 1  # the held-out file
+    assert capsys.readouterr().out.count("exists, reused") == 2  # the two files
     metrics = json.loads((out / "evaluate" / "metrics.json").read_text())["runs"]["lld"]
     assert metrics["steps"] == list(range(1, 11))
     plan = json.loads((out / "plan" / "plan.json").read_text())
@@ -71,7 +107,7 @@ def test_demo_runs_end_to_end(tmp_path, monkeypatch, capsys) -> None:
     bigger = [*argv]
     bigger[bigger.index("--test-transitions") + 1] = "30"
     assert main(bigger) == 2
-    assert "holds a run of 20 transitions, not 30; remove it" in capsys.readouterr().err
+    assert "holds a run of 24 transitions, not 30; remove it" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

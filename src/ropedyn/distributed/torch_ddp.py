@@ -89,7 +89,10 @@ def rank_device(name: str | torch.device) -> torch.device:
 def process_group(device_name: str | torch.device) -> Iterator[torch.device]:
     """Join torchrun's process group for the block; yields this rank's device.
 
-    A group that already exists (the caller made it) is used as it is and left open."""
+    A group that already exists (the caller made it) is used as it is and left open. A block
+    that ends normally waits for every rank before the group is destroyed: a rank destroying
+    it while another is still in its last collective can leave that one hanging. One that
+    raises leaves at once (no collective on an error path)."""
     device = rank_device(device_name)
     if active():
         yield device
@@ -98,6 +101,7 @@ def process_group(device_name: str | torch.device) -> Iterator[torch.device]:
     dist.init_process_group(backend=backend, init_method="env://")
     try:
         yield device
+        barrier()
     finally:
         teardown()
 
