@@ -152,6 +152,32 @@ def test_dynamics_are_equivariant_to_the_tables_symmetries(network: str) -> None
     assert not torch.allclose(out, lines)  # an untrained net moves the rope (no trivial pass)
 
 
+def test_fewer_symmetric_copies_keep_only_their_symmetries() -> None:
+    """Two copies (as is and mirrored) keep the mirror symmetry but not the reversal; one
+    keeps neither (an untrained net is not symmetric by itself); any other count is refused."""
+    torch.manual_seed(0)
+    dyn = RopeDynamics(CentrelineConfig(network="transformer", hidden=16, layers=2)).eval()
+    lines = torch.from_numpy(hand_made_ropes(4, seed=2)[..., :2]).float()
+    grasp, length = lines[:, 5] + 0.004, torch.tensor([0.05, 0.1, 0.02, 0.15])
+    theta, m = torch.tensor([0.3, 2.0, 4.0, 5.5]), torch.tensor([-1.0, 1.0])
+
+    def gaps(copies: int) -> tuple[float, float]:
+        dyn.copies = copies
+        with torch.no_grad():
+            out = dyn(lines, grasp, length, theta)
+            reverse = (dyn(lines.flip(1), grasp, length, theta) - out.flip(1)).abs().max()
+            mirror = (dyn(lines * m, grasp * m, length, math.pi - theta) - out * m).abs().max()
+        return float(reverse), float(mirror)
+
+    assert max(gaps(4)) < 2e-5
+    reverse, mirror = gaps(2)
+    assert mirror < 2e-5 and reverse > 1e-4
+    assert min(gaps(1)) > 1e-4
+    dyn.copies = 3
+    with pytest.raises(ValueError, match="copies must be 1, 2 or 4, got 3"):
+        dyn(lines, grasp, length, theta)
+
+
 def test_model_interface_shapes_and_distance(model) -> None:
     ropes = torch.from_numpy(hand_made_ropes(3)[..., :2]).float()
     masks = model.draw(ropes)

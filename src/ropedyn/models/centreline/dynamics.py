@@ -104,7 +104,14 @@ NETWORKS = {"conv": ConvNet, "transformer": TransformerNet, "mlp": MLPNet}
 
 class RopeDynamics(nn.Module):
     """Next centrelines (B, V, 2) from centrelines (B, V, 2), grasp points on the table (B, 2),
-    drag lengths l (B,) and directions theta (B,), all in metres and radians."""
+    drag lengths l (B,) and directions theta (B,), all in metres and radians.
+
+    Training draws one element of the symmetry group (mirror across the drag, reversed vertex
+    order) per sample; inference averages the first `copies` of the four symmetric copies (as
+    is, mirrored, reversed, both), each costing one pass of the network."""
+
+    copies: int = 4
+    """Symmetric copies averaged at inference: 4 (all), 2 (as is and mirrored) or 1."""
 
     def __init__(self, config: CentrelineConfig) -> None:
         super().__init__()
@@ -129,13 +136,20 @@ class RopeDynamics(nn.Module):
             moved = self.net(self._features(local, length)) * length[:, None, None] * sign
             delta_local = torch.where(flip[:, None, None], moved.flip(1), moved)
             return lines + delta_local @ rot
-        b = lines.shape[0]
-        # the average over the four symmetric copies: as is, mirrored, reversed, both
-        variants = torch.cat([local, local * mirror, local.flip(1), local.flip(1) * mirror])
-        lengths = length.repeat(4)
-        moved = self.net(self._features(variants, lengths)) * lengths[:, None, None]
-        a, m, r, mr = moved.split(b)
-        delta_local = (a + m * mirror + r.flip(1) + (mr * mirror).flip(1)) / 4
+        if self.copies not in (1, 2, 4):
+            raise ValueError(f"copies must be 1, 2 or 4, got {self.copies}")
+        b, n = lines.shape[0], self.copies
+        # the average over the symmetric copies: as is, mirrored, reversed, both
+        variants = [local, local * mirror, local.flip(1), local.flip(1) * mirror][:n]
+        lengths = length.repeat(n)
+        moved = self.net(self._features(torch.cat(variants), lengths)) * lengths[:, None, None]
+        undo = (
+            lambda p: p,
+            lambda p: p * mirror,
+            lambda p: p.flip(1),
+            lambda p: (p * mirror).flip(1),
+        )
+        delta_local = sum(f(p) for f, p in zip(undo, moved.split(b), strict=False)) / n
         return lines + delta_local @ rot  # drag frame -> world
 
     def _features(self, local: Tensor, length: Tensor) -> Tensor:
