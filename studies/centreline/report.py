@@ -358,10 +358,7 @@ def horizon_table() -> list[str]:
         cells.append(_f(r["plan_seconds"]["mean"], 2))
         out.append("| " + " | ".join(cells) + " |")
     settings = first["settings"]
-    goals = settings["goal_trials"]  # one count, or one per k
-    goals = (
-        ", ".join(sorted({str(v) for v in goals.values()})) if isinstance(goals, dict) else goals
-    )
+    goals = _goal_count(settings)
     no_op = first["baselines"]["no_op"]["closed_loop"]
     out += [
         "",
@@ -371,6 +368,50 @@ def horizon_table() -> list[str]:
         f"within {settings['max_actions']} actions); 95% intervals resample whole episodes; "
         f"seconds per plan at {settings['torch_threads']} torch thread(s) on the 2-core "
         "machine of the other studies, beside one other job.",
+    ]
+    return out
+
+
+COPIES = RESULTS / "copies"
+
+
+def _goal_count(settings: dict) -> str:
+    goals = settings["goal_trials"]  # one count, or one per k
+    return ", ".join(sorted({str(v) for v in goals.values()})) if isinstance(goals, dict) else goals
+
+
+def copies_table() -> list[str]:
+    """One row per count of symmetric copies averaged at inference: prediction on the
+    validation split, closed-loop planning on the development file, seconds per plan."""
+    runs = sorted(COPIES.glob("C*/plan.json"), key=lambda p: -int(p.parent.name[1:]))
+    if not runs:
+        return ["(not run yet)"]
+    out = [
+        "| copies | rollout mm, step 1 | step 10 | IoU at step 1 | one-step IoU | "
+        "centreline cm | k = 3: success | cm | actions | k = 5: success | cm | actions | "
+        "s per plan |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    plan = scores = None
+    for path in runs:
+        plan = json.loads(path.read_text())
+        scores = json.loads((path.parent / "scores.json").read_text())
+        r, err = plan["runs"]["centreline"], scores["rollout"]["vertex_error_mm"]
+        cells = [str(scores["copies"]), _f(err[0], 2), _f(err[9], 2)]
+        cells += [_f(scores["one_step"]["iou"]), *_plan_cells("centreline", r, ("3", "5"))]
+        cells.append(_f(r["plan_seconds"]["mean"], 2))
+        out.append("| " + " | ".join(cells) + " |")
+    settings = plan["settings"]
+    out += [
+        "",
+        f"Prediction scored on {_file(scores['decided_on'].split(';')[0])} "
+        f"({scores['rollout']['windows']} ten-step windows, step-1 IoU on "
+        f"{scores['one_step']['windows']}); planning on `{Path(settings['data']).name}`, "
+        f"{settings['trials']} one-step trials and {_goal_count(settings)} goals per k, "
+        f"H = {settings['horizon']}, "
+        f"N = {settings['cem']['population']}, {settings['torch_threads']} torch thread; "
+        f"no-op scores one-step IoU {_stat(plan['baselines']['no_op']['closed_loop']['iou'])}. "
+        f"Machine: {_machine(scores['machine'])}, the three counts one after another.",
     ]
     return out
 
@@ -387,6 +428,7 @@ def page() -> str:
         "BUDGET": budget_table(),
         "DRAWING": drawing_table(),
         "HORIZON": horizon_table(),
+        "COPIES": copies_table(),
         "SEALED": sealed_tables(),
         "COST": cost_lines(),
     }
