@@ -338,6 +338,11 @@ def cost_lines() -> list[str]:
 HORIZON = RESULTS / "horizon"
 
 
+def _goal_count(settings: dict) -> str:
+    goals = settings["goal_trials"]  # one count, or one per k
+    return ", ".join(sorted({str(v) for v in goals.values()})) if isinstance(goals, dict) else goals
+
+
 def horizon_table() -> list[str]:
     """One row per planning horizon H: one-step closed-loop IoU and centreline error, goals
     3 and 5 away (success, final error, actions), and the planner's seconds per step."""
@@ -373,11 +378,6 @@ def horizon_table() -> list[str]:
 
 
 COPIES = RESULTS / "copies"
-
-
-def _goal_count(settings: dict) -> str:
-    goals = settings["goal_trials"]  # one count, or one per k
-    return ", ".join(sorted({str(v) for v in goals.values()})) if isinstance(goals, dict) else goals
 
 
 def copies_table() -> list[str]:
