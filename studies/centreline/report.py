@@ -70,8 +70,8 @@ def network_table() -> list[str]:
     if not files:
         return ["(not run yet)"]
     rows = [
-        "| network | trained on | parameters | epochs | train s | vertex error mm, step 1 | "
-        "step 5 | step 10 | IoU at step 1 (copy) |",
+        "| network | trained on | parameters | epochs | train s (threads) | "
+        "vertex error mm, step 1 | step 5 | step 10 | IoU at step 1 (copy) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     copy = None
@@ -83,8 +83,9 @@ def network_table() -> list[str]:
         extra = "".join(f", {k.split('.')[-1]}={v}" for k, v in (r.get("overrides") or {}).items())
         rows.append(
             f"| `{r['network']}`{extra} (seed {r['seed']}) | {what} | {r['parameters']:,} | "
-            f"{r['epochs']} | {r['train_seconds']:.0f} | {err[0]:.2f} | {err[4]:.2f} | "
-            f"{err[9]:.2f} | {r['one_step']['iou']:.3f} ({r['one_step']['copy_iou']:.3f}) |"
+            f"{r['epochs']} | {r['train_seconds']:.0f} ({r['threads']}) | {err[0]:.2f} | "
+            f"{err[4]:.2f} | {err[9]:.2f} | "
+            f"{r['one_step']['iou']:.3f} ({r['one_step']['copy_iou']:.3f}) |"
         )
     rows.append(
         f"| copy (the first centreline) | | | | | {copy[0]:.2f} | {copy[4]:.2f} | {copy[9]:.2f} | |"
