@@ -79,6 +79,24 @@ def tiny_reproduction_files() -> dict[str, Path]:
     return {"train": simulated("tiny-train-40"), "test": simulated("tiny-test-24")}
 
 
+@pytest.fixture
+def collect_calls(monkeypatch) -> list[tuple]:
+    """The simulator's `collect` replaced by a recorder: each call appends (file name,
+    transitions, seed, workers, SimConfig) and raises KeyboardInterrupt, which stops the
+    pipeline that called it before anything is simulated."""
+    import importlib
+
+    collect = importlib.import_module("ropedyn.sim.collect")  # the module, not the function
+    calls: list[tuple] = []
+
+    def record(path, n, seed, workers, config, **kwargs):
+        calls.append((Path(path).name, n, seed, workers, config))
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(collect, "collect", record)
+    return calls
+
+
 def pytest_collection_modifyitems(config, items):
     """The files of slow tests first (those whose every test is slow before the rest): the
     two workers (`-n 2 --dist loadfile`) take whole files in this order, so the longest start

@@ -2,7 +2,6 @@
 
 import json
 import shutil
-from pathlib import Path
 
 import pytest
 
@@ -15,28 +14,18 @@ from ropedyn.pipelines import demo
 FAST_SIM = ["--set", "sim.settle_max_time=0.15"]
 
 
-def test_the_simulate_stage_simulates_the_files_the_flags_name(tmp_path, monkeypatch) -> None:
+def test_the_simulate_stage_simulates_the_files_the_flags_name(tmp_path, collect_calls) -> None:
     """The held-out file (seed + 1, never the shipped weights' seed 0) and, with --train, the
     training file first, each with the flags' size, workers and simulator settings; the
     fixtures the end-to-end test starts from are exactly those files."""
-    import importlib
-
-    collect = importlib.import_module("ropedyn.sim.collect")  # the module, not the function
-    calls = []
-
-    def record(path, n, seed, workers, config, **kwargs):
-        calls.append((Path(path).name, n, seed, workers, config))
-        raise KeyboardInterrupt  # stop the demo there
-
-    monkeypatch.setattr(collect, "collect", record)
     sim = {"settle_max_time": 0.15}
     shipped = demo.DemoSettings(test_transitions=24, workers=1, sim=sim)
     trained = demo.DemoSettings(transitions=40, test_transitions=24, workers=1, sim=sim, train=True)
     for settings, expected in ((shipped, ("test.h5", 24, 1)), (trained, ("train.h5", 40, 0))):
-        calls.clear()
+        collect_calls.clear()
         with pytest.raises(KeyboardInterrupt):
             demo.run_demo(settings, tmp_path / "d", log=lambda _: None)
-        assert calls == [(*expected, 1, settings.sim_config())]
+        assert collect_calls == [(*expected, 1, settings.sim_config())]
     for name, n, seed in (("tiny-train-40", 40, 0), ("tiny-test-24", 24, 1)):
         fixture = FIXTURES[name]
         assert (fixture.transitions, fixture.seed) == (n, seed)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import shutil
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 
@@ -33,23 +32,12 @@ def done(tmp_path_factory, tiny_reproduction_files):
     return out, lines
 
 
-def test_the_simulate_stage_simulates_what_the_scale_names(tmp_path, monkeypatch):
+def test_the_simulate_stage_simulates_what_the_scale_names(tmp_path, collect_calls):
     """Without data, the stage simulates each file with the scale's size, seed and simulator
     settings (and the --workers count); with it, kept_file_problem decides (tests below)."""
-    import importlib
-
-    collect = importlib.import_module("ropedyn.sim.collect")  # the module, not the function
-
-    calls = []
-
-    def record(path, n, seed, workers, config, **kwargs):
-        calls.append((Path(path).name, n, seed, workers, config))
-        raise KeyboardInterrupt  # stop the pipeline there
-
-    monkeypatch.setattr(collect, "collect", record)
     with pytest.raises(KeyboardInterrupt):
         run_reproduce(TINY, tmp_path / "r", workers=2, log=lambda _: None)
-    assert calls == [("train.h5", TINY.transitions, 0, 2, TINY.sim_config())]
+    assert collect_calls == [("train.h5", TINY.transitions, 0, 2, TINY.sim_config())]
     for name, n, seed in (
         ("tiny-train-40", TINY.transitions, 0),
         ("tiny-test-24", TINY.test_transitions, 1),
