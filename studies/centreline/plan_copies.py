@@ -1,14 +1,15 @@
 """How many symmetric copies the centreline dynamics should average when it plans: 4, 2 or 1.
 
     python studies/centreline/plan_copies.py --train-data train20k.h5 --data test2k.h5 \
-        --copies 1 2 --out studies/centreline/results/copies
+        --copies 1 2 4 --out studies/centreline/results/copies
 
 Each copy is one pass of the network, and the planner's cost is almost all network passes. For
 each count: the rollout error and step-1 IoU of the shipped model on the training file's
 validation split (as the network study scores them), and `ropedyn plan` on the development
 file with the horizon study's settings (H = 1, 30 one-step trials, 20 goals 3 and 5 actions
-away, one thread), written to OUT/C{n}/plan.json. Four copies, the default, is the horizon
-study's H = 1 run (`results/horizon/H1`), the same command.
+away, one thread), written to OUT/C{n}/. Its plan.json and scores.json are kept; the figures
+and trials.csv beside them are not cited. Four copies is the default, so C4 repeats the
+horizon study's H = 1 run (`results/horizon/H1`), timed in the same hour as the others.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--train-data", required=True, help="its validation split scores")
     parser.add_argument("--data", required=True, help="the development file planned on")
-    parser.add_argument("--copies", type=int, nargs="+", default=[1, 2], choices=[1, 2, 4])
+    parser.add_argument("--copies", type=int, nargs="+", default=[1, 2, 4], choices=[1, 2, 4])
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "copies")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -47,16 +48,19 @@ def main(argv: list[str] | None = None) -> int:
     for n in args.copies:
         RopeDynamics.copies = n
         start = time.perf_counter()
+        rollout, one_step = (
+            rollout_errors_mm(model, train, "val"),
+            one_step_iou(model, train, "val"),
+        )
         result = {
             "study": "centreline planning copies",
             "copies": n,
             "decided_on": f"{args.train_data}, validation split; {args.data} (planning)",
-            "rollout": rollout_errors_mm(model, train, "val"),
-            "one_step": one_step_iou(model, train, "val"),
-            "score_seconds": None,
+            "rollout": rollout,
+            "one_step": one_step,
+            "score_seconds": round(time.perf_counter() - start, 1),
             "machine": machine_info(),
         }
-        result["score_seconds"] = round(time.perf_counter() - start, 1)
         out = args.out / f"C{n}"
         command = ["plan", "--runs", "pretrained:centreline", "--names", "centreline"]
         command += ["--data", args.data, "--split", "all", "--out", str(out), *PLAN]

@@ -60,14 +60,19 @@ def perception_table() -> list[str]:
     return rows
 
 
-def _network_results() -> list[tuple[Path, dict]]:
-    return [(p, json.loads(p.read_text())) for p in sorted(RESULTS.glob("dynamics_network-*.json"))]
+def _network_results() -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(RESULTS.glob("dynamics_network-*.json"))]
+
+
+def _iou_vs_copy(one_step: dict) -> str:
+    """A result's step-1 IoU with copy's on the same windows in brackets."""
+    return f"{one_step['iou']:.3f} ({one_step['copy_iou']:.3f})"
 
 
 def network_table() -> list[str]:
     """The candidates at the family's 12 epochs (other budgets: `budget_table`)."""
-    files = [p for p, r in _network_results() if r["epochs"] == 12]
-    if not files:
+    runs = [r for r in _network_results() if r["epochs"] == 12]
+    if not runs:
         return ["(not run yet)"]
     rows = [
         "| network | trained on | parameters | epochs | train s (threads) | "
@@ -75,8 +80,7 @@ def network_table() -> list[str]:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     copy = None
-    for path in files:
-        r = json.loads(path.read_text())
+    for r in runs:
         err = r["rollout"]["vertex_error_mm"]
         copy = r["rollout"]["copy_vertex_error_mm"]
         what = "masks only (perceived)" if r.get("masks_only") else "centrelines"
@@ -84,13 +88,12 @@ def network_table() -> list[str]:
         rows.append(
             f"| `{r['network']}`{extra} (seed {r['seed']}) | {what} | {r['parameters']:,} | "
             f"{r['epochs']} | {r['train_seconds']:.0f} ({r['threads']}) | {err[0]:.2f} | "
-            f"{err[4]:.2f} | {err[9]:.2f} | "
-            f"{r['one_step']['iou']:.3f} ({r['one_step']['copy_iou']:.3f}) |"
+            f"{err[4]:.2f} | {err[9]:.2f} | {_iou_vs_copy(r['one_step'])} |"
         )
     rows.append(
         f"| copy (the first centreline) | | | | | {copy[0]:.2f} | {copy[4]:.2f} | {copy[9]:.2f} | |"
     )
-    first = json.loads(files[0].read_text())
+    first = runs[0]
     rows += [
         "",
         f"Decided on {_file(first['decided_on'])} ({first['rollout']['windows']} ten-step windows; "
@@ -105,7 +108,7 @@ def budget_table() -> list[str]:
     runs = sorted(
         (
             r
-            for _, r in _network_results()
+            for r in _network_results()
             if r["network"] == "transformer"
             and r["seed"] == 0
             and not r.get("overrides")
@@ -125,8 +128,7 @@ def budget_table() -> list[str]:
         rows.append(
             f"| {r['epochs']} | {r['train_seconds']:.0f} ({r['threads']}) | "
             f"{min(seconds):.0f}-{max(seconds):.0f} | {r['history'][-1]['val_pred_mm']:.2f} | "
-            f"{err[0]:.2f} | {err[4]:.2f} | {err[9]:.2f} | "
-            f"{r['one_step']['iou']:.3f} ({r['one_step']['copy_iou']:.3f}) |"
+            f"{err[0]:.2f} | {err[4]:.2f} | {err[9]:.2f} | {_iou_vs_copy(r['one_step'])} |"
         )
     rows += [
         "",
@@ -388,7 +390,7 @@ def copies_table() -> list[str]:
     if not runs:
         return ["(not run yet)"]
     out = [
-        "| copies | rollout mm, step 1 | step 10 | IoU at step 1 | one-step IoU | "
+        "| copies | rollout mm, step 1 | step 10 | IoU at step 1 (copy) | one-step IoU | "
         "centreline cm | k = 3: success | cm | actions | k = 5: success | cm | actions | "
         "s per plan |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -399,9 +401,13 @@ def copies_table() -> list[str]:
         scores = json.loads((path.parent / "scores.json").read_text())
         r, err = plan["runs"]["centreline"], scores["rollout"]["vertex_error_mm"]
         cells = [str(scores["copies"]), _f(err[0], 2), _f(err[9], 2)]
-        cells += [_f(scores["one_step"]["iou"]), *_plan_cells("centreline", r, ("3", "5"))]
+        cells += [_iou_vs_copy(scores["one_step"]), *_plan_cells("centreline", r, ("3", "5"))]
         cells.append(_f(r["plan_seconds"]["mean"], 2))
         out.append("| " + " | ".join(cells) + " |")
+    copy, no_op = scores["rollout"]["copy_vertex_error_mm"], plan["baselines"]["no_op"]
+    cells = ["copy / `no_op` (doing nothing)", _f(copy[0], 2), _f(copy[9], 2), ""]
+    cells += [*_plan_cells("no_op", no_op, ("3", "5")), ""]
+    out.append("| " + " | ".join(cells) + " |")
     settings = plan["settings"]
     out += [
         "",
@@ -410,9 +416,8 @@ def copies_table() -> list[str]:
         f"{scores['one_step']['windows']}); planning on `{Path(settings['data']).name}`, "
         f"{settings['trials']} one-step trials and {_goal_count(settings)} goals per k, "
         f"H = {settings['horizon']}, "
-        f"N = {settings['cem']['population']}, {settings['torch_threads']} torch thread; "
-        f"no-op scores one-step IoU {_stat(plan['baselines']['no_op']['closed_loop']['iou'])}. "
-        f"Machine: {_machine(scores['machine'])}, the three counts one after another.",
+        f"N = {settings['cem']['population']}, {settings['torch_threads']} torch thread. "
+        f"Machine: {_machine(scores['machine'])}, the {len(runs)} counts one after another.",
     ]
     return out
 
