@@ -2,7 +2,8 @@
 
 Figures are laid out with fixed margins in inches rather than matplotlib's constrained layout,
 which measures every tick label and title of every axes before drawing and took about half of
-each figure's drawing time (docs/architecture.md, "The suite's time").
+each figure's drawing time (measured on the evaluation's metric curves; docs/architecture.md,
+"Tests", has the suite's times).
 """
 
 from __future__ import annotations

@@ -164,7 +164,5 @@ def draw_comparison(
             spine.set_visible(False)
         if case_labels is not None:
             ax.set_xlabel(case_labels[c], fontsize=9)
-    fig.subplots_adjust(left=0.5 / fig.get_figwidth(), right=1 - 0.1 / fig.get_figwidth(),
-                        top=1 - 0.4 / fig.get_figheight(), bottom=0.4 / fig.get_figheight(),
-                        wspace=0.05)  # fmt: skip
+    set_margins(fig, left=0.5, right=0.1, top=0.4, bottom=0.4, wspace=0.05)
     return _save(fig, path)

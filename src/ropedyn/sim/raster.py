@@ -57,7 +57,6 @@ class MaskRasteriser:
     def rasterise(self, centreline: np.ndarray) -> np.ndarray:
         """Centreline vertices (V, 3) in metres -> mask (50, 50) uint8 in {0, 1}."""
         h, w, s = self.camera.height, self.camera.width, self.supersample
-        covered = np.zeros((h * s, w * s), dtype=bool)
         px = self.camera.project(centreline) * s  # sub-pixel coordinates
         xy = centreline[:, :2]
         # Test each segment only against the sub-pixels of its own projected bounding box
@@ -77,6 +76,7 @@ class MaskRasteriser:
         index = np.concatenate(cells)
         seg = np.repeat(segments, [len(c) for c in cells])
         dist, _ = paired_segment_distance(self._plane.reshape(-1, 2)[index], xy[seg], xy[seg + 1])
+        covered = np.zeros((h * s, w * s), dtype=bool)
         covered.reshape(-1)[index[dist <= self.halfwidth]] = True
         coverage = covered.reshape(h, s, w, s).mean(axis=(1, 3))
         return (coverage > self.threshold).astype(np.uint8)
