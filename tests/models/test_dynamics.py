@@ -6,7 +6,7 @@ import torch
 
 from ropedyn.models import build_model
 
-from .conftest import TINY, random_actions, random_masks
+from .conftest import TINY, TINY_IMAGE, random_actions, random_masks
 
 
 def test_transition_equals_k_g_plus_l_a(model_case) -> None:
@@ -58,3 +58,23 @@ def test_supports_latent_rollout_flag(model_case) -> None:
     name, cfg = model_case
     model = build_model(name, cfg)
     assert model.supports_latent_rollout == (cfg.dynamics != "image" or name == "global")
+
+
+def test_image_dynamics_run_their_image_branch_once_for_candidates_of_one_mask() -> None:
+    # A planner scores N actions from one mask as x.expand(N, ...): K and the image features
+    # come from that one mask, so the conv branch runs on a batch of one and the states
+    # are those of N real copies.
+    torch.manual_seed(0)
+    model = build_model("lld", TINY_IMAGE)
+    for p in model.dynamics.parameters():
+        p.data.add_(0.1 * torch.randn_like(p))
+    batches: list[int] = []
+    model.dynamics.features.register_forward_hook(lambda _m, args, _o: batches.append(len(args[0])))
+    x, u = random_masks(1), random_actions(6, 1)
+    g0 = model.encode(x).expand(6, -1)
+    shared = model.latent_rollout(g0, u, x.expand(6, -1, -1, -1))
+    assert batches == [1]
+    copies = model.latent_rollout(g0, u, x.expand(6, -1, -1, -1).contiguous())
+    assert batches == [1, 6]
+    torch.testing.assert_close(shared, copies, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(shared[0], shared[1])  # the actions still tell them apart

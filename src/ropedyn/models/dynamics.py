@@ -17,6 +17,11 @@ from ropedyn.config import ModelConfig
 from ropedyn.models.networks import ImageFeatures, action_input_dim, mlp
 
 
+def shares_one_image(x: torch.Tensor) -> bool:
+    """True when the batch x (B x ...) is one image repeated as a view (`expand`: stride 0)."""
+    return x.shape[0] > 1 and x.stride(0) == 0
+
+
 class ImageDynamics(nn.Module):
     """The paper's dynamics model: K = psi_s(x), L = psi_c(x, u), full p x p and p x q
     matrices from a conv branch on the image and a small MLP on the action.
@@ -39,8 +44,15 @@ class ImageDynamics(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         if x is None:
             raise ValueError("image dynamics need the current mask x to compute K and L")
-        f = self.features(x)  # B x 2048 with paper widths
-        k = self.k_head(f).view(-1, self.p, self.p)
+        if shares_one_image(x):
+            # A planner's N candidates from one mask (`expand`, stride 0): K depends on the
+            # image only, so the conv branch and K's head run once, not N times.
+            f = self.features(x[:1])  # 1 x 2048 with paper widths
+            k = self.k_head(f).view(1, self.p, self.p).expand(x.shape[0], -1, -1)
+            f = f.expand(x.shape[0], -1)
+        else:
+            f = self.features(x)  # B x 2048 with paper widths
+            k = self.k_head(f).view(-1, self.p, self.p)
         l_ = self.l_head(torch.cat([f, self.action_branch(u_n)], dim=1)).view(-1, self.p, self.q)
         return k, l_
 
