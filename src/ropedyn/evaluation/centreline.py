@@ -128,6 +128,14 @@ def centreline_error_m(
     return torch.from_numpy(out)
 
 
+def _dots(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Every dot product of two point sets per sample: (C, A, 3), (C, B, 3) -> (C, A, B).
+
+    einsum with a contraction path, several times faster than `u @ v.transpose(0, 2, 1)`,
+    whose transposed operand numpy multiplies without BLAS."""
+    return np.einsum("cak,cbk->cab", u, v, optimize=True)
+
+
 def _chunk_error(on: np.ndarray, lines: np.ndarray, grid: np.ndarray, spacing: float) -> np.ndarray:
     """centreline_error_m for one chunk: on (C, H*W) bool, lines (C, V, 3) -> (C,).
 
@@ -149,16 +157,17 @@ def _chunk_error(on: np.ndarray, lines: np.ndarray, grid: np.ndarray, spacing: f
 
     # points -> polyline: nearest point a + t (b - a) of every segment, t clipped to [0, 1]
     a, ab = line[:, :-1], np.diff(line, axis=1)  # (C, S, 3)
-    ap_ab = points @ ab.transpose(0, 2, 1) - (a * ab).sum(-1)[:, None]  # (C, n, S): (p-a).ab
-    ap2 = p2[..., None] - 2 * points @ a.transpose(0, 2, 1) + (a**2).sum(-1)[:, None]
+    ap_ab = _dots(points, ab) - (a * ab).sum(-1)[:, None]  # (C, n, S): (p-a).ab
+    ap2 = p2[..., None] - 2 * _dots(points, a) + (a**2).sum(-1)[:, None]
     ab2 = (ab**2).sum(-1)[:, None]  # (C, 1, S)
     t = np.clip(ap_ab / np.maximum(ab2, 1e-18), 0.0, 1.0)
     d2 = np.maximum(ap2 - 2 * t * ap_ab + t**2 * ab2, 0.0).min(axis=-1)  # (C, n)
     p_to_c = np.where(member, np.sqrt(d2), 0.0).sum(axis=1) / np.maximum(counts, 1)
 
-    # dense centreline -> nearest rope pixel point
+    # dense centreline -> nearest rope pixel point: |c|^2 + min over p of (|p|^2 - 2 c.p),
+    # padding points at +inf so that they are never the nearest
     dense, on_line = resample_polylines(line, spacing)  # (C, M, 3), (C, M)
-    d2 = (dense**2).sum(-1)[..., None] + p2[:, None] - 2 * dense @ points.transpose(0, 2, 1)
-    d2 = np.where(member[:, None], d2, np.inf).min(axis=-1)  # (C, M)
+    p2_members = np.where(member, p2, np.inf)[:, None]  # (C, 1, n)
+    d2 = (dense**2).sum(-1) + (p2_members - 2 * _dots(dense, points)).min(axis=-1)  # (C, M)
     c_to_p = np.where(on_line, np.sqrt(np.maximum(d2, 0.0)), 0.0).sum(axis=1) / on_line.sum(1)
     return np.where(counts > 0, 0.5 * (p_to_c + c_to_p), np.nan)
