@@ -233,11 +233,24 @@ def _plan_ci(name: str, stat: dict | None, intervals: dict | None, key: str) -> 
     return found
 
 
-def plan_table(plan: dict, intervals: dict | None, oracle: dict | None = None) -> list[str]:
+def plan_table(
+    plan: dict,
+    intervals: dict | None,
+    oracle: dict | None = None,
+    others: dict[str, dict] | None = None,
+) -> list[str]:
     """The closed-loop planning table of a plan.json; oracle: a plan.json with
-    baselines.oracle on the same one-step trials (`ropedyn plan --oracle`), its row added."""
+    baselines.oracle on the same one-step trials (`ropedyn plan --oracle`), its row added;
+    others: {name: plan.json} of runs planned apart on the same trials (each with the cost its
+    settings name, shown beside it), their rows added after the plan's own runs."""
     s = plan["settings"]
     entries = dict(plan["runs"])
+    for name, other in (others or {}).items():
+        o = other["settings"]
+        same_goals = not o["goal_trials"] or o["goal_frames"] == s["goal_frames"]
+        if o["frames"] != s["frames"] or o["data"] != s["data"] or not same_goals:
+            raise SystemExit(f"{name}'s plan.json has other trials than the models'")
+        entries[f"{name}` (`{o['cost']}`)"] = other["runs"][name]
     note = ""
     if oracle is not None:
         o = oracle["settings"]

@@ -1,0 +1,214 @@
+"""Write docs/studies/fair-baselines-planning.md: the fair E2C and E2C++ planned, each with the
+cost that planned it best on the development file, on the sealed file's trials.
+
+    python studies/fair_baselines/report.py [--check]
+
+Every number on the page comes from these files; nothing is typed:
+
+    results/plan-study/e2c-fair/NAME-COST-H1.json        the development file: chooses the cost
+    results/fair-baselines/plan-sealed-NAME/plan.json    the sealed file, the chosen cost
+    results/centreline/plan-sealed/plan.json             the shipped models, the same trials
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "studies"))
+from generated import write_or_check  # noqa: E402  (the studies' page writer)
+
+PAGE = ROOT / "docs" / "studies" / "fair-baselines-planning.md"
+DEV = ROOT / "results" / "plan-study" / "e2c-fair"
+SEALED = ROOT / "results" / "fair-baselines"
+SHIPPED = ROOT / "results" / "centreline" / "plan-sealed" / "plan.json"
+MODELS = ("e2c-s0", "e2c++-s0")
+COSTS = ("latent", "bce")
+
+
+def _load(path: Path) -> dict:
+    if not path.is_file():
+        raise SystemExit(f"{path.relative_to(ROOT)} is missing: the page needs it")
+    return json.loads(path.read_text())
+
+
+def choice_key(r: dict) -> tuple[float, float]:
+    """What chose each model's cost on the development file: the mean goal success rate over
+    k = 3 and 5, then the one-step closed-loop IoU."""
+    rates = [g["success_rate"] for g in r["goals"].values()]
+    return sum(rates) / len(rates), r["closed_loop"]["iou"]["mean"]
+
+
+def chosen_costs() -> dict[str, str]:
+    """Each model's cost: the best `choice_key` on the development file."""
+    return {
+        name: max(COSTS, key=lambda c: choice_key(_load(DEV / f"{name}-{c}-H1.json")))
+        for name in MODELS
+    }
+
+
+def sealed_plans() -> dict[str, dict]:
+    """name -> its sealed plan.json, checked to hold the shipped models' one-step trials."""
+    shipped = _load(SHIPPED)["settings"]
+    plans = {}
+    for name in MODELS:
+        plan = _load(SEALED / f"plan-sealed-{name}" / "plan.json")
+        s = plan["settings"]
+        if s["frames"] != shipped["frames"] or s["goal_frames"] != shipped["goal_frames"]:
+            raise SystemExit(f"{name} was planned on other trials than the shipped models")
+        plans[name] = plan
+    return plans
+
+
+def _rate(g: dict) -> str:
+    ci = g.get("success_rate_ci")
+    return f"{g['success_rate']:.2f}" + ("" if ci is None else f" [{ci[0]:.2f}, {ci[1]:.2f}]")
+
+
+def _iou(c: dict) -> str:
+    ci = c["iou"].get("ci")
+    return f"{c['iou']['mean']:.3f}" + ("" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]")
+
+
+def dev_table() -> list[str]:
+    rows = [
+        "| model | cost | one-step IoU | k = 3 success | k = 5 success | seconds per plan |",
+        "|---|---|---|---|---|---|",
+    ]
+    chosen = chosen_costs()
+    for name in MODELS:
+        for cost in COSTS:
+            r = _load(DEV / f"{name}-{cost}-H1.json")
+            mark = " (chosen)" if chosen[name] == cost else ""
+            rows.append(
+                f"| `{name}` | `{cost}`{mark} | {_iou(r['closed_loop'])} | "
+                f"{_rate(r['goals']['3'])} | {_rate(r['goals']['5'])} | "
+                f"{r['plan_seconds']['mean']:.2f} |"
+            )
+    return rows
+
+
+def sealed_entries() -> dict[str, dict]:
+    """Row label -> plan entry: the fair baselines, the shipped models and the references."""
+    shipped = _load(SHIPPED)
+    entries = {
+        f"`{name}`, cost `{shipped['settings']['cost']}`": r for name, r in shipped["runs"].items()
+    }
+    for name, plan in sealed_plans().items():
+        entries[f"`{name}`, cost `{plan['settings']['cost']}`"] = plan["runs"][name]
+    entries.update({f"`{n}`": b for n, b in shipped["baselines"].items()})
+    return entries
+
+
+def sealed_table() -> list[str]:
+    rows = [
+        "| policy | one-step IoU | k = 3 success | cm | actions | k = 5 success | cm | actions "
+        "| action score | state score (pixel mean) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for label, r in sealed_entries().items():
+        cells = [_iou(r["closed_loop"])]
+        for k in ("3", "5"):
+            g = (r.get("goals") or {}).get(k)
+            cells += (
+                ["-", "-", "-"]
+                if g is None
+                else [
+                    _rate(g),
+                    f"{100 * g['centreline_m']['mean']:.2f}",
+                    f"{g['actions_taken']['mean']:.1f}",
+                ]
+            )
+        for key, digits in (("action_score", 2), ("state_score", 4)):
+            v = r.get(key)
+            cells.append("-" if v is None else f"{v['mean']:.{digits}f} +- {v['std']:.{digits}f}")
+        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def verdict() -> str:
+    shipped = _load(SHIPPED)
+    lld = shipped["runs"]["lld"]
+    no_op = shipped["baselines"]["no_op"]["closed_loop"]["iou"]["mean"]
+    words = []
+    for name, plan in sealed_plans().items():
+        r = plan["runs"][name]
+        one = r["closed_loop"]["iou"]["mean"]
+        rates = {k: g["success_rate"] for k, g in r["goals"].items()}
+        ci = r["closed_loop"]["iou"].get("ci")
+        above = ci is not None and ci[0] > no_op
+        words.append(
+            f"`{name}` (cost `{plan['settings']['cost']}`) ends one-step trials at IoU {one:.3f} "
+            f"({'above' if above else 'not clearly above'} no-op's {no_op:.3f}) and reaches "
+            f"{rates['3']:.2f} / {rates['5']:.2f} of the goals 3 / 5 actions away, against "
+            f"`lld`'s {lld['closed_loop']['iou']['mean']:.3f} and "
+            f"{lld['goals']['3']['success_rate']:.2f} / {lld['goals']['5']['success_rate']:.2f}"
+        )
+    return "; ".join(words) + "."
+
+
+def page() -> str:
+    some = _load(DEV / f"{MODELS[0]}-{COSTS[0]}-H1.json")
+    dev = _load(DEV / "baselines.json")["settings"]
+    sealed = next(iter(sealed_plans().values()))["settings"]
+    lines = [
+        "# The fair E2C and E2C++, planned",
+        "",
+        "**Question.** `e2c-s0` and `e2c++-s0` are E2C and E2C++ trained as their paper says "
+        "on the `default` preset's autoencoder, the same latent size and the same data "
+        "([e2c-fairness.md](e2c-fairness.md)). They had been evaluated but never planned. "
+        "Which planning cost suits each, and how do they plan beside `lld`?",
+        "",
+        f"**Data and roles.** The cost of each is chosen on the development file "
+        f"`{Path(dev['data']).name}` (seed 1): {dev['trials']} one-step trials and "
+        f"{max(dev['goal_trials'].values())} goal trials per k, seed {dev['seed']}, by the mean "
+        "success rate over k = 3 and 5, then the one-step IoU; so few trials tell only large "
+        "differences apart (a rate of 10 trials moves in steps of 0.1). Then each is planned "
+        "once with its "
+        f"cost on the sealed file `{Path(sealed['data']).name}`: {sealed['trials']} one-step "
+        f"trials and {max(sealed['goal_trials'].values())} goals per k, the very trials of "
+        "the shipped models ([centreline.md](centreline.md)).",
+        "",
+        f"**Budget, machine, seed.** Each model trained 5 joint epochs from the default's "
+        f"autoencoder (`ropedyn train --model e2c|e2c++ --preset default --set "
+        "train.order=joint --set train.window=1 --set train.epochs_joint=5 --set "
+        "train.patience=0 --set train.lr=3e-4 --init-autoencoder pretrained:default --seed 0 "
+        f"--threads 1`); {some['machine']['cpu']}, {some['machine']['cores_available']} cores, "
+        "one thread per job, beside one or two other one-thread jobs; seed 0.",
+        "",
+        "**Rerun.** `python studies/planning/planning.py --data test2k.h5 --split all --run "
+        "e2c-s0=runs/e2c-s0 --run e2c++-s0=runs/e2c++-s0 --costs latent bce --horizons 1 "
+        f"--trials {dev['trials']} --goal-trials {max(dev['goal_trials'].values())} --seed 0 "
+        "--out results/plan-study/e2c-fair`, then for "
+        "each model `ropedyn plan --runs runs/NAME --data sealed2k.h5 --split all "
+        "--goal-trials 50 --threads 1 --cost COST --out results/fair-baselines/plan-sealed-NAME` "
+        "and `python studies/fair_baselines/report.py`.",
+        "",
+        "## The development file: which cost",
+        "",
+        *dev_table(),
+        "",
+        "## The sealed file",
+        "",
+        "Closed loop in MuJoCo; 95% intervals resample whole episodes; the goal columns are "
+        "the success rate within 10 actions, the final centreline error and the actions taken. "
+        "The action and state scores are the paper's Table I measures (README, Results):",
+        "",
+        *sealed_table(),
+        "",
+        "## Verdict",
+        "",
+        verdict(),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return write_or_check(PAGE, page, __doc__.splitlines()[0], argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
