@@ -348,6 +348,23 @@ def cost_lines() -> list[str]:
             "iteration runs 100 candidates through the four symmetric copies of a four-layer "
             "transformer over 21 vertices."
         )
+    floor = _load(ROOT / "benchmarks" / "results" / "cem.json")
+    if floor is not None:
+        out.append(
+            f"- The optimiser alone (`python benchmarks/cem.py`, `benchmarks/results/cem.json`): "
+            f"CEM at N = {floor['cem']['population']} with a cost that costs nothing converges "
+            f"in {floor['iterations_median']:.0f} iterations and {1000 * floor['median_s']:.0f} ms "
+            f"median ({1000 * floor['seconds_per_iteration']:.1f} ms an iteration); "
+            f"{_machine(floor['machine'])}. "
+            + (
+                "So no model reaches 0.02 s a step with this optimiser at these settings: the "
+                "sampling, fitting and KL stop of its small tensors take longer by themselves."
+                if floor["median_s"] > 0.02
+                else "That leaves the model "
+                f"{1000 * (0.02 - floor['median_s']) / floor['iterations_median']:.1f} ms an "
+                "iteration within 0.02 s a step."
+            )
+        )
     return out or ["(not run yet)"]
 
 
