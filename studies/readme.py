@@ -9,6 +9,9 @@ files; nothing is typed:
     results/centreline/evaluate-sealed-image/metrics.json   prediction, sealed test file
     results/centreline/plan-sealed/plan.json                 planning, sealed test file
     results/oracle/plan-sealed/plan.json                     its upper bound (`plan --oracle`)
+    results/fair-baselines/plan-sealed-NAME/plan.json        the fair E2C and E2C++, planned
+    results/paper-preset/plan-sealed/plan.json               the paper preset's one-step plans,
+                                                             once it has them
     docs/results/full/results.json                           the paper's claims
 """
 
@@ -29,6 +32,24 @@ BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 SEALED = ROOT / "results" / "centreline"
 FULL = ROOT / "docs" / "results" / "full" / "results.json"
 ORACLE = ROOT / "results" / "oracle" / "plan-sealed" / "plan.json"
+FAIR = ROOT / "results" / "fair-baselines"
+PAPER = ROOT / "results" / "paper-preset"
+
+
+FAIR_RUNS = ("e2c-s0", "e2c++-s0")
+
+
+def other_plans() -> dict[str, dict]:
+    """Runs planned apart on the sealed file's trials: {run name: its plan.json}; of the fair
+    baselines, those planned so far (docs/studies/fair-baselines-planning.md names the rest)."""
+    plans = {
+        name: _load(FAIR / f"plan-sealed-{name}" / "plan.json")
+        for name in FAIR_RUNS
+        if (FAIR / f"plan-sealed-{name}" / "plan.json").is_file()
+    }
+    if (PAPER / "plan-sealed" / "plan.json").is_file():
+        plans["paper"] = _load(PAPER / "plan-sealed" / "plan.json")
+    return plans
 
 
 def _load(path: Path) -> dict:
@@ -85,18 +106,36 @@ def planning() -> list[str]:
     )  # intervals of a file from before plan.json had them
     intervals = _load(old) if old.is_file() else None
     oracle = _load(ORACLE) if ORACLE.is_file() else None
-    rows = plan_table(plan, intervals, oracle)
+    rows = plan_table(plan, intervals, oracle, other_plans())
     out = ["**Planning**, " + rows[0][0].lower() + rows[0][1:], *rows[1:]]
-    said = planning_words(plan, oracle)
+    said = planning_words(plan, oracle, other_plans())
     return out + (["", said] if said else [])
 
 
-def planning_words(plan: dict, oracle: dict | None) -> str:
-    """In plain words: models that plan no better than doing nothing, and what the oracle's
-    row means beside the models'."""
+def planning_words(plan: dict, oracle: dict | None, others: dict[str, dict]) -> str:
+    """In plain words: the rows planned apart, models that plan no better than doing nothing,
+    and what the oracle's row means beside the models'."""
     one_step = {n: r["closed_loop"]["iou"]["mean"] for n, r in plan["runs"].items()}
+    one_step.update({n: o["runs"][n]["closed_loop"]["iou"]["mean"] for n, o in others.items()})
     no_op = plan["baselines"]["no_op"]["closed_loop"]["iou"]["mean"]
-    words = []
+    fair = [n for n in FAIR_RUNS if n in others]
+    missing = [f"`{n}`" for n in FAIR_RUNS if n not in others]
+    parts = []
+    if fair:
+        parts.append(
+            f"{' and '.join(f'`{n}`' for n in fair)} {'is' if len(fair) == 1 else 'are'} the "
+            "fair E2C baseline(s) on the default's autoencoder, with the cost that planned best "
+            "on the development file "
+            "([docs/studies/fair-baselines-planning.md](docs/studies/fair-baselines-planning.md))"
+            + (f"; {', '.join(missing)} is not planned yet" if missing else "")
+        )
+    if "paper" in others:
+        parts.append(
+            "`paper` is the paper's preset after a CPU's budget of training, with the paper's "
+            "cost, on the one-step goals only "
+            "([docs/studies/paper-preset.md](docs/studies/paper-preset.md))"
+        )
+    words = ["; ".join(parts) + "."] if parts else []
     losers = [f"`{n}`" for n, v in one_step.items() if v <= no_op]
     if losers:
         words.append(
@@ -108,7 +147,8 @@ def planning_words(plan: dict, oracle: dict | None) -> str:
         best = max(one_step, key=one_step.get)
         searched = o["simulated_per_plan"]["mean"]
         population = plan["settings"]["cem"]["population"]
-        scored = min(population * r["iterations"]["mean"] for r in plan["runs"].values())
+        planned = [*plan["runs"].values(), *(o["runs"][n] for n, o in others.items())]
+        scored = min(population * r["iterations"]["mean"] for r in planned)
         goals = o.get("goals") or {}
         reached = ", ".join(
             f"k = {k}: {g['success_rate']:.2f} of {g['trials']}" for k, g in goals.items()
@@ -144,6 +184,7 @@ def table_one() -> list[str]:
     """The paper's Table I beside the same scores of the planned models on the sealed file."""
     plan = _load(SEALED / "plan-sealed" / "plan.json")
     entries = dict(plan["runs"])
+    entries.update({name: other["runs"][name] for name, other in other_plans().items()})
     if ORACLE.is_file():
         entries["oracle"] = _load(ORACLE)["baselines"]["oracle"]
     entries["random"] = plan["baselines"]["random"]

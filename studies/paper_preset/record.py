@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--autoencoder-run", type=Path, required=True)
     p.add_argument("--dynamics-run", type=Path, required=True)
     p.add_argument("--evaluate", type=Path, required=True)
-    p.add_argument("--plan", type=Path, required=True)
+    p.add_argument("--plan", type=Path, help="the planning's folder, once it has finished")
     p.add_argument("--stop", required=True, help="how the autoencoder stage's budget was set")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "paper-preset")
     args = p.parse_args(argv)
@@ -75,11 +75,13 @@ def main(argv: list[str] | None = None) -> None:
     }
     args.out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(args.out / "training.json", record)
-    for src, name in (
+    copies = [
         (args.evaluate / "metrics.json", "evaluate-sealed-image/metrics.json"),
         (args.evaluate / "comparison.png", "evaluate-sealed-image/comparison.png"),
-        (args.plan / "plan.json", "plan-sealed/plan.json"),
-    ):
+    ]
+    if args.plan is not None:
+        copies.append((args.plan / "plan.json", "plan-sealed/plan.json"))
+    for src, name in copies:
         (args.out / name).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(src, args.out / name)
     print(f"wrote {args.out}")

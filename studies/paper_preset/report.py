@@ -42,8 +42,26 @@ def _ci(entry: dict, i: int, digits: int = 3, scale: float = 1.0) -> str:
     return text + f" [{scale * ci[0]:.{digits}f}, {scale * ci[1]:.{digits}f}]"
 
 
+def paper_parameters() -> int:
+    """The `paper` preset's `lld`, counted on the meta device (nothing allocated)."""
+    from ropedyn.config import get_preset
+    from ropedyn.models.registry import parameter_count
+
+    return parameter_count("lld", get_preset("paper").model_config)
+
+
 def _machine(m: dict) -> str:
     return f"{m['cpu']}, {m['cores_available']} cores"
+
+
+def _span(values: list[float], digits: int) -> str:
+    """'219-327', or one value when there is one."""
+    low, high = f"{min(values):.{digits}f}", f"{max(values):.{digits}f}"
+    return low if low == high else f"{low}-{high}"
+
+
+def _epochs(n: int) -> str:
+    return f"{n} epoch" + ("" if n == 1 else "s")
 
 
 def training_table(t: dict) -> list[str]:
@@ -57,8 +75,8 @@ def training_table(t: dict) -> list[str]:
         rate = [e["samples_per_s"] for e in epochs]
         kept = [e["epoch"] for e in epochs if e["best"]]
         rows.append(
-            f"| {stage} | {len(epochs)} ({t['paper_epochs'][stage]}) | {min(secs):.0f}-"
-            f"{max(secs):.0f} | {min(rate):.1f}-{max(rate):.1f} | "
+            f"| {stage} | {len(epochs)} ({t['paper_epochs'][stage]}) | {_span(secs, 0)} | "
+            f"{_span(rate, 1)} | "
             f"{epochs[0]['val_total']:.1f} -> {epochs[-1]['val_total']:.1f} | "
             f"{kept[-1] if kept else '-'} |"
         )
@@ -119,7 +137,7 @@ def planning_table(plan: dict, shipped: dict) -> list[str]:
     return rows
 
 
-def verdict(m: dict, plan: dict, shipped: dict) -> str:
+def verdict(m: dict, plan: dict | None, shipped: dict) -> str:
     paper, lld, copy = m["runs"]["paper"], m["runs"]["lld"], m["baselines"]["copy"]
     # lld's paired differences are lld minus the first run, `paper`
     diff = lld["vs_first"]["iou"]
@@ -139,6 +157,8 @@ def verdict(m: dict, plan: dict, shipped: dict) -> str:
             f"(difference [{-hi:.3f}, {-lo:.3f}]) and {beat} `copy`'s "
             f"{copy['iou']['mean'][i]:.3f}"
         )
+    if plan is None:
+        return "At this budget, " + "; ".join(words) + "."
     p = plan["runs"]["paper"]["closed_loop"]["iou"]["mean"]
     s = shipped["runs"]["lld"]["closed_loop"]["iou"]["mean"]
     n = plan["baselines"]["no_op"]["closed_loop"]["iou"]["mean"]
@@ -152,7 +172,8 @@ def verdict(m: dict, plan: dict, shipped: dict) -> str:
 def page() -> str:
     t = _load(RESULTS / "training.json")
     m = _load(RESULTS / "evaluate-sealed-image" / "metrics.json")
-    plan = _load(RESULTS / "plan-sealed" / "plan.json")
+    planned = (RESULTS / "plan-sealed" / "plan.json").is_file()
+    plan = _load(RESULTS / "plan-sealed" / "plan.json") if planned else None
     shipped = _load(SHIPPED_PLAN)
     ae, dyn = t["stages"]["autoencoder"], t["stages"]["dynamics"]
     hours = (sum(e["seconds"] for e in ae) + sum(e["seconds"] for e in dyn)) / 3600
@@ -162,19 +183,22 @@ def page() -> str:
         "",
         "**Question.** Every other study trains the `default` preset. How does the `paper` "
         "preset, the paper's design as written (K and L from the image through a seven-conv "
-        "branch and two 6400-wide heads: 115,941,125 parameters, a ReLU latent, batch 32 at "
-        "a rate of 1e-3, +-10 px shifts and both flips, two stages), do beside the shipped "
+        f"branch and two 6400-wide heads: {paper_parameters():,} parameters, a ReLU latent, "
+        f"batch {t['train']['batch_size']} at a rate of {t['train']['lr']:g}, +-10 px shifts "
+        "and both flips, two stages), do beside the shipped "
         "`lld` when it trains as long as a CPU allows in a session?",
         "",
         f"**Data and roles.** `{t['data']}` (seed 0) trains; its validation split keeps each "
         "stage's best epoch and chooses the mask threshold (`ropedyn calibrate`). The numbers "
         f"below are measured on the sealed test file `{Path(data['path']).name}` "
-        f"({data['n_windows']} ten-step windows, "
+        f"({data['n_windows']} ten-step windows, evenly spaced among its "
+        f"{data['n_windows_in_split']}, "
         f"{m['evaluation']['intervals']['episodes']} episodes); nothing on this page chose a "
         "setting, and the `paper` preset's settings are the paper's.",
         "",
-        f"**Budget, machine, seed.** {len(ae)} autoencoder epochs ({t['budget']['autoencoder']}) "
-        f"and {len(dyn)} dynamics epochs, {hours:.1f} hours in all, against the paper's "
+        f"**Budget, machine, seed.** {_epochs(len(ae))} of the autoencoder stage "
+        f"({t['budget']['autoencoder']}) and {_epochs(len(dyn))} of the dynamics stage, "
+        f"{hours:.1f} hours of epochs in all, against the paper's "
         f"{t['paper_epochs']['autoencoder']} + {t['paper_epochs']['dynamics']}; "
         f"{t['threads']} torch thread, beside one or two other one-thread jobs; "
         f"{_machine(t['machine'])}; seed {t['train']['seed']}. The two stages ran as two "
@@ -192,7 +216,8 @@ def page() -> str:
         "--init-autoencoder runs/paper-s0",
         "ropedyn calibrate --run runs/paper-dyn-s0 --threads 1",
         "ropedyn evaluate --runs runs/paper-dyn-s0 pretrained:default --names paper lld "
-        "--data sealed2k.h5 --split all --steps 10 --threads 1 --out runs/paper/evaluate",
+        "--data sealed2k.h5 --split all --steps 10 --max-windows 240 --threads 1 "
+        "--out runs/paper/evaluate",
         "ropedyn plan --runs runs/paper-dyn-s0 --names paper --data sealed2k.h5 --split all "
         "--goal-steps --cost bce --threads 1 --out runs/paper/plan",
         "python studies/paper_preset/record.py --autoencoder-run runs/paper-s0 "
@@ -215,14 +240,24 @@ def page() -> str:
         "",
         "## Planning",
         "",
-        f"{plan['settings']['trials']} one-step trials of the sealed file, in closed loop in "
-        "MuJoCo, CEM H = 1, N = "
-        f"{plan['settings']['cem']['population']}: the same trials as the shipped models' "
-        "([centreline.md](centreline.md)). `paper` plans with the paper's cost, `bce`; `lld` "
-        "with its own, `latent`. The paper's 115M-parameter dynamics make every candidate "
-        "cost a pass of its L head, so no goal trials were run:",
-        "",
-        *planning_table(plan, shipped),
+        *(
+            [
+                f"{plan['settings']['trials']} one-step trials of the sealed file, in closed "
+                "loop in MuJoCo, CEM H = 1, N = "
+                f"{plan['settings']['cem']['population']}: the same trials as the shipped "
+                "models' ([centreline.md](centreline.md)). `paper` plans with the paper's "
+                "cost, `bce`; `lld` with its own, `latent`. The paper's 115M-parameter dynamics "
+                "make every candidate cost a pass of its L head, so no goal trials were run:",
+                "",
+                *planning_table(plan, shipped),
+            ]
+            if planned
+            else [
+                "Not planned yet: the command above (100 one-step trials of the sealed file, "
+                "cost `bce`, the shipped models' trials) had not finished when this page was "
+                "written."
+            ]
+        ),
         "",
         "## Verdict",
         "",
