@@ -28,6 +28,12 @@ MODELS = ("e2c-s0", "e2c++-s0")
 COSTS = ("latent", "bce")
 
 
+def planned() -> tuple[str, ...]:
+    """The models planned so far: those with their sealed plan.json (the page names the others
+    as not planned yet)."""
+    return tuple(m for m in MODELS if (SEALED / f"plan-sealed-{m}" / "plan.json").is_file())
+
+
 def _load(path: Path) -> dict:
     if not path.is_file():
         raise SystemExit(f"{path.relative_to(ROOT)} is missing: the page needs it")
@@ -45,7 +51,7 @@ def chosen_costs() -> dict[str, str]:
     """Each model's cost: the best `choice_key` on the development file."""
     return {
         name: max(COSTS, key=lambda c: choice_key(_load(DEV / f"{name}-{c}-H1.json")))
-        for name in MODELS
+        for name in planned()
     }
 
 
@@ -53,7 +59,7 @@ def sealed_plans() -> dict[str, dict]:
     """name -> its sealed plan.json, checked to hold the shipped models' one-step trials."""
     shipped = _load(SHIPPED)["settings"]
     plans = {}
-    for name in MODELS:
+    for name in planned():
         plan = _load(SEALED / f"plan-sealed-{name}" / "plan.json")
         s = plan["settings"]
         if s["frames"] != shipped["frames"] or s["goal_frames"] != shipped["goal_frames"]:
@@ -78,7 +84,7 @@ def dev_table() -> list[str]:
         "|---|---|---|---|---|---|",
     ]
     chosen = chosen_costs()
-    for name in MODELS:
+    for name in planned():
         for cost in COSTS:
             r = _load(DEV / f"{name}-{cost}-H1.json")
             mark = " (chosen)" if chosen[name] == cost else ""
@@ -203,6 +209,14 @@ def page() -> str:
         verdict(),
         "",
     ]
+    waiting = [f"`{m}`" for m in MODELS if m not in planned()]
+    if waiting:
+        lines += [
+            f"Not planned yet: {', '.join(waiting)}. Its training (the same command) stopped "
+            "before its five epochs for lack of time and resumes where it stopped; then the "
+            "commands above plan it.",
+            "",
+        ]
     return "\n".join(lines)
 
 
