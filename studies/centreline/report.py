@@ -248,7 +248,8 @@ def plan_table(
     for name, other in (others or {}).items():
         o = other["settings"]
         same_goals = not o["goal_trials"] or o["goal_frames"] == s["goal_frames"]
-        if o["frames"] != s["frames"] or o["data"] != s["data"] or not same_goals:
+        same_file = Path(o["data"]).name == Path(s["data"]).name
+        if o["frames"] != s["frames"] or not same_file or not same_goals:
             raise SystemExit(f"{name}'s plan.json has other trials than the models'")
         entries[f"{name}` (`{o['cost']}`)"] = other["runs"][name]
     note = ""
