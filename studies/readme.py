@@ -124,7 +124,8 @@ def planning_words(plan: dict, oracle: dict | None, others: dict[str, dict]) -> 
     if fair:
         parts.append(
             f"{' and '.join(f'`{n}`' for n in fair)} {'is' if len(fair) == 1 else 'are'} the "
-            "fair E2C baseline(s) on the default's autoencoder, with the cost that planned best "
+            f"fair E2C baseline{'' if len(fair) == 1 else 's'} on the default's autoencoder, "
+            "with the cost that planned best "
             "on the development file "
             "([docs/studies/fair-baselines-planning.md](docs/studies/fair-baselines-planning.md))"
             + (f"; {', '.join(missing)} is not planned yet" if missing else "")

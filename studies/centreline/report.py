@@ -245,13 +245,15 @@ def plan_table(
     settings name, shown beside it), their rows added after the plan's own runs."""
     s = plan["settings"]
     entries = dict(plan["runs"])
+    labels: dict[str, str] = {}
     for name, other in (others or {}).items():
         o = other["settings"]
         same_goals = not o["goal_trials"] or o["goal_frames"] == s["goal_frames"]
         same_file = Path(o["data"]).name == Path(s["data"]).name
         if o["frames"] != s["frames"] or not same_file or not same_goals:
             raise SystemExit(f"{name}'s plan.json has other trials than the models'")
-        entries[f"{name}` (`{o['cost']}`)"] = other["runs"][name]
+        entries[name] = other["runs"][name]
+        labels[name] = f"`{name}` (`{o['cost']}`)"
     note = ""
     if oracle is not None:
         o = oracle["settings"]
@@ -282,7 +284,8 @@ def plan_table(
         "|---|---|---|" + "---|---|---|" * len(ks),
     ]
     for name, r in entries.items():
-        rows.append(f"| `{name}` | " + " | ".join(_plan_cells(name, r, ks, intervals)) + " |")
+        label = labels.get(name, f"`{name}`")
+        rows.append(f"| {label} | " + " | ".join(_plan_cells(name, r, ks, intervals)) + " |")
     return rows
 
 
