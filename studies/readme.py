@@ -17,6 +17,7 @@ files; nothing is typed:
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 from pathlib import Path
@@ -52,6 +53,7 @@ def other_plans() -> dict[str, dict]:
     return plans
 
 
+@functools.cache  # the page reads some files from several places
 def _load(path: Path) -> dict:
     if not path.is_file():
         raise SystemExit(f"{path.relative_to(ROOT)} is missing: the README's tables need it")

@@ -12,6 +12,7 @@ Every number on the page comes from these files; nothing is typed:
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 from pathlib import Path
@@ -34,6 +35,7 @@ def planned() -> tuple[str, ...]:
     return tuple(m for m in MODELS if (SEALED / f"plan-sealed-{m}" / "plan.json").is_file())
 
 
+@functools.cache  # the page reads some files from several places
 def _load(path: Path) -> dict:
     if not path.is_file():
         raise SystemExit(f"{path.relative_to(ROOT)} is missing: the page needs it")
