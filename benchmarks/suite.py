@@ -26,7 +26,7 @@ OUT = ROOT / "benchmarks" / "results" / "suite.json"
 PAGE = ROOT / "docs" / "architecture.md"
 BEGIN, END = "<!-- suite:begin -->", "<!-- suite:end -->"
 DURATION = re.compile(r"^(\d+\.\d+)s (setup|call|teardown)\s+(\S+)$")
-TEST_COMMAND = ".venv/bin/python -m pytest -q"
+TEST_COMMAND = "PYTHONDONTWRITEBYTECODE= .venv/bin/python -m pytest -q"
 PLAIN_SETUP = 'python3 -m venv .venv && .venv/bin/pip install -q -e ".[dev]"'
 SUMMARY = re.compile(r"^=*\s*(.*(passed|failed).* in [\d.]+s.*?)\s*=*$")
 
@@ -47,16 +47,15 @@ def parse(log: str) -> dict:
     return {"summary": summary, "failed": failed, "slowest": slowest}
 
 
-def readme_command(readme: Path = ROOT / "README.md") -> tuple[str, list[str]]:
-    """The README's first command, split into its set-up (a shell line) and its test command
-    (`.venv/bin/python -m pytest -q`, as a list): what CI (.ci/run) runs, benchmarked as it is."""
+def readme_command(readme: Path = ROOT / "README.md") -> tuple[str, str]:
+    """The README's first command, split into its set-up and its test command (two shell
+    lines; the tests `PYTHONDONTWRITEBYTECODE= .venv/bin/python -m pytest -q`): what CI
+    (.ci/run) runs, benchmarked as it is."""
     text = readme.read_text()
     block = text.split("```bash\n", 1)[1].split("```", 1)[0]
     joined = block.replace("\\\n", " ")
     line = next(ln for ln in joined.splitlines() if ln.rstrip().endswith(TEST_COMMAND))
-    return line.rstrip()[: -len(TEST_COMMAND)].rstrip().removesuffix("&&").strip(), (
-        TEST_COMMAND.split()
-    )
+    return line.rstrip()[: -len(TEST_COMMAND)].rstrip().removesuffix("&&").strip(), TEST_COMMAND
 
 
 def _set_up(clone: Path, setup: str) -> float:
@@ -80,8 +79,8 @@ def clean_run(plain_pip: bool = False) -> tuple[str, float, float, float | None]
         subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
         setup = _set_up(clone, setup_cmd)
         start = time.perf_counter()
-        test = [*test_cmd, "--durations=20", "-p", "no:cacheprovider"]
-        done = subprocess.run(test, cwd=clone, capture_output=True, text=True)
+        test = f"{test_cmd} --durations=20 -p no:cacheprovider"
+        done = subprocess.run(["bash", "-c", test], cwd=clone, capture_output=True, text=True)
         return done.stdout + done.stderr, setup, time.perf_counter() - start, plain
 
 

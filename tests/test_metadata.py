@@ -155,8 +155,8 @@ def test_ci_runs_the_readme_command_and_the_suite_benchmark_times_it() -> None:
     finally:
         sys.path.remove(str(ROOT / "benchmarks"))
     setup, tests = suite.readme_command()
-    assert tests == [".venv/bin/python", "-m", "pytest", "-q"]
+    assert tests == "PYTHONDONTWRITEBYTECODE= .venv/bin/python -m pytest -q"
     assert setup.startswith("python3 -m venv .venv && ") and "pip install" in setup
-    assert " ".join(f"{setup} && {' '.join(tests)}".split()) == " ".join(
+    assert " ".join(f"{setup} && {tests}".split()) == " ".join(
         command.replace("\\\n", " ").split()
     )
