@@ -157,6 +157,4 @@ def test_ci_runs_the_readme_command_and_the_suite_benchmark_times_it() -> None:
     setup, tests = suite.readme_command()
     assert tests == "PYTHONDONTWRITEBYTECODE= .venv/bin/python -m pytest -q"
     assert setup.startswith("python3 -m venv .venv && ") and "pip install" in setup
-    assert " ".join(f"{setup} && {tests}".split()) == " ".join(
-        command.replace("\\\n", " ").split()
-    )
+    assert " ".join(f"{setup} && {tests}".split()) == " ".join(command.replace("\\\n", " ").split())

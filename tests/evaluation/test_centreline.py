@@ -96,6 +96,31 @@ def test_matches_a_per_sample_reference() -> None:
         assert float(err[i]) == pytest.approx(reference_error(masks[i], lines[i]), rel=1e-9)
 
 
+def test_the_band_along_the_rope_gives_the_exact_error() -> None:
+    """d(C -> P) looks first at the pixels near the centreline; each kind of mask that takes a
+    different path through it scores what the per-sample reference does: mostly on (as a
+    blurry prediction), a rope far from its line (no pixel in the band), a rope beside a
+    distant blob, and half a rope whose other half lies beside the line (the second pass)."""
+    rng = np.random.default_rng(1)
+    lines = np.stack([rope(0.03, p) for p in range(5)])
+    masks = np.stack(
+        [
+            (rng.random((50, 50)) > 0.2),
+            RASTER.rasterise(rope(0.03, 1.0, shift=(0, 0.12))) > 0.5,
+            (RASTER.rasterise(lines[2]) > 0.5) | (np.arange(50)[:, None] < 4),
+            np.where(  # half of the rope on its line, the other half 6 cm beside it
+                np.arange(50)[None] < 25,
+                RASTER.rasterise(lines[3]) > 0.5,
+                RASTER.rasterise(rope(0.03, 3, shift=(0, 0.06))) > 0.5,
+            ),
+            RASTER.rasterise(lines[4]) > 0.5,
+        ]
+    ).astype(np.float32)
+    err = centreline_error_m(torch.from_numpy(masks), lines, CAMERA, HEIGHT)
+    for i in range(len(masks)):
+        assert float(err[i]) == pytest.approx(reference_error(masks[i], lines[i]), rel=1e-9), i
+
+
 def test_resampling_and_helpers() -> None:
     lines = np.stack([rope(0.04), rope(0.0)])
     dense, member = resample_polylines(lines, 0.005)

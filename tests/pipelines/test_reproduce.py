@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -281,3 +282,28 @@ def test_a_scale_sets_rigid_copies_of_every_job_or_leaves_the_presets() -> None:
     assert {job.config["train"]["augment_world"] for job in small} == {0}
     with pytest.raises(ValueError, match="augment_world"):
         replace(SCALES["small"], augment_world=-1)
+
+
+def test_the_full_scale_reports_on_the_sealed_file_and_the_others_on_the_next_seed() -> None:
+    from ropedyn.pipelines.scales import SEALED_SEED
+
+    assert SCALES["full"].held_out_seed == SEALED_SEED != SCALES["full"].seed
+    assert TINY.held_out_seed == SCALES["small"].held_out_seed == 1
+    docs = (Path(__file__).resolve().parents[2] / "docs" / "evaluation.md").read_text()
+    assert f"--transitions 2000 --seed {SEALED_SEED}" in docs  # the sealed file users simulate
+    with pytest.raises(ValueError, match="another seed than training"):
+        replace(TINY, test_seed=TINY.seed)
+
+
+def test_a_folder_written_before_the_held_out_seed_existed_is_the_same_scale(tmp_path) -> None:
+    from ropedyn.pipelines.reproduce import _check_same_scale
+
+    out = tmp_path / "old"
+    out.mkdir()
+    _check_same_scale(out, TINY)
+    written = json.loads((out / "scale.json").read_text())
+    del written["test_seed"]  # as a folder of an earlier version holds it
+    (out / "scale.json").write_text(json.dumps(written))
+    _check_same_scale(out, TINY)  # its default (seed + 1) is what that folder used
+    with pytest.raises(ValueError, match="other settings"):
+        _check_same_scale(out, replace(TINY, test_seed=7))

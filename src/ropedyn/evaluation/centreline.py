@@ -32,6 +32,9 @@ DEFAULT_SPACING = 0.005
 DEFAULT_HEIGHT = 0.006
 """Plane height for back-projection when the data gives no rope radius (the simulator's)."""
 _CHUNK = 16  # samples per block; the largest is C x M x n doubles, 16 x 121 x 2500 (39 MB)
+_BAND = 0.03
+"""d(C -> P) first looks only at the rope pixels this close to C (metres, about two pixels):
+exact wherever every point of C finds one within the band (see `_line_to_points`)."""
 
 
 def rope_height(settings: dict) -> float:
@@ -164,10 +167,52 @@ def _chunk_error(on: np.ndarray, lines: np.ndarray, grid: np.ndarray, spacing: f
     d2 = np.maximum(ap2 - 2 * t * ap_ab + t**2 * ab2, 0.0).min(axis=-1)  # (C, n)
     p_to_c = np.where(member, np.sqrt(d2), 0.0).sum(axis=1) / np.maximum(counts, 1)
 
-    # dense centreline -> nearest rope pixel point: |c|^2 + min over p of (|p|^2 - 2 c.p),
-    # padding points at +inf so that they are never the nearest
     dense, on_line = resample_polylines(line, spacing)  # (C, M, 3), (C, M)
-    p2_members = np.where(member, p2, np.inf)[:, None]  # (C, 1, n)
-    d2 = (dense**2).sum(-1) + (p2_members - 2 * _dots(dense, points)).min(axis=-1)  # (C, M)
+    d2 = _line_to_points(dense, on_line, points, p2, member, np.where(member, d2, np.inf))
     c_to_p = np.where(on_line, np.sqrt(np.maximum(d2, 0.0)), 0.0).sum(axis=1) / on_line.sum(1)
     return np.where(counts > 0, 0.5 * (p_to_c + c_to_p), np.nan)
+
+
+def _nearest_d2(dense: np.ndarray, points: np.ndarray, p2: np.ndarray, member: np.ndarray):
+    """Squared distance from each dense centreline point to its nearest member point:
+    |c|^2 + min over p of (|p|^2 - 2 c.p), non-members at +inf so that they are never the
+    nearest. dense (C, M, 3), points (C, n, 3), p2 and member (C, n) -> (C, M)."""
+    p2_members = np.where(member, p2, np.inf)[:, None]  # (C, 1, n)
+    return (dense**2).sum(-1) + (p2_members - 2 * _dots(dense, points)).min(axis=-1)
+
+
+def _line_to_points(dense, on_line, points, p2, member, to_line2):
+    """d(C -> P)'s squared distances (C, M), exactly, looking only at the rope pixels near the
+    centreline (to_line2: each pixel's squared distance to it, C x n; on_line: which of the M
+    dense points are real, C x M).
+
+    A pixel p lies at least its distance to C from every point c of C. So once each c has a
+    pixel within u, no pixel farther than u from C can be nearer to any c. The first pass looks
+    at the pixels within `_BAND` of C; a sample where some c found none that close is done
+    again over the pixels within the farthest distance found. A blurry prediction lights most
+    of the image, but only a strip along the rope matters: a few hundred of its 2,500 pixels."""
+    near = _nearest_in(dense, points, p2, member & (to_line2 <= _BAND**2))
+    reach = np.where(on_line, near, -np.inf).max(axis=1)  # (C,): the farthest nearest found
+    again = reach > _BAND**2
+    if again.any():
+        near[again] = _nearest_in(
+            dense[again],
+            points[again],
+            p2[again],
+            member[again] & (to_line2[again] <= reach[again, None]),
+        )
+    return near
+
+
+def _nearest_in(dense, points, p2, subset):
+    """`_nearest_d2` over each sample's subset of points, gathered first when it is small."""
+    n_sub = int(subset.sum(axis=1).max(initial=0))
+    if n_sub == 0 or n_sub >= 0.5 * points.shape[1]:
+        return _nearest_d2(dense, points, p2, subset)
+    order = np.argsort(~subset, axis=1, kind="stable")[:, :n_sub]  # each sample's subset first
+    return _nearest_d2(
+        dense,
+        np.take_along_axis(points, order[..., None], axis=1),
+        np.take_along_axis(p2, order, axis=1),
+        np.take_along_axis(subset, order, axis=1),
+    )

@@ -6,7 +6,8 @@
 
 Stages, each with a progress line, each skipped when an earlier call finished it:
 
-1. simulate   DIR/data/train.h5 (seed S) and DIR/data/test.h5 (seed S + 1, held out)
+1. simulate   DIR/data/train.h5 (seed S) and DIR/data/test.h5 (held out: seed S + 1, or the
+              sealed test file's seed at the `full` scale)
 2. train      every model of the comparison and the ablations (`training_jobs`), as a job
               graph (`ropedyn.distributed.jobs`): local processes, or Ray tasks
 3. evaluate   ten-step prediction of every run beside `copy`, in image-feedback and latent
@@ -28,7 +29,7 @@ import contextlib
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import MISSING, asdict, fields
 from pathlib import Path
 from typing import Any
 
@@ -221,7 +222,7 @@ def _stages(
     stages.start(1, "simulate", f"{scale.transitions} + {scale.test_transitions} transitions")
     for path, n, seed in (
         (train_h5, scale.transitions, scale.seed),
-        (test_h5, scale.test_transitions, scale.seed + 1),
+        (test_h5, scale.test_transitions, scale.held_out_seed),
     ):
         _simulate(path, n, seed, workers, ray_address, log, scale.sim_config())
     stages.finish("simulate")
@@ -279,6 +280,10 @@ def _check_same_scale(out: Path, scale: Scale) -> None:
     mine = json.loads(json.dumps(asdict(scale)))  # tuples as lists, as read back
     if path.is_file():
         found = json.loads(path.read_text())
+        # a folder written before a field existed holds that field's default
+        for f in fields(Scale):
+            if f.name not in found and f.default is not MISSING:
+                found[f.name] = f.default
         if found != mine:
             raise ValueError(
                 f"{out} holds a reproduction at scale {found.get('name')!r} with other settings; "

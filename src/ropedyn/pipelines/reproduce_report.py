@@ -393,7 +393,7 @@ def _markdown(scale, tree, pred, planned, ablations, claims, compared, machine, 
         ]
     lines += [
         f"Data: {scale.transitions} training transitions simulated with seed {scale.seed}; held "
-        f"out: {scale.test_transitions} transitions with seed {scale.seed + 1} "
+        f"out: {scale.test_transitions} transitions with seed {scale.held_out_seed} "
         f"({data['n_windows']} ten-step windows evaluated). Preset `{scale.preset}`"
         + (f", epochs at most {scale.epochs}" if scale.epochs else ", its own schedule")
         + f"; E2C and E2C++ {scale.e2c_epochs} joint epochs. Machine: {machine}.",

@@ -18,6 +18,9 @@ COMPARED = ("lld", "global", "lld-noact", "lld-joint", "e2c", "e2c++")
 BEYOND = ("centreline",)
 """Models beyond the paper, trained with their family's settings and reported in their own
 section beside `lld` and `copy`; planned on multi-step goals too, judged in no claim."""
+SEALED_SEED = 2026
+"""The seed of the sealed test file (docs/evaluation.md, "Which file chooses what"): the held-out
+file of the `full` scale, whose numbers are reported and never used to choose anything."""
 
 
 @dataclass(frozen=True)
@@ -45,8 +48,15 @@ class Scale:
     max_windows: int | None = None
     """Evaluation windows (evenly spaced); None: every window of the held-out file."""
     seed: int = 0
+    test_seed: int | None = None
+    """Seed of the held-out file; None: `seed + 1`."""
     sim: dict = field(default_factory=dict)
     """SimConfig fields changed from the defaults for this scale's data."""
+
+    @property
+    def held_out_seed(self) -> int:
+        """The seed the held-out file DIR/data/test.h5 is simulated with."""
+        return self.seed + 1 if self.test_seed is None else self.test_seed
 
     def sim_config(self):
         """The simulator settings of this scale's data: the defaults with `sim` applied."""
@@ -64,13 +74,18 @@ class Scale:
                 raise ValueError(f"scale {self.name}: {name} must be at least 1")
         if self.augment_world is not None and self.augment_world < 0:
             raise ValueError(f"scale {self.name}: augment_world must be at least 0")
+        if self.held_out_seed == self.seed:
+            raise ValueError(
+                f"scale {self.name}: the held-out file needs another seed than training"
+            )
         if self.test_transitions < 11:
             raise ValueError(f"scale {self.name}: ten-step windows need 11+ held-out frames")
 
 
 SCALES = {
-    # The README's results: 20,000 transitions, the default preset's own schedule.
-    "full": Scale("full", "default", 20_000, 2_000),
+    # The README's results: 20,000 transitions, the default preset's own schedule, reported on
+    # the sealed test file (2,000 transitions of the sealed seed).
+    "full": Scale("full", "default", 20_000, 2_000, test_seed=SEALED_SEED),
     # About 40 minutes on 2 cores with two jobs at a time (docs/results/README.md).
     "small": Scale(
         "small",
