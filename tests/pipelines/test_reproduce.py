@@ -23,13 +23,15 @@ def done(tmp_path_factory, tiny_reproduction_files):
     """One tiny reproduction, run once for the module: (folder, its log lines). Its data are
     the files its simulate stage writes, simulated once into tests/fixtures/ (byte for byte
     the same: `make_fixtures.py --check`), so the stage keeps them; the stage's own call of
-    the simulator is tested apart (test_the_simulate_stage_simulates_what_the_scale_names)."""
+    the simulator is tested apart (test_the_simulate_stage_simulates_what_the_scale_names).
+    One job at a time, in this process: the suite's other worker has the other core, and the
+    process pool is tested apart (tests/distributed/test_jobs.py)."""
     out = tmp_path_factory.mktemp("repro") / "tiny"
     (out / "data").mkdir(parents=True)
     for split, path in tiny_reproduction_files.items():
         shutil.copyfile(path, out / "data" / f"{split}.h5")
     lines: list[str] = []
-    run_reproduce(TINY, out, workers=2, log=lines.append)
+    run_reproduce(TINY, out, workers=1, log=lines.append)
     return out, lines
 
 
