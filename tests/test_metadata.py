@@ -1,5 +1,6 @@
 """Package metadata: the version, LICENSE, CHANGELOG.md, CITATION.cff, the command line's help,
-and that the project's files cite its own design page (docs/design.md), not an outside brief."""
+that the project's files cite its own design page (docs/design.md), not an outside brief,
+and that results/ keeps within its budget."""
 
 from __future__ import annotations
 
@@ -158,3 +159,20 @@ def test_ci_runs_the_readme_command_and_the_suite_benchmark_times_it() -> None:
     assert tests == "PYTHONDONTWRITEBYTECODE= .venv/bin/python -m pytest -q"
     assert setup.startswith("python3 -m venv .venv && ") and "pip install" in setup
     assert " ".join(f"{setup} && {tests}".split()) == " ".join(command.replace("\\\n", " ").split())
+
+
+RESULTS_BUDGET = 5 * 2**20
+"""results/ keeps what the docs cite (docs/studies/index.md says what was removed and why):
+at most a quarter of the 20 MiB it once held."""
+
+
+def test_results_keep_within_their_budget() -> None:
+    """The tracked files under results/ (a checkout may hold untracked run outputs there)."""
+    listed = subprocess.run(
+        ["git", "ls-files", "-z", "results"], cwd=ROOT, capture_output=True, text=True
+    )
+    if listed.returncode != 0:
+        pytest.skip("not a git checkout")
+    files = [ROOT / name for name in listed.stdout.split("\0") if name]
+    total = sum(f.stat().st_size for f in files if f.is_file())
+    assert files and total <= RESULTS_BUDGET, f"results/ holds {total / 2**20:.2f} MiB"
