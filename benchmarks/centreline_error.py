@@ -3,14 +3,15 @@
     python benchmarks/centreline_error.py [--reps 5]
 
 Every evaluation scores each predicted mask against the true centreline. A sharp prediction
-lights about a hundred pixels; a blurry one (an undertrained model, the paper's preset early
-on, E2C) lights most of the 2,500, and its d(C -> P) term compares every dense centreline
-point with every lit pixel. The error looks first at the lit pixels near the centreline
-(`_BAND`), which is exact; this times it on 150 simulated centrelines of tests/fixtures/ with
-three kinds of mask (sharp: the simulator's; blurry: 70% of the pixels lit at random; sparse:
-10% lit), against the same computation over every lit pixel (the band made unbounded), and
-checks that both give the same errors. Results go to benchmarks/results/centreline_error.json
-with the machine they were measured on.
+lights a few dozen pixels; a blurry one (an undertrained model, the paper's preset early on,
+E2C) lights most of the 2,500, and its d(C -> P) term compares every dense centreline point
+with every lit pixel. The error looks first at the lit pixels near the centreline (`_BAND`),
+which is exact. This times it on the centrelines of every frame but the first of
+tests/fixtures/held-out-150.h5 (150 simulated transitions), with three kinds of mask (sharp:
+the simulator's; blurry: 70% of the pixels lit at random; sparse: 10% lit), against the same
+computation over every lit pixel (the band made unbounded), and checks that both give the
+same errors. Results go to benchmarks/results/centreline_error.json with the machine they
+were measured on.
 """
 
 from __future__ import annotations
