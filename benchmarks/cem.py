@@ -19,9 +19,8 @@ from pathlib import Path
 
 import torch
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
+from machine import machine_info, record  # benchmarks/machine.py, beside this script
 from ropedyn.actions import ACTION_HIGH, ACTION_LOW
-from ropedyn.atomic import write_json_atomic
 from ropedyn.planning.cem import CEMConfig, CEMOptimizer
 
 RESULTS = Path(__file__).parent / "results" / "cem.json"
@@ -67,10 +66,7 @@ def main() -> None:
         f"{1000 * report['median_s']:.1f} ms per plan, {report['iterations_median']} iterations, "
         f"{1000 * report['seconds_per_iteration']:.2f} ms per iteration"
     )
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out, report)
-    print(f"wrote {out}")
+    record(args.out, report)
 
 
 if __name__ == "__main__":

@@ -24,8 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
-from ropedyn.atomic import write_json_atomic
+from machine import machine_info, record  # benchmarks/machine.py, beside this script
 from ropedyn.camera import Camera
 from ropedyn.data.format import load_dataset
 from ropedyn.evaluation import centreline as metric
@@ -84,10 +83,7 @@ def main() -> None:
             f"largest difference {diff:.1e} m"
         )
     report["machine"] = machine_info(numpy=np.__version__)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out, report)
-    print(f"wrote {out}")
+    record(args.out, report)
 
 
 if __name__ == "__main__":

@@ -26,8 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
-from ropedyn.atomic import write_json_atomic
+from machine import machine_info, record  # benchmarks/machine.py, beside this script
 from ropedyn.planning import COSTS, CEMConfig, RopePlanner
 from ropedyn.planning.rope_cost import DEFAULT_COST
 
@@ -167,8 +166,6 @@ def main() -> None:
         f"MPC episode, 10 actions, cost {DEFAULT_COST}: {episode['total_s']:.2f} s "
         f"(planning {episode['plan_s']:.2f} s, simulation {episode['simulate_s']:.2f} s)"
     )
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     report = {
         "model": described,
         "cem": {"population": config.population, "elites": config.elites, "horizon": 1},
@@ -179,8 +176,7 @@ def main() -> None:
         "target_met": target,
         "machine": machine_info(torch=torch.__version__, torch_threads=torch.get_num_threads()),
     }
-    write_json_atomic(out, report)
-    print(f"wrote {out}")
+    record(args.out, report)
 
 
 if __name__ == "__main__":

@@ -14,14 +14,13 @@ Writes benchmarks/results/predict.json with the machine it ran on.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
 
 import torch
 
-from machine import machine_info
+from machine import machine_info, record
 
 RESULTS = Path(__file__).parent / "results" / "predict.json"
 
@@ -104,9 +103,7 @@ def main() -> None:
     for name, r in rows.items():
         flag = "meets" if r["median_s"] < 0.1 else "misses"
         print(f"  {name:<10} median {r['median_s']:.4f} s  p90 {r['p90_s']:.4f} s  ({flag} 0.1 s)")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2))
-    print(f"wrote {RESULTS}")
+    record(RESULTS, result)
 
 
 if __name__ == "__main__":

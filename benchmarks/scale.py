@@ -27,8 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
-from ropedyn.atomic import write_json_atomic
+from machine import machine_info, record  # benchmarks/machine.py, beside this script
 
 RESULTS = Path(__file__).parent / "results" / "scale.json"
 BACKENDS = ("pool", "ray")
@@ -133,9 +132,7 @@ def main() -> None:
         f"machine: {info['cpu']}, {info['cores_available']} cores, "
         f"load average {info['load_average_at_start']}"
     )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(args.out, result)
-    print(f"wrote {args.out}")
+    record(args.out, result)
 
 
 if __name__ == "__main__":

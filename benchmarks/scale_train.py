@@ -30,8 +30,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
-from ropedyn.atomic import write_json_atomic
+from machine import machine_info, record  # benchmarks/machine.py, beside this script
 from threads import synthetic_file  # benchmarks/threads.py: the synthetic ropes
 
 RESULTS = Path(__file__).parent / "results" / "scale_train.json"
@@ -124,9 +123,7 @@ def main() -> None:
     results = {"machine": machine(), "training": training_figures(args)}
     results["machine"]["load_average_at_end"] = [round(v, 2) for v in os.getloadavg()]
     print_training(results["training"])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(args.out, results)
-    print(f"wrote {args.out}")
+    record(args.out, results)
 
 
 if __name__ == "__main__":

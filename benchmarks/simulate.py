@@ -22,8 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
-from ropedyn.atomic import write_json_atomic
+from machine import machine_info, record  # benchmarks/machine.py, beside this script
 
 RESULTS = Path(__file__).parent / "results" / "simulate.json"
 TARGET_TRANSITIONS = 20_000
@@ -145,9 +144,7 @@ def main() -> None:
             "meets_target": projected <= TARGET_SECONDS,
         },
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(args.out, result)
-    print(f"wrote {args.out}")
+    record(args.out, result)
 
 
 if __name__ == "__main__":

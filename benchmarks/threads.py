@@ -29,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
-from ropedyn.atomic import write_json_atomic
+from machine import machine_info, record  # benchmarks/machine.py, beside this script
 
 RESULTS = Path(__file__).parent / "results" / "threads.json"
 SETTINGS = {  # name -> (torch threads, extra environment)
@@ -185,9 +184,7 @@ def main() -> None:
                 )
     results["machine"]["load_average_at_end"] = [round(v, 2) for v in os.getloadavg()]
     results["summary"] = summary(results["runs"])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(args.out, results)
-    print(f"wrote {args.out}")
+    record(args.out, results)
 
 
 if __name__ == "__main__":

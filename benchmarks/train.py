@@ -22,8 +22,7 @@ from pathlib import Path
 
 import torch
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
-from ropedyn.atomic import write_json_atomic
+from machine import machine_info, record  # benchmarks/machine.py, beside this script
 from ropedyn.config import get_preset
 from ropedyn.models import build_model
 
@@ -187,8 +186,7 @@ def main() -> None:
         for run_dir in args.from_runs:
             runs[run_dir.name] = {**from_run(run_dir), "recorded_on": machine()}
             print(json.dumps(runs[run_dir.name]["stages"], indent=2))
-        write_json_atomic(args.out, results)
-        print(f"wrote {args.out}")
+        record(args.out, results)
         return
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
@@ -211,8 +209,7 @@ def main() -> None:
     if args.data is not None:
         results["convergence"] = convergence(args.data, args.threads, args.run_dir)
         print(json.dumps(results["convergence"], indent=2))
-    write_json_atomic(args.out, results)  # makes the folder too
-    print(f"wrote {args.out}")
+    record(args.out, results)
 
 
 if __name__ == "__main__":
