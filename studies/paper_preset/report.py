@@ -175,6 +175,7 @@ def page() -> str:
     planned = (RESULTS / "plan-sealed" / "plan.json").is_file()
     plan = _load(RESULTS / "plan-sealed" / "plan.json") if planned else None
     shipped = _load(SHIPPED_PLAN)
+    parameters = paper_parameters()
     ae, dyn = t["stages"]["autoencoder"], t["stages"]["dynamics"]
     hours = (sum(e["seconds"] for e in ae) + sum(e["seconds"] for e in dyn)) / 3600
     data = m["data"]
@@ -183,7 +184,7 @@ def page() -> str:
         "",
         "**Question.** Every other study trains the `default` preset. How does the `paper` "
         "preset, the paper's design as written (K and L from the image through a seven-conv "
-        f"branch and two 6400-wide heads: {paper_parameters():,} parameters, a ReLU latent, "
+        f"branch and two 6400-wide heads: {parameters:,} parameters, a ReLU latent, "
         f"batch {t['train']['batch_size']} at a rate of {t['train']['lr']:g}, +-10 px shifts "
         "and both flips, two stages), do beside the shipped "
         "`lld` when it trains as long as a CPU allows in a session?",
@@ -246,7 +247,8 @@ def page() -> str:
                 "loop in MuJoCo, CEM H = 1, N = "
                 f"{plan['settings']['cem']['population']}: the same trials as the shipped "
                 "models' ([centreline.md](centreline.md)). `paper` plans with the paper's "
-                "cost, `bce`; `lld` with its own, `latent`. The paper's 115M-parameter dynamics "
+                "cost, `bce`; `lld` with its own, `latent`. The paper's "
+                f"{parameters / 1e6:.0f}M-parameter dynamics "
                 "make every candidate cost a pass of its L head, so no goal trials were run:",
                 "",
                 *planning_table(plan, shipped),
