@@ -106,6 +106,32 @@ def test_batch_matches_per_sample_and_brute_force():
     torch.testing.assert_close(iou(soft[:, None], targets[:, None]), batched[iou])
 
 
+def test_distance_transform_is_exact_at_every_pixel_or_at_the_pixels_asked():
+    """Against brute force (every pixel to every True pixel) on masks of many densities, one
+    empty; `at` gives the same values at its pixels and 0 elsewhere, per mask or shared, few
+    pixels or most."""
+    g = torch.Generator().manual_seed(1)
+    masks = torch.rand(12, 50, 50, generator=g) < torch.rand(12, 1, 1, generator=g) * 0.3
+    masks[0] = False
+    masks[1] = False
+    masks[1, 0, 49] = True  # one pixel in a corner: the farthest distances there are
+    grid = torch.cartesian_prod(torch.arange(50.0), torch.arange(50.0))  # 2500 x 2
+    full = squared_distance_to_mask(masks)
+    assert torch.isinf(full[0]).all()
+    for i in range(1, 12):
+        brute = torch.cdist(grid, masks[i].nonzero().float()).pow(2).amin(dim=1).reshape(50, 50)
+        torch.testing.assert_close(full[i], brute.round(), rtol=0, atol=0)
+    at = torch.rand(12, 50, 50, generator=g) < 0.1
+    dense = torch.rand(12, 50, 50, generator=g) < 0.6  # where every pixel's pass is cheaper
+    for asked in (at, at[3], dense):  # per mask, the same pixels for every mask, most pixels
+        part = squared_distance_to_mask(masks, at=asked)
+        expected = torch.where(asked.expand_as(masks), full, torch.zeros_like(full))
+        expected[0] = float("inf")  # an empty mask is inf everywhere, as without `at`
+        torch.testing.assert_close(part, expected, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="at has shape"):
+        squared_distance_to_mask(masks, at=at[:2])
+
+
 def test_bce_finite_at_hard_predictions():
     t = vertical_line(range(20, 22))
     wrong = 1.0 - t

@@ -24,9 +24,13 @@ from ropedyn.actions import IMAGE_SIZE
 # Chamfer distance when exactly one of the two masks is empty: nothing to match against, so
 # charge the largest distance two pixels of the image can be apart (its diagonal).
 EMPTY_CHAMFER_PENALTY = IMAGE_SIZE * math.sqrt(2.0)
-# Batch chunk for the distance transform: its largest buffer is chunk x 50 x 50 x 50 floats
-# (16 -> 8 MB), which stays in cache.
-_CHUNK = 16
+# Chunks of the distance transform's column pass: masks when every pixel is asked (buffers
+# of 16 x 50 x 50 x 50 floats, 8 MB), pixels when some are (40,000 x 50 floats, 8 MB).
+_MASKS = 16
+_PIXELS = 40_000
+# Above this fraction of the pixels asked, every pixel's distance is cheaper than the pixels'
+# (benchmarks/chamfer.py: a blurry prediction lights 70% of them).
+_DENSE = 0.3
 
 
 def _pair(pred: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
@@ -72,29 +76,52 @@ def iou(pred: Tensor, target: Tensor, threshold: float = 0.5) -> Tensor:
     return torch.where(union > 0, inter / union.clamp_min(1), torch.ones_like(union))
 
 
-def squared_distance_to_mask(mask: Tensor) -> Tensor:
+def squared_distance_to_mask(mask: Tensor, at: Tensor | None = None) -> Tensor:
     """Exact squared Euclidean distance (pixels) from every pixel to the nearest True pixel.
 
     mask: bool, shape B x 50 x 50. Returns float32, shape B x 50 x 50; inf where the mask is
-    empty. The squared distance transform is separable: min over (r', c') of
-    (r - r')^2 + (c - c')^2 = min over c' of [(c - c')^2 + g(r, c')], with g(r, c') the squared
-    distance to the nearest True pixel in column c'. g comes from running maxima (nearest True
-    row above and below), the second pass is a brute-force min over the 50 columns.
+    empty. at: bool, B x 50 x 50 or 50 x 50 (the same pixels for every mask): only those
+    pixels' distances are needed, the others are 0; a sharp rope lights a few per cent of the
+    image, and its distances cost a third of every pixel's (benchmarks/chamfer.py).
+
+    The squared distance transform is separable: min over (r', c') of (r - r')^2 + (c - c')^2
+    = min over c' of [(c - c')^2 + g(r, c')], with g(r, c') the squared distance to the
+    nearest True pixel in column c'. g comes from a sweep down and up the rows (the nearest
+    True row above and below); the second pass is a brute-force min over the 50 columns, for
+    each pixel asked.
     """
     b, n, _ = mask.shape
     dev = mask.device
     rows = torch.arange(n, device=dev, dtype=torch.float32)
     sq = (rows[:, None] - rows[None, :]).pow(2)  # shape 50 x 50: (c - c')^2
     far = float(4 * n)  # farther than any real row offset; its square still adds up exactly
-    out = []
-    for chunk in mask.split(_CHUNK):
-        r = rows[None, :, None].expand(chunk.shape)  # shape C x 50 x 50: row index per pixel
-        above = torch.where(chunk, r, torch.full_like(r, -far)).cummax(dim=1).values
-        below = torch.where(chunk, r, torch.full_like(r, 2 * far)).flip(1).cummin(dim=1).values
-        g = torch.minimum(r - above, below.flip(1) - r).pow(2)  # shape C x R x Col'
-        # Column pass: shape C x R x Col x Col', reduce Col' -> C x R x Col.
-        out.append((g[:, :, None, :] + sq[None, None, :, :]).amin(dim=3))
-    dist = torch.cat(out) if out else torch.zeros(b, n, n, device=dev)
+    # g by one sweep down and one up the rows (each a B x 50 step: far faster than cummax)
+    g = torch.empty(b, n, n, device=dev)
+    nearest = torch.full((b, n), -far, device=dev)  # the nearest True row at or above
+    for i in range(n):
+        nearest = torch.where(mask[:, i], rows[i], nearest)
+        g[:, i] = rows[i] - nearest
+    nearest = torch.full((b, n), 2 * far, device=dev)  # ... and at or below
+    for i in reversed(range(n)):
+        nearest = torch.where(mask[:, i], rows[i], nearest)
+        g[:, i] = torch.minimum(g[:, i], nearest - rows[i])
+    g = g.pow(2)  # shape B x R x Col'
+    if at is not None and at.shape != mask.shape[-2:] and at.shape != mask.shape:
+        raise ValueError(
+            f"at has shape {tuple(at.shape)}; it must be {tuple(mask.shape)} or 50 x 50"
+        )
+    if at is None or at.expand(mask.shape).sum() > _DENSE * mask.numel():
+        # every pixel: chunks of masks, buffers _MASKS x 50 x 50 x 50 floats
+        parts = [(c[:, :, None, :] + sq[None, None]).amin(dim=3) for c in g.split(_MASKS)]
+        dist = torch.cat(parts) if parts else torch.zeros(b, n, n, device=dev)
+        if at is not None:
+            dist = torch.where(at, dist, torch.zeros_like(dist))
+    else:
+        picked = at.expand(mask.shape).nonzero(as_tuple=True)  # (mask, row, column) of each
+        dist = torch.zeros(b, n, n, device=dev)
+        for i in range(0, len(picked[0]), _PIXELS):  # buffers _PIXELS x 50 floats
+            bi, ri, ci = (p[i : i + _PIXELS] for p in picked)
+            dist[bi, ri, ci] = (g[bi, ri, :] + sq[ci, :]).amin(dim=1)
     empty = ~mask.reshape(b, -1).any(dim=1)
     return dist.masked_fill(empty[:, None, None], float("inf"))
 
@@ -106,12 +133,12 @@ def chamfer_px(pred: Tensor, target: Tensor, threshold: float = 0.5) -> Tensor:
     distance to the nearest target pixel + mean over target pixels of the distance to the
     nearest pred pixel). Distances are between pixel centres, so a mask shifted by one column
     scores 1.0. Both masks empty -> 0.0; exactly one empty -> EMPTY_CHAMFER_PENALTY
-    (50 * sqrt(2), the image diagonal). Cost is O(B * 50^3), chunked over the batch.
+    (50 * sqrt(2), the image diagonal). Cost is O(50) per rope pixel of either mask.
     """
     p, t = _pair(pred, target)
     pb, tb = p > threshold, t > threshold
-    d_to_t = squared_distance_to_mask(tb).sqrt()  # shape B x 50 x 50
-    d_to_p = squared_distance_to_mask(pb).sqrt()
+    d_to_t = squared_distance_to_mask(tb, at=pb).sqrt()  # shape B x 50 x 50, 0 off pred
+    d_to_p = squared_distance_to_mask(pb, at=tb).sqrt()
     n_p = pb.sum(dim=(-2, -1))
     n_t = tb.sum(dim=(-2, -1))
     # Zero out non-member pixels before summing so inf (empty other mask) never leaks in.

@@ -168,8 +168,9 @@ def chamfer_cost(pred: Tensor, goal: Tensor) -> Tensor:
     mass = pred.sum(dim=(-2, -1))
     forward = (pred * d_goal).sum(dim=(-2, -1)) / mass.clamp_min(1e-6)
     forward = torch.where(mass > 1e-6, forward, torch.full_like(forward, EMPTY_CHAMFER_PENALTY))
-    d_pred = squared_distance_to_mask(pred > 0.5)  # inf where a prediction is empty
-    backward = d_pred.sqrt()[:, g.to(pred.device)].mean(dim=1)
+    at = g.to(pred.device)
+    d_pred = squared_distance_to_mask(pred > 0.5, at=at)  # inf where a prediction is empty
+    backward = d_pred.sqrt()[:, at].mean(dim=1)
     backward = torch.nan_to_num(backward, posinf=EMPTY_CHAMFER_PENALTY).clamp_max(
         EMPTY_CHAMFER_PENALTY
     )
