@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import pytest
@@ -116,6 +116,18 @@ def test_report_numbers_are_those_of_the_result_files(done):
         assert f"| `{name}` |" in beyond
     assert results["planning"]["centreline"]["goals"]
     assert not any(c["claim"] == "centreline" for c in results["claims"])
+
+
+def test_the_scale_sets_the_planners_search(done):
+    """The tiny scale's small CEM and few random draws are what every plan ran with."""
+    settings = json.loads((done[0] / "plan" / "baselines.json").read_text())["settings"]
+    defaults = asdict(SCALES["full"].cem_config())  # the planner's own
+    assert settings["cem"] == {**defaults, **TINY.cem} != defaults
+    assert settings["random_draws"] == TINY.random_draws
+    with pytest.raises(ValueError, match="cem"):
+        replace(TINY, cem={"population": 0})
+    with pytest.raises(ValueError, match="cem"):
+        replace(TINY, cem={"populaton": 20})
 
 
 def test_report_has_ablations_and_a_verdict_per_claim(done):
@@ -303,8 +315,15 @@ def test_a_folder_written_before_the_held_out_seed_existed_is_the_same_scale(tmp
     out = tmp_path / "old"
     out.mkdir()
     _check_same_scale(out, TINY)
+    small = SCALES["small"]
+    _check_same_scale(tmp_path, small)
+    written = json.loads((tmp_path / "scale.json").read_text())
+    for name in ("test_seed", "cem", "random_draws"):  # as a folder of an earlier version
+        del written[name]
+    (tmp_path / "scale.json").write_text(json.dumps(written))
+    _check_same_scale(tmp_path, small)  # their defaults are what that folder used
     written = json.loads((out / "scale.json").read_text())
-    del written["test_seed"]  # as a folder of an earlier version holds it
+    del written["test_seed"]
     (out / "scale.json").write_text(json.dumps(written))
     _check_same_scale(out, TINY)  # its default (seed + 1) is what that folder used
     with pytest.raises(ValueError, match="other settings"):

@@ -282,8 +282,12 @@ def _check_same_scale(out: Path, scale: Scale) -> None:
         found = json.loads(path.read_text())
         # a folder written before a field existed holds that field's default
         for f in fields(Scale):
-            if f.name not in found and f.default is not MISSING:
+            if f.name in found:
+                continue
+            if f.default is not MISSING:
                 found[f.name] = f.default
+            elif f.default_factory is not MISSING:
+                found[f.name] = f.default_factory()
         if found != mine:
             raise ValueError(
                 f"{out} holds a reproduction at scale {found.get('name')!r} with other settings; "
@@ -336,6 +340,8 @@ def _plan(scale: Scale, out: Path, data_path: Path, runs: Path, names, log):
         goal_trials=scale.goal_trials,
         goal_steps=scale.goal_steps,
         max_actions=scale.max_actions,
+        cem=scale.cem_config(),
+        **({} if scale.random_draws is None else {"random_draws": scale.random_draws}),
     )
     goals = (*COMPARED, *BEYOND)
     candidates = {name: (str(runs / name), {"goals": name in goals}) for name in names}

@@ -52,6 +52,19 @@ class Scale:
     """Seed of the held-out file; None: `seed + 1`."""
     sim: dict = field(default_factory=dict)
     """SimConfig fields changed from the defaults for this scale's data."""
+    cem: dict = field(default_factory=dict)
+    """CEMConfig fields changed from the planner's defaults (`ropedyn.planning.CEMConfig`)."""
+    random_draws: int | None = None
+    """Random on-rope actions per one-step trial, whose mean is the `random` reference; None:
+    the planner's default."""
+
+    def cem_config(self):
+        """The planner's CEM settings at this scale: the defaults with `cem` applied."""
+        from dataclasses import replace as changed
+
+        from ropedyn.planning.cem import CEMConfig
+
+        return changed(CEMConfig(), **self.cem)
 
     @property
     def held_out_seed(self) -> int:
@@ -69,7 +82,8 @@ class Scale:
 
         if self.preset not in PRESET_NAMES:
             raise ValueError(f"scale {self.name}: preset {self.preset!r} is no preset")
-        for name in ("transitions", "test_transitions", "plan_trials", "e2c_epochs", "max_actions"):
+        numbers = ("transitions", "test_transitions", "plan_trials", "e2c_epochs", "max_actions")
+        for name in (*numbers, *(("random_draws",) if self.random_draws is not None else ())):
             if getattr(self, name) < 1:
                 raise ValueError(f"scale {self.name}: {name} must be at least 1")
         if self.augment_world is not None and self.augment_world < 0:
@@ -78,6 +92,10 @@ class Scale:
             raise ValueError(
                 f"scale {self.name}: the held-out file needs another seed than training"
             )
+        try:
+            self.cem_config()
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"scale {self.name}: cem {self.cem}: {error}") from error
         if self.test_transitions < 11:
             raise ValueError(f"scale {self.name}: ten-step windows need 11+ held-out frames")
 
@@ -116,6 +134,9 @@ SCALES = {
         # the rope settles for at most 0.15 s after each action (the default allows 1 s): a
         # third of the simulation's cost, for a scale that checks the pipeline, not the physics
         sim={"settle_max_time": 0.15},
+        # a small, short search and few random draws: a third of the planning stage's time
+        cem={"population": 20, "elites": 5, "max_iterations": 3},
+        random_draws=2,
     ),
 }
 
