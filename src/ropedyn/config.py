@@ -101,7 +101,13 @@ def known_models() -> tuple[str, ...]:
 
 # Fields that describe where and how visibly a run executes, not what it computes: a resumed
 # run may change them without counting as a different run.
-RUNTIME_FIELDS = ("train.device", "train.progress", "train.num_threads", "train.tensorboard")
+RUNTIME_FIELDS = (
+    "train.device",
+    "train.progress",
+    "train.num_threads",
+    "train.tensorboard",
+    "train.checkpoint_minutes",
+)
 # Paths read only when a run starts: the autoencoders that `init_autoencoder` names are copied
 # into the run's first checkpoint, so a resumed run may find them elsewhere (a moved folder);
 # only whether one is given changes what the run computes.
@@ -558,6 +564,11 @@ class TrainConfig:
     """Show a progress bar (only on a terminal)."""
     tensorboard: bool = True
     """Write TensorBoard scalars to RUN_DIR/tb."""
+    checkpoint_minutes: float = 10.0
+    """Also write checkpoints/last.pt inside an epoch once this many minutes have passed since
+    the last one, so that an interrupted run resumes at that batch, not at the epoch's start
+    (an epoch of `lld-warp` on 20,000 transitions takes 16-20 minutes on one CPU thread).
+    0: only at the end of each epoch. Single-process runs only."""
 
     def __post_init__(self) -> None:
         _check_types("train", self)
@@ -583,6 +594,7 @@ class TrainConfig:
             check_threads(self.num_threads)
         except ValueError:
             _fail(owner, "num_threads", self.num_threads, f"must be 'auto' or 0..{MAX_THREADS}")
+        _non_negative(owner, self, ("checkpoint_minutes",))
         if not 0.0 <= self.min_delta < 1.0:
             _fail(owner, "min_delta", self.min_delta, "must lie in [0, 1)")
         _non_negative(owner, self, ("lr_dynamics", "lr_finetune"))

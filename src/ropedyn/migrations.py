@@ -55,6 +55,7 @@ ADDED_SINCE: dict[str, tuple[str, ...]] = {
         "lr_schedule_dynamics",
         "epochs_finetune",
         "lr_finetune",
+        "checkpoint_minutes",  # runs before it checkpointed at epochs' ends only
     ),
 }
 """Config class name -> the fields a saved config of it may lack."""

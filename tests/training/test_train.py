@@ -50,6 +50,52 @@ def test_resumed_run_is_bit_identical(tmp_path, rope_file, tiny_config) -> None:
         assert len(list(csv.DictReader(open(run / "metrics.csv")))) == 4
 
 
+def test_a_run_cut_inside_an_epoch_resumes_at_its_batch(
+    tmp_path, rope_file, tiny_config, monkeypatch
+) -> None:
+    """With `checkpoint_minutes` near 0, last.pt is written after every batch but an epoch's
+    last; a run stopped right after such a write (as a kill would stop it) resumes at that
+    batch and ends as an unbroken run: the same weights, bit for bit, and the same losses."""
+    from ropedyn.training.checkpoint import load_checkpoint
+    from ropedyn.training.trainer import Trainer
+
+    def losses(run):
+        rows = list(csv.DictReader(open(run / "metrics.csv")))
+        return [{k: v for k, v in r.items() if k not in ("seconds", "samples_per_s")} for r in rows]
+
+    train(tiny_config, rope_file, tmp_path / "full")
+    config = tiny_config.with_overrides({"train.checkpoint_minutes": 1e-9})
+    original = Trainer._save_in_epoch
+    cuts = {  # the first in-epoch write; one inside a dynamics epoch (its latent cache)
+        "autoencoder": lambda stage, position: True,
+        "dynamics": lambda stage, position: stage == "dynamics" and position >= 16,
+    }
+    for name, cut in cuts.items():
+        run, saves = tmp_path / name, []
+
+        def stop(self, progress, seconds, saves=saves, cut=cut):
+            original(self, progress, seconds)
+            saves.append((self.stages[self.stage_index][0], progress["next"]))
+            if cut(*saves[-1]):
+                raise KeyboardInterrupt
+
+        monkeypatch.setattr(Trainer, "_save_in_epoch", stop)
+        with pytest.raises(KeyboardInterrupt):
+            train(config, rope_file, run)
+        state = load_checkpoint(run / "checkpoints" / "last.pt")
+        assert (state["stage"], state["in_epoch"]["next"]) == saves[-1]
+        assert state["in_epoch"]["next"] > 0 and state["in_epoch"]["seconds"] > 0
+        monkeypatch.setattr(Trainer, "_save_in_epoch", original)
+        history = train(config, rope_file, run)  # the same call again resumes mid-epoch
+        assert len(history) == 4
+        for which in ("last", "best"):
+            full, resumed = weights(tmp_path / "full", which), weights(run, which)
+            assert all(torch.equal(full[k], resumed[k]) for k in full), (name, which)
+        assert losses(run) == losses(tmp_path / "full")
+        assert load_checkpoint(run / "checkpoints" / "last.pt")["in_epoch"] is None
+        assert saves[-1][0] == name
+
+
 def test_resume_refuses_another_config(tmp_path, rope_file, tiny_config) -> None:
     run = tmp_path / "run"
     train(tiny_config, rope_file, run, max_epochs_this_call=1)

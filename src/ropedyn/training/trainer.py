@@ -147,6 +147,10 @@ class Trainer:
         self.ddp: torch.nn.Module | None = None  # the stage's DDP wrapper (world > 1)
         self.history: list[dict[str, Any]] = []
         self.log = None if self.run_dir is None else MetricsLog(self.run_dir, self.cfg.tensorboard)
+        # a training pass cut short by an in-epoch checkpoint: its order, the next position,
+        # the loss sums so far and its seconds (`_pass`); None at an epoch's boundary
+        self.in_epoch: dict[str, Any] | None = None
+        self._saved_at = time.monotonic()
 
     @property
     def completed(self) -> bool:
@@ -177,6 +181,7 @@ class Trainer:
             "stopped_early": self.stopped_early,
             "rng": rng,
             "history": self.history,
+            "in_epoch": self.in_epoch,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -189,6 +194,7 @@ class Trainer:
         if self._best_is_current():
             self.best_state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
         self.history = list(state["history"])
+        self.in_epoch = state.get("in_epoch")  # None: saved at an epoch's end
         self.rng.bit_generator.state = state["rng"]["numpy"]
         torch.set_rng_state(state["rng"]["torch"])
         if "cuda" in state["rng"] and torch.cuda.is_available():
@@ -278,6 +284,8 @@ class Trainer:
     def _epoch(self) -> None:
         stage, max_epochs = self.stages[self.stage_index]
         start = time.perf_counter()
+        if self.in_epoch is not None:  # resumed inside this epoch: its earlier time counts
+            start -= self.in_epoch["seconds"]
         lr = self.epoch_lr(stage, self.epoch, max_epochs)
         for group in self.optimizer.param_groups:
             group["lr"] = lr
@@ -336,17 +344,30 @@ class Trainer:
         return improved
 
     def _pass(self, dataset: Any, stage: str, train: bool, desc: str = "") -> dict[str, float]:
-        """One pass over dataset; returns each loss term per window (batch sums / N)."""
+        """One pass over dataset; returns each loss term per window (batch sums / N).
+
+        A training pass writes an in-epoch checkpoint (`_save_in_epoch`) when
+        `checkpoint_minutes` have passed since the last one, and a resumed one goes on from
+        where that checkpoint was written: the same order, generator state and sums."""
         self.model.train(train)
         n, bs = len(dataset), self.cfg.batch_size
-        order = self.rng.permutation(n) if train else np.arange(n)
         sums: dict[str, torch.Tensor] = {}
+        first, before = 0, 0.0
+        if train and self.in_epoch is not None:
+            order, first = self.in_epoch["order"].numpy(), self.in_epoch["next"]
+            before = self.in_epoch["seconds"]
+            if self.rank == 0:  # the ranks' sums add up: the part done counts once
+                sums = {k: v.to(self.device) for k, v in self.in_epoch["sums"].items()}
+            self.in_epoch = None
+        else:
+            order = self.rng.permutation(n) if train else np.arange(n)
+        started = time.perf_counter() - before
         show = self.cfg.progress and train and sys.stderr.isatty() and self.rank == 0
-        bar = tqdm(total=n, desc=desc, unit="win", leave=False, disable=not show)
+        bar = tqdm(total=n, initial=first, desc=desc, unit="win", leave=False, disable=not show)
         cache = self._latent_cache(dataset, stage, "train" if train else "val")
         target_names = wanted_targets(self.model, dataset, stage)
         with torch.set_grad_enabled(train):
-            for i in range(0, n, bs):
+            for i in range(first, n, bs):
                 indices = order[i : i + bs]
                 masks, actions, keys, weight = self._local_batch(
                     dataset, indices, train, cache, bool(target_names)
@@ -375,6 +396,9 @@ class Trainer:
                 bar.update(len(indices))
                 if show and (i // bs) % 20 == 0:
                     bar.set_postfix(loss=f"{terms['total'].item() / len(masks):.4g}")
+                if train and i + bs < n and self._in_epoch_checkpoint_due():
+                    progress = {"order": order, "next": i + bs, "sums": sums}
+                    self._save_in_epoch(progress, time.perf_counter() - started)
         bar.close()
         if self.world > 1:
             return {k: v / n for k, v in torch_ddp.all_reduce_sum(sums, self.device).items()}
@@ -454,6 +478,29 @@ class Trainer:
             masks, actions, keys = fetch(indices[:1] if empty else indices[part])
         return masks, actions, keys, 0.0 if empty else 1.0
 
+    def _in_epoch_checkpoint_due(self) -> bool:
+        """Whether `checkpoint_minutes` have passed since the last checkpoint; never in a
+        process group (each rank's loss sums differ) or without a run folder."""
+        minutes = self.cfg.checkpoint_minutes
+        if minutes <= 0 or self.run_dir is None or self.world > 1:
+            return False
+        return time.monotonic() - self._saved_at >= 60.0 * minutes
+
+    def _save_in_epoch(self, progress: dict[str, Any], seconds: float) -> None:
+        """checkpoints/last.pt in the middle of a training pass: the trainer's state as after
+        the batch just done, with the pass's order, next position, sums and seconds."""
+        self.in_epoch = {
+            "order": torch.from_numpy(np.asarray(progress["order"], dtype=np.int64)),
+            "next": int(progress["next"]),
+            "sums": {k: v.detach().cpu().clone() for k, v in progress["sums"].items()},
+            "seconds": float(seconds),
+        }
+        try:
+            self._save("last.pt", self.state_dict())
+        finally:
+            self.in_epoch = None
+
     def _save(self, name: str, payload: dict[str, Any]) -> None:
         if self.run_dir is not None:
             save_checkpoint(self.run_dir / "checkpoints" / name, payload)
+            self._saved_at = time.monotonic()
