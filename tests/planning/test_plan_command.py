@@ -245,13 +245,29 @@ def test_plan_each_matches_plan_and_resumes(run_dir, data_file, tmp_path) -> Non
     plan()
     assert "plan: every candidate was planned before, kept" in messages
     assert (out / "tiny-bce-H1.json").stat().st_mtime_ns == before
-    # one candidate lost: only it is planned again, on the same trials
+    # one candidate lost, and cut short while it plans again: the next call plans only the
+    # rest of it, on the same trials, with the same result
+    from ropedyn.planning import journal
+
     (out / "tiny-latent-H1.json").unlink()
+    keep = journal.Scope._keep
+
+    def cut(self, name, arrays):
+        keep(self, name, arrays)
+        if name == "one-step-1":
+            raise KeyboardInterrupt
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(journal.Scope, "_keep", cut)
+        with pytest.raises(KeyboardInterrupt):
+            plan()
+    assert not (out / "tiny-latent-H1.json").exists()
     plan()
     assert "plan tiny-bce-H1: done before, kept" in messages
-    assert "plan tiny-latent-H1: planning ..." in messages
+    assert "plan tiny-latent-H1: 2 trials kept from an interrupted call" in messages
     again = json.loads((out / "tiny-latent-H1.json").read_text())
-    assert again["closed_loop"] == entry["closed_loop"]
+    assert again["closed_loop"] == entry["closed_loop"] and again["goals"] == entry["goals"]
+    assert not list((out / ".trials").glob("*"))  # written: its kept trials removed
     # one candidate's entry damaged (cut mid-write by something else): planned again, named
     (out / "tiny-latent-H1.json").write_text('{"closed_loop": ')
     plan()
@@ -295,3 +311,56 @@ def test_set_reaches_the_cem_and_is_recorded(run_dir, data_file, tmp_path, capsy
     assert "CEMConfig has no such field" in capsys.readouterr().err
     assert main(plan_args(run_dir, data_file, tmp_path / "q", "--set", "trials=3")) == 2
     assert "as cem.FIELD" in capsys.readouterr().err
+
+
+def _without_timings(node):
+    """A JSON tree without what differs between two calls that plan alike: times, machine."""
+    if isinstance(node, dict):
+        return {
+            k: _without_timings(v)
+            for k, v in node.items()
+            if "seconds" not in k and k not in ("machine", "torch_threads")
+        }
+    if isinstance(node, list):
+        return [_without_timings(v) for v in node]
+    return node
+
+
+@pytest.mark.slow
+def test_a_plan_cut_short_resumes_from_its_kept_trials(
+    planned, run_dir, data_file, tmp_path, monkeypatch, capsys
+) -> None:
+    """Each finished trial is kept under OUT/.trials/ at once; a call cut short (Ctrl-C right
+    after its fourth trial, a goal episode's, as a kill would leave it) and then made again
+    plans only the rest, says how many it kept, and writes what an unbroken call writes (the
+    `planned` fixture's). Published, the kept trials are removed."""
+    from ropedyn.planning import journal
+
+    keep, kept = journal.Scope._keep, []
+
+    def cut(self, name, arrays):
+        keep(self, name, arrays)
+        kept.append(name)
+        if len(kept) == 4:
+            raise KeyboardInterrupt
+
+    out = tmp_path / "cut"
+    monkeypatch.setattr(journal.Scope, "_keep", cut)
+    assert main(plan_args(run_dir, data_file, out)) == 130
+    assert kept == ["one-step-0", "one-step-1", "one-step-2", "goal-2-0"]
+    assert len(list((out / ".trials").glob("*/*.npz"))) == 4 and not (out / "plan.json").exists()
+    kept.clear()
+    assert main(plan_args(run_dir, data_file, out)) == 0
+    assert kept == ["goal-3-0"]  # only what the first call had not finished
+    assert (
+        "planning with tiny-lld (4 trials kept from an interrupted call)" in capsys.readouterr().out
+    )
+    assert not (out / ".trials").exists()
+    whole = json.loads((planned / "plan.json").read_text())
+    resumed = json.loads((out / "plan.json").read_text())
+    assert _without_timings(resumed) == _without_timings(whole)
+    rows = [list(csv.DictReader(open(d / "trials.csv"))) for d in (out, planned)]
+    assert _without_timings(rows[0]) == _without_timings(rows[1])
+    # kept trials of other settings are not taken for these: a new key, a new folder
+    other = journal.Journal(out / ".trials").scope("tiny-lld", {"study": "another"})
+    assert other.kept == 0

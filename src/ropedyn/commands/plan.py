@@ -21,6 +21,7 @@ from ropedyn.errors import CommandError, SettingError
 from ropedyn.models.base import MODES
 from ropedyn.planning import goals
 from ropedyn.planning.cem import CEMConfig
+from ropedyn.planning.journal import Journal
 from ropedyn.planning.oracle import ORACLE_MAX_ITERATIONS, ORACLE_POPULATION
 from ropedyn.planning.rope_cost import COSTS, DEFAULT_COST
 from ropedyn.planning.trials import RANDOM_DRAWS
@@ -117,7 +118,28 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     options.check_out_folder(out)
     with ResultSet(out, "plan") as results:  # one writer; the set published at the end
-        return _plan(args, names, out, results.staging)
+        code = _plan(args, names, out, results.staging)
+    Journal(out / JOURNAL).remove()  # published: the kept trials have served
+    return code
+
+
+JOURNAL = ".trials"
+"""OUT/.trials/: each finished trial of a call, until its result set is published; a rerun
+of a call that was cut short takes them (`ropedyn.planning.journal`)."""
+
+
+def _journals(out: Path, study, data_path: str, runs: dict[str, str], which: str) -> dict:
+    """Planner name -> its journal scope, keyed by everything its trials depend on."""
+    from ropedyn.planning.journal import planner_key
+    from ropedyn.training.run import data_fingerprint
+
+    journal, sha = Journal(out / JOURNAL), data_fingerprint(data_path)["data_sha256"]
+    scopes = {
+        name: journal.scope(name, planner_key(study, sha, r, which)) for name, r in runs.items()
+    }
+    if study.oracle:
+        scopes["oracle"] = journal.scope("oracle", planner_key(study, sha, None))
+    return scopes
 
 
 def _plan(args: argparse.Namespace, names: list[str], out: Path, staging: Path) -> int:
@@ -133,11 +155,12 @@ def _plan(args: argparse.Namespace, names: list[str], out: Path, staging: Path) 
     models, configs = {}, {}
     for name, run_dir in zip(names, args.runs, strict=True):
         models[name], configs[name] = load_run(run_dir, args.checkpoint, device)
+    run_dirs = dict(zip(names, args.runs, strict=True))
+    journals = _journals(out, study, args.data, run_dirs, args.checkpoint)
     try:
-        result = run_study(study, data, models, progress=lambda m: print(m, flush=True))
+        result = run_study(study, data, models, lambda m: print(m, flush=True), journals)
     except ValueError as exc:  # too few trials in the split
         raise CommandError(str(exc)) from exc
-    run_dirs = dict(zip(names, args.runs, strict=True))
     plan = report.build_report(result, data, args.data, run_dirs, configs, args.checkpoint)
     written = report.write_outputs(staging, result, data, plan)
     print(report.format_tables(plan))

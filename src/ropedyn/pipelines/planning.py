@@ -35,12 +35,14 @@ def plan_each(
     candidates: label -> (run folder or 'pretrained:NAME', PlanStudy fields to change for it,
     e.g. {"cost": "bce", "horizon": 2}; "goals": False plans the one-step trials only). The
     references run once, each candidate's entry is written to OUT/LABEL.json as soon as it is
-    done and read back instead of planned again when it exists."""
+    done and read back instead of planned again when it exists; a candidate cut short keeps
+    its finished trials in OUT/.trials/ (`ropedyn.planning.journal`) for the next call."""
     from ropedyn.planning.closed_loop import ClosedLoop
+    from ropedyn.planning.journal import Journal, planner_key
     from ropedyn.planning.protocol import run_references
     from ropedyn.sim.config import SimConfig
     from ropedyn.sim.rope import RopeSim
-    from ropedyn.training.run import load_run
+    from ropedyn.training.run import data_fingerprint, load_run
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -54,6 +56,8 @@ def plan_each(
     result = StudyResult(study, frames, starts, data.episode_of_frame())
     loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
     run_dirs = {label: run_dir for label, (run_dir, _) in candidates.items()}
+    journal = Journal(out / ".trials")  # each finished trial of a candidate being planned
+    sha = data_fingerprint(data_path)["data_sha256"]
     start = time.perf_counter()
     log("plan: references (ground truth, random, no-op) on every trial ...")
     run_references(result, data, loop)  # cheap next to planning, and deterministic
@@ -84,10 +88,14 @@ def plan_each(
             runs={},
         )
         t0 = time.perf_counter()
-        combo.runs[label] = run_model(combo, data, model, loop)
+        scope = journal.scope(label, planner_key(combo.study, sha, run_dir))
+        if scope.kept:
+            log(f"plan {label}: {scope.kept} trials kept from an interrupted call")
+        combo.runs[label] = run_model(combo, data, model, loop, scope)
         entry = report.run_summary(combo, label, run_dir, config)
         entry.update(seconds=time.perf_counter() - t0, machine=machine_info(), **changes)
         write_json_atomic(path, entry)
+        scope.remove()  # written: its kept trials have served
         summaries[label] = entry
         log(f"plan {label}: {entry['seconds']:.0f} s")
     return refs, summaries

@@ -16,9 +16,10 @@ as elites, as in Algorithm 1) and its iterations are capped (`ORACLE_MAX_ITERATI
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -150,25 +151,38 @@ def oracle_policy(oracle: OraclePlanner, loop: ClosedLoop, goal_centreline: np.n
 
 
 def run_oracle_one_step(
-    oracle: OraclePlanner, data: RopeData, frames: np.ndarray, seed: int, loop: ClosedLoop
+    oracle: OraclePlanner,
+    data: RopeData,
+    frames: np.ndarray,
+    seed: int,
+    loop: ClosedLoop,
+    journal: Any = None,
 ) -> OneStep:
     """`trials.run_one_step` for the oracle: the same rows, with the oracle's exact prediction
-    (the simulated mask) in place of a model's."""
+    (the simulated mask) in place of a model's; journal as there."""
     out = OneStep()
     for i, t in enumerate(frames):
-        goal = torch.as_tensor(data.masks[t + 1]).float()
-        oracle.reset(trial_seed(seed, ONE_STEP, i))
-        start = time.perf_counter()
-        plan = oracle.plan(data.sim_states[t], data.masks[t], data.centrelines[t + 1])
-        seconds = time.perf_counter() - start
-        truth = data.actions[t].astype(np.float64)
-        predicted = torch.as_tensor(plan.final_mask).float()[None]
-        _, truth_mask = oracle.simulate(data.sim_states[t], truth[None])
-        truth_pred = torch.as_tensor(truth_mask).float()[None]
-        row = one_step_row(i, t, plan.action, truth, predicted, truth_pred, goal, plan, seconds)
-        row["simulated"] = plan.simulated
-        simulated = add_replay(row, loop, data, t, plan.action)
+        compute = functools.partial(_oracle_trial, oracle, data, i, t, seed, loop)
+        row, prediction, simulated = compute() if journal is None else journal.one_step(i, compute)
         out.rows.append(row)
-        out.predictions.append(plan.final_mask.astype(np.float32))
+        out.predictions.append(prediction)
         out.simulated.append(simulated)
     return out
+
+
+def _oracle_trial(
+    oracle: OraclePlanner, data: RopeData, i: int, t: int, seed: int, loop: ClosedLoop
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
+    goal = torch.as_tensor(data.masks[t + 1]).float()
+    oracle.reset(trial_seed(seed, ONE_STEP, i))
+    start = time.perf_counter()
+    plan = oracle.plan(data.sim_states[t], data.masks[t], data.centrelines[t + 1])
+    seconds = time.perf_counter() - start
+    truth = data.actions[t].astype(np.float64)
+    predicted = torch.as_tensor(plan.final_mask).float()[None]
+    _, truth_mask = oracle.simulate(data.sim_states[t], truth[None])
+    truth_pred = torch.as_tensor(truth_mask).float()[None]
+    row = one_step_row(i, t, plan.action, truth, predicted, truth_pred, goal, plan, seconds)
+    row["simulated"] = plan.simulated
+    simulated = add_replay(row, loop, data, t, plan.action)
+    return row, plan.final_mask.astype(np.float32), simulated

@@ -152,50 +152,75 @@ def run_references(result: StudyResult, data: RopeData, loop: ClosedLoop) -> Non
     result.goal_baselines = refs
 
 
-def run_model(result: StudyResult, data: RopeData, model, loop: ClosedLoop | None) -> RunResult:
-    """One model's one-step trials and goal episodes, with a planner seeded from the study."""
+def _goal_episodes(result: StudyResult, data: RopeData, loop, episode_policy, journal) -> dict:
+    """k -> the goal episodes of one planner; episode_policy(k, i, start) reseeds it and
+    gives its policy; journal: a `journal.Scope` keeping each finished episode, or None."""
+    study = result.study
+    out: dict[int, list[goals.Episode]] = {}
+    for k, starts in result.goal_frames.items():
+        out[k] = []
+        for i, s in enumerate(starts):
+
+            def episode(k=k, i=i, s=s) -> goals.Episode:
+                policy = episode_policy(k, i, s)
+                return goals.run_episode(
+                    loop, data, s, k, policy, study.max_actions, study.success_m
+                )
+
+            out[k].append(episode() if journal is None else journal.episode(k, i, episode))
+    return out
+
+
+def run_model(
+    result: StudyResult, data: RopeData, model, loop: ClosedLoop | None, journal=None
+) -> RunResult:
+    """One model's one-step trials and goal episodes, with a planner seeded from the study.
+    journal: a `journal.Scope` that keeps each finished trial and gives back those it kept."""
     study = result.study
     generator = torch.Generator(device=study.device).manual_seed(study.seed)
     planner = RopePlanner(
         model, study.cem, study.horizon, study.mode, generator, study.device, cost=study.cost
     )
-    out = RunResult(table1.run_one_step(planner, data, result.frames, study.seed, loop))
-    for k, starts in result.goal_frames.items():
-        out.goals[k] = []
-        for i, s in enumerate(starts):
-            planner.reset(_goal_seed(study, table1.GOAL, k, i))
-            policy = goals.mpc_policy(planner, data.masks[s + k])
-            out.goals[k].append(
-                goals.run_episode(loop, data, s, k, policy, study.max_actions, study.success_m)
-            )
+    out = RunResult(table1.run_one_step(planner, data, result.frames, study.seed, loop, journal))
+
+    def policy(k: int, i: int, s: int):
+        planner.reset(_goal_seed(study, table1.GOAL, k, i))
+        return goals.mpc_policy(planner, data.masks[s + k])
+
+    out.goals = _goal_episodes(result, data, loop, policy, journal)
     return out
 
 
-def run_oracle(result: StudyResult, data: RopeData, loop: ClosedLoop) -> RunResult:
-    """The oracle on the study's trials: one-step, then every goal episode, seeded as a run."""
+def run_oracle(result: StudyResult, data: RopeData, loop: ClosedLoop, journal=None) -> RunResult:
+    """The oracle on the study's trials: one-step, then every goal episode, seeded as a run;
+    journal as `run_model`'s."""
     from ropedyn.sim.rope import RopeSim
 
     study = result.study
     generator = torch.Generator().manual_seed(study.seed)
     cem = oracle_cem(study.oracle_population, study.cem)
     oracle = OraclePlanner(RopeSim(loop.sim.config), cem, study.horizon, generator)
-    out = RunResult(run_oracle_one_step(oracle, data, result.frames, study.seed, loop))
-    for k, starts in result.goal_frames.items():
-        out.goals[k] = []
-        for i, s in enumerate(starts):
-            oracle.reset(_goal_seed(study, table1.GOAL, k, i))
-            policy = oracle_policy(oracle, loop, data.centrelines[s + k])
-            out.goals[k].append(
-                goals.run_episode(loop, data, s, k, policy, study.max_actions, study.success_m)
-            )
+    one_step = run_oracle_one_step(oracle, data, result.frames, study.seed, loop, journal)
+    out = RunResult(one_step)
+
+    def policy(k: int, i: int, s: int):
+        oracle.reset(_goal_seed(study, table1.GOAL, k, i))
+        return oracle_policy(oracle, loop, data.centrelines[s + k])
+
+    out.goals = _goal_episodes(result, data, loop, policy, journal)
     return out
 
 
-def run_study(study: PlanStudy, data: RopeData, models: dict, progress=None) -> StudyResult:
+def run_study(
+    study: PlanStudy, data: RopeData, models: dict, progress=None, journals: dict | None = None
+) -> StudyResult:
     """Every trial of `study` on `data` for each model in `models` (name -> model, eval mode).
 
-    progress(message) is called before each stage, if given.
+    progress(message) is called before each stage, if given. journals: planner name (a
+    model's, or "oracle") -> `journal.Scope`, whose kept trials are taken as they are and
+    which keeps each new one, so that a study cut short resumes (`ropedyn plan`).
     """
+    journals = journals or {}
     frames, starts = choose_trials(study, data)
     result = StudyResult(study, frames, starts, data.episode_of_frame())
     loop = None
@@ -209,11 +234,19 @@ def run_study(study: PlanStudy, data: RopeData, models: dict, progress=None) -> 
         run_references(result, data, loop)
         if study.oracle:
             if progress:
-                pop = study.oracle_population
-                progress(f"oracle: the simulator as the model, population {pop}")
-            result.oracle = run_oracle(result, data, loop)
+                pop, kept = study.oracle_population, _kept(journals, "oracle")
+                progress(f"oracle: the simulator as the model, population {pop}{kept}")
+            result.oracle = run_oracle(result, data, loop, journals.get("oracle"))
     for name, model in models.items():
         if progress:
-            progress(f"planning with {name}")
-        result.runs[name] = run_model(result, data, model, loop)
+            progress(f"planning with {name}{_kept(journals, name)}")
+        result.runs[name] = run_model(result, data, model, loop, journals.get(name))
     return result
+
+
+def _kept(journals: dict, name: str) -> str:
+    """ ", N trials kept from before" when that planner's journal holds some, else ""."""
+    scope = journals.get(name)
+    if scope is None or not scope.kept:
+        return ""
+    return f" ({scope.kept} trials kept from an interrupted call)"

@@ -17,6 +17,7 @@ Trials are chosen and seeded from (seed, trial index) alone, so any run can be r
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -165,26 +166,38 @@ def run_one_step(
     frames: np.ndarray,
     seed: int,
     loop: ClosedLoop | None = None,
+    journal: Any = None,
 ) -> OneStep:
-    """Plan x(t) -> x(t+1) for each frame t; score it, and execute it when `loop` is given."""
-    out, dev = OneStep(), planner.device
+    """Plan x(t) -> x(t+1) for each frame t; score it, and execute it when `loop` is given.
+    journal: a `journal.Scope` that keeps each finished trial, and gives back those it kept."""
+    out = OneStep()
     for i, t in enumerate(frames):
-        current = torch.as_tensor(data.masks[t], device=dev).float()
-        goal = torch.as_tensor(data.masks[t + 1], device=dev).float()
-        planner.reset(trial_seed(seed, ONE_STEP, i))
-        start = time.perf_counter()
-        plan = planner.plan(current, goal)
-        seconds = time.perf_counter() - start
-        action = plan.action.double().cpu().numpy()
-        truth = data.actions[t].astype(np.float64)
-        x0 = current.reshape(1, 1, 50, 50)
-        # One step under the planned and under the true action (for H = 1 the first is
-        # plan.predicted_final; for longer horizons that is the prediction after H steps).
-        both = torch.stack([plan.action, torch.as_tensor(truth, device=dev).to(plan.action)])
-        pred = planner.predict_final(x0, both[:, None])[:, 0]  # shape 2 x 50 x 50
-        row = one_step_row(i, t, action, truth, pred[:1], pred[1:], goal, plan, seconds)
-        simulated = None if loop is None else add_replay(row, loop, data, t, action)
+        compute = functools.partial(_one_step_trial, planner, data, i, t, seed, loop)
+        row, prediction, simulated = compute() if journal is None else journal.one_step(i, compute)
         out.rows.append(row)
-        out.predictions.append(pred[0].float().cpu().numpy())
+        out.predictions.append(prediction)
         out.simulated.append(simulated)
     return out
+
+
+def _one_step_trial(
+    planner: RopePlanner, data: RopeData, i: int, t: int, seed: int, loop: ClosedLoop | None
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray | None]:
+    """One-step trial i at frame t: its row, predicted mask and simulated mask (or None)."""
+    dev = planner.device
+    current = torch.as_tensor(data.masks[t], device=dev).float()
+    goal = torch.as_tensor(data.masks[t + 1], device=dev).float()
+    planner.reset(trial_seed(seed, ONE_STEP, i))
+    start = time.perf_counter()
+    plan = planner.plan(current, goal)
+    seconds = time.perf_counter() - start
+    action = plan.action.double().cpu().numpy()
+    truth = data.actions[t].astype(np.float64)
+    x0 = current.reshape(1, 1, 50, 50)
+    # One step under the planned and under the true action (for H = 1 the first is
+    # plan.predicted_final; for longer horizons that is the prediction after H steps).
+    both = torch.stack([plan.action, torch.as_tensor(truth, device=dev).to(plan.action)])
+    pred = planner.predict_final(x0, both[:, None])[:, 0]  # shape 2 x 50 x 50
+    row = one_step_row(i, t, action, truth, pred[:1], pred[1:], goal, plan, seconds)
+    simulated = None if loop is None else add_replay(row, loop, data, t, action)
+    return row, pred[0].float().cpu().numpy(), simulated

@@ -1,0 +1,172 @@
+"""What a planning study has finished so far, kept trial by trial so that a rerun resumes.
+
+A model's one-step trials and goal episodes are independent of each other: each reseeds the
+planner from the study's seed and the trial's index (`trials.trial_seed`) and restores the
+simulator's exact state. So a study cut short can keep every finished trial and run only the
+rest, and its result is the uninterrupted one's, bit for bit (timings aside).
+
+    journal = Journal(OUT / ".trials")
+    scope = journal.scope("lld", key)          # key: everything the trials depend on
+    row, prediction, simulated = scope.one_step(i, lambda: ...)   # kept, or computed and kept
+    episode = scope.episode(k, i, lambda: ...)
+
+Each finished trial is one .npz file (`np.load(allow_pickle=False)`: arrays and JSON text,
+nothing unpickled), written atomically under a folder named by the scope and a digest of its
+key: the study's settings, the data file's SHA-256 and the checkpoint, so a trial of other
+settings or another model is never taken for this one. `ropedyn plan` removes the journal
+once its result set is published.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ropedyn.actions import IMAGE_SIZE
+from ropedyn.atomic import atomic_path
+from ropedyn.planning.goals import Episode
+
+OneStepTrial = tuple[dict[str, Any], np.ndarray, np.ndarray | None]
+"""A one-step trial's trials.csv row, its predicted mask (50 x 50) and its simulated mask."""
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars and arrays as JSON's numbers, booleans and lists."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON")
+
+
+def _text(value: Any) -> np.ndarray:
+    return np.asarray(json.dumps(value, default=_plain, allow_nan=True))
+
+
+def _read_text(array: np.ndarray) -> Any:
+    return json.loads(str(array))
+
+
+def planner_key(study: Any, data_sha256: str, run_dir: str | Path | None, which: str = "best"):
+    """What a planner's trials depend on: the version, the study's settings, the data file's
+    SHA-256 and, for a model, its run and checkpoint (a shipped one by its manifest entry, a
+    run folder's by the checkpoint file's path, size and time); None: the oracle."""
+    import dataclasses
+
+    from ropedyn import __version__, pretrained
+
+    key: dict[str, Any] = {
+        "version": __version__,
+        "study": dataclasses.asdict(study),
+        "data_sha256": data_sha256,
+    }
+    if run_dir is None:
+        return key
+    if pretrained.is_pretrained(run_dir):
+        weights = {"pretrained": pretrained.entry(str(run_dir)[len(pretrained.PREFIX) :])}
+    else:
+        file = Path(run_dir) / "checkpoints" / f"{which}.pt"
+        found = file.stat()
+        weights = {"file": str(file.resolve()), "bytes": found.st_size, "mtime": found.st_mtime_ns}
+    return {**key, "run": str(run_dir), "weights": weights}
+
+
+class Journal:
+    """The folder of a study's finished trials (created when a trial is first kept)."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+
+    def scope(self, name: str, key: dict[str, Any]) -> Scope:
+        """The trials of one planner (a model, or the oracle) under everything in `key`."""
+        digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
+        safe = re.sub(r"[^A-Za-z0-9_.+-]", "_", name)
+        return Scope(self.folder / f"{safe}-{digest[:16]}")
+
+    def remove(self) -> None:
+        """Forget every kept trial (after the study's results are written)."""
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+class Scope:
+    """One planner's kept trials; `kept` counts those found when it was opened."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.kept = len(list(folder.glob("*.npz"))) if folder.is_dir() else 0
+
+    def remove(self) -> None:
+        """Forget this planner's kept trials (after its results are written)."""
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    def _load(self, name: str) -> dict[str, np.ndarray] | None:
+        path = self.folder / f"{name}.npz"
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError, KeyError):  # cut or damaged: computed again
+            path.unlink(missing_ok=True)
+            return None
+
+    def _keep(self, name: str, arrays: dict[str, np.ndarray]) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(self.folder / f"{name}.npz") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    def one_step(self, i: int, compute: Callable[[], OneStepTrial]) -> OneStepTrial:
+        """One-step trial i: as kept, or `compute()`d and kept."""
+        name = f"one-step-{i}"
+        z = self._load(name)
+        if z is not None:
+            simulated = z["simulated"] if bool(z["has_simulated"]) else None
+            return _read_text(z["row"]), z["prediction"], simulated
+        row, prediction, simulated = compute()
+        self._keep(
+            name,
+            {
+                "row": _text(row),
+                "prediction": np.asarray(prediction),
+                "has_simulated": np.asarray(simulated is not None),
+                "simulated": np.zeros(0) if simulated is None else np.asarray(simulated),
+            },
+        )
+        return row, prediction, simulated
+
+    def episode(self, k: int, i: int, compute: Callable[[], Episode]) -> Episode:
+        """Goal episode i at distance k: as kept, or `compute()`d and kept."""
+        name = f"goal-{k}-{i}"
+        z = self._load(name)
+        if z is not None:
+            meta = _read_text(z["meta"])
+            return Episode(
+                meta["frame"],
+                meta["k"],
+                meta["start"],
+                actions=list(z["actions"]),
+                masks=list(z["masks"]),
+                scores=meta["scores"],
+                valid=meta["valid"],
+                success_at=meta["success_at"],
+            )
+        episode = compute()
+        meta = {
+            "frame": episode.frame,
+            "k": episode.k,
+            "start": episode.start,
+            "scores": episode.scores,
+            "valid": episode.valid,
+            "success_at": episode.success_at,
+        }
+        actions = np.asarray(episode.actions, dtype=np.float64).reshape(-1, 4)
+        masks = np.asarray(episode.masks, dtype=np.uint8).reshape(-1, IMAGE_SIZE, IMAGE_SIZE)
+        self._keep(name, {"meta": _text(meta), "actions": actions, "masks": masks})
+        return episode
