@@ -6,7 +6,7 @@ from pathlib import Path
 from ropedyn.atomic import write_json_atomic
 from ropedyn.machine import machine_info
 
-__all__ = ["machine_info", "record"]
+__all__ = ["machine_info", "record", "speed_probe"]
 
 
 def record(path: str | Path, figures: object) -> Path:
@@ -15,3 +15,29 @@ def record(path: str | Path, figures: object) -> Path:
     written = write_json_atomic(path, figures)
     print(f"wrote {path}")
     return written
+
+
+def speed_probe() -> dict[str, float]:
+    """Seconds of two fixed pieces of work on one thread, to say how fast the host was when a
+    benchmark ran: the same 2-core machine has run at half its speed on another hour of the
+    same day (docs/architecture.md), so timings are compared together with these."""
+    import time
+
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        a = torch.randn(512, 512, generator=torch.Generator().manual_seed(0))
+        start = time.perf_counter()
+        for _ in range(200):
+            a @ a
+        matmul = time.perf_counter() - start
+    finally:
+        torch.set_num_threads(threads)
+    start = time.perf_counter()
+    total = 0
+    for i in range(3_000_000):
+        total += i
+    loop = time.perf_counter() - start
+    return {"matmul_512_x200_s": round(matmul, 3), "python_loop_3m_s": round(loop, 3)}

@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
+from machine import machine_info, speed_probe  # benchmarks/machine.py, beside this script
 from ropedyn.atomic import write_json_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,6 +94,13 @@ def block(result: dict) -> str:
         f"{result['setup_s']:.0f} s, tests {result['tests_s']:.0f} s "
         f"({result['summary']})."
         + (
+            f" Host speed (`speed_probe`, one thread): 512 x 512 matmul 200 times in "
+            f"{result['speed_probe']['matmul_512_x200_s']:.2f} s, a 3M-step Python loop in "
+            f"{result['speed_probe']['python_loop_3m_s']:.2f} s."
+            if result.get("speed_probe")
+            else ""
+        )
+        + (
             f' The same set-up by a plain `pip install -q -e ".[dev]"`, pip compiling each '
             f"file as it installs: {result['setup_plain_pip_s']:.0f} s."
             if result.get("setup_plain_pip_s")
@@ -131,9 +138,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.setup_s is None or args.tests_s is None:
             parser.error("--log needs --setup-s and --tests-s")
         log, setup, tests, plain = args.log.read_text(), args.setup_s, args.tests_s, None
+        speed = None
     else:
+        speed = speed_probe()  # before the run: the host's speed as the run starts
         log, setup, tests, plain = clean_run(args.plain_pip)
     result = {"setup_s": setup, "tests_s": tests, **parse(log), "machine": machine_info()}
+    if speed is not None:
+        result["speed_probe"] = {**speed, "after": speed_probe()}
     if plain is not None:
         result["setup_plain_pip_s"] = plain
     if result["summary"] is None:
