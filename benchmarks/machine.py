@@ -11,7 +11,10 @@ __all__ = ["machine_info", "record", "speed_probe"]
 
 def record(path: str | Path, figures: object) -> Path:
     """Write a benchmark's figures to `path` as JSON, atomically (making its folder), and say
-    where; returns the path."""
+    where; returns the path. A dict of figures gets the host's `speed_probe` when recorded
+    (under "speed_probe", unless it has one), so that figures of two days can be compared."""
+    if isinstance(figures, dict) and "speed_probe" not in figures:
+        figures = {**figures, "speed_probe": speed_probe()}
     written = write_json_atomic(path, figures)
     print(f"wrote {path}")
     return written
