@@ -160,7 +160,8 @@ def _evaluate(args: argparse.Namespace, out: Path, staging: Path) -> int:
         iou = entry["iou"]["mean"]
         print(f"{name}: IoU step 1 {iou[0]:.3f}, step {args.steps} {iou[-1]:.3f}")
 
-    result = protocol.evaluate_runs(runs, data, windows, settings, args.data, report)
+    kept = Path(args.out) / protocol.KEPT  # each run's results, for an evaluation run again
+    result = protocol.evaluate_runs(runs, data, windows, settings, args.data, report, kept)
     metrics = result.metrics
     print()
     printed = protocol.clean(metrics)  # once, for every table below

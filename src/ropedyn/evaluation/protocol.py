@@ -377,6 +377,7 @@ def evaluate_runs(
     settings: EvaluationSettings,
     data_path: Any = None,
     progress: Any = None,
+    kept: str | Path | None = None,
 ) -> Evaluation:
     """The ten-step evaluation of every run and baseline on the same windows.
 
@@ -384,7 +385,10 @@ def evaluate_runs(
     `RopeWindows` of settings.steps transitions. progress(name, entry) is called after each run.
     Every run is compared window by window with `copy` ("vs_copy") and every run after the
     first with the first ("vs_first"), so that two models' difference comes with its paired
-    standard error."""
+    standard error. kept: a folder (`KEPT` in an output folder) where each run's entry, its
+    per-window scores and its drawn predictions are kept, and from where a run evaluated again
+    alike (the same weights, data file, settings and threshold: `RunResults`) is taken instead
+    of computed; None keeps nothing."""
     from ropedyn.evaluation.baselines import BASELINES
     from ropedyn.evaluation.calibration import read_threshold
 
@@ -401,24 +405,35 @@ def evaluate_runs(
         windows, indices, *how, episodes, settings.copy_calibration
     )
     results: dict[str, Any] = {}
-    kept = []
+    predictions = []
     first = None
+    digest = _data_digest(data_path)
+    store = None if kept is None or not digest else RunResults(kept)
     for name, (model, config, run_dir) in runs.items():
         if settings.threshold is not None:
             threshold, source = settings.threshold, "--threshold"
         else:
             threshold, source = read_threshold(run_dir)
-        entry, pred, scores = model_entry(
-            model,
-            windows,
-            indices,
-            *how,
-            copy_scores=raw["copy"],
-            threshold=threshold,
-            first=first,
-            episodes=episodes,
-            calibrated_copy_scores=raw["copy_calibrated"],
-        )
+        key = _run_key(run_dir, settings, digest, indices, threshold)
+        found = None if store is None or key is None else store.get(name, key)
+        if found is None:
+            entry, pred, scores = model_entry(
+                model,
+                windows,
+                indices,
+                *how,
+                copy_scores=raw["copy"],
+                threshold=threshold,
+                episodes=episodes,
+                calibrated_copy_scores=raw["copy_calibrated"],
+            )
+            if store is not None and key is not None:
+                store.put(name, key, entry, pred, scores)
+        else:
+            entry, pred, scores = found
+        if first is not None:
+            diff = paired_difference(scores, first[1], episodes)
+            entry = {**entry, "vs_first": {"run": first[0], **diff}}
         first = first or (name, scores)
         results[name] = {
             "run_dir": str(run_dir),
@@ -426,15 +441,11 @@ def evaluate_runs(
             "threshold": {"value": threshold, "source": source},
             **entry,
         }
-        kept.append(pred)
+        predictions.append(pred)
         if progress is not None:
             progress(name, entry)
-    digest = {}
-    if data_path is not None and Path(data_path).is_file():
-        from ropedyn.training.run import data_fingerprint
-
-        found = data_fingerprint(data_path)
-        digest = {"bytes": found["data_bytes"], "sha256": found["data_sha256"]}
+    if store is not None:
+        store.keep_only()
     metrics = {
         "runs": results,
         "baselines": baselines,
@@ -458,7 +469,97 @@ def evaluate_runs(
             },
         },
     }
-    return Evaluation(metrics, windows, indices[cases], kept, kept_baselines)
+    return Evaluation(metrics, windows, indices[cases], predictions, kept_baselines)
+
+
+KEPT = ".per-run"
+"""An evaluation's output folder keeps each run's results in OUT/.per-run/ (`RunResults`)."""
+
+
+def _data_digest(data_path: Any) -> dict[str, Any]:
+    """{"bytes", "sha256"} of the data file, or {} without one."""
+    if data_path is None or not Path(data_path).is_file():
+        return {}
+    from ropedyn.training.run import data_fingerprint
+
+    found = data_fingerprint(data_path)
+    return {"bytes": found["data_bytes"], "sha256": found["data_sha256"]}
+
+
+def _run_key(run_dir, settings, digest, indices, threshold) -> dict[str, Any] | None:
+    """What one run's evaluation depends on, or None for a run whose weights cannot be named
+    (`checkpoint_fingerprint`): such a run is always evaluated."""
+    from ropedyn import __version__
+    from ropedyn.training.run import checkpoint_fingerprint
+
+    try:
+        weights = checkpoint_fingerprint(run_dir, settings.checkpoint)
+    except (OSError, ValueError, TypeError):
+        return None
+    return {
+        "version": __version__,
+        "settings": asdict(settings),
+        "data": digest,
+        "windows": np.asarray(indices).tolist(),
+        "threshold": threshold,
+        "weights": weights,
+    }
+
+
+class RunResults:
+    """Each evaluated run's entry (without "vs_first", which depends on the first run), its
+    per-window scores and its drawn predictions, one .npz file per run under a digest of its
+    key (`np.load(allow_pickle=False)`: arrays and JSON text, nothing unpickled)."""
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self.used: set[str] = set()
+
+    def _path(self, name: str, key: dict[str, Any]) -> Path:
+        import hashlib
+        import re
+
+        text = json.dumps(key, sort_keys=True, default=str).encode()
+        safe = re.sub(r"[^A-Za-z0-9_.+-]", "_", name)
+        return self.folder / f"{safe}-{hashlib.sha256(text).hexdigest()[:16]}.npz"
+
+    def get(self, name: str, key: dict[str, Any]):
+        """(entry, predictions, scores) kept for this run under this key, or None."""
+        path = self._path(name, key)
+        self.used.add(path.name)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                entry = json.loads(str(z["entry"]))
+                scores = {
+                    m: torch.from_numpy(z[f"score_{m}"].copy())
+                    for m in json.loads(str(z["scores"]))
+                }
+                return entry, z["predictions"].copy(), scores
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError, KeyError):  # damaged: evaluated again
+            path.unlink(missing_ok=True)
+            return None
+
+    def put(self, name: str, key: dict[str, Any], entry: dict, predictions, scores) -> None:
+        path = self._path(name, key)
+        self.used.add(path.name)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        arrays = {f"score_{m}": v.numpy() for m, v in scores.items()}
+        arrays.update(
+            entry=np.asarray(json.dumps(entry)),
+            scores=np.asarray(json.dumps(list(scores))),
+            predictions=np.asarray(predictions),
+        )
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    def keep_only(self) -> None:
+        """Remove what this evaluation did not use (other runs, settings or weights)."""
+        if self.folder.is_dir():
+            for path in self.folder.glob("*.npz"):
+                if path.name not in self.used:
+                    path.unlink(missing_ok=True)
 
 
 def fresh_metrics(
@@ -515,6 +616,6 @@ def evaluate_run_folders(
     for name, run_dir in run_dirs.items():
         model, config = load_run(run_dir, settings.checkpoint, "cpu")
         runs[name] = (model, config, run_dir)
-    result = evaluate_runs(runs, data, windows, settings, data_path)
+    result = evaluate_runs(runs, data, windows, settings, data_path, kept=Path(out) / KEPT)
     result.publish(out)
     return result.metrics

@@ -276,11 +276,12 @@ def _predict(path: Path, run: tuple, data, log, published: Path) -> None:
 
 def _evaluate(out: Path, runs: dict, data, data_path: Path, log) -> dict:
     from ropedyn.data.windows import RopeWindows
-    from ropedyn.evaluation.protocol import EvaluationSettings, evaluate_runs
+    from ropedyn.evaluation.protocol import KEPT, EvaluationSettings, evaluate_runs
 
     log(f"evaluate: {STEPS}-step prediction of {', '.join(runs)} beside copy -> {out}")
     windows = RopeWindows(data, STEPS, "all")
-    result = evaluate_runs(runs, data, windows, EvaluationSettings(STEPS, "all"), data_path)
+    settings = EvaluationSettings(STEPS, "all")
+    result = evaluate_runs(runs, data, windows, settings, data_path, kept=out / KEPT)
     result.publish(out)
     return result.metrics
 

@@ -56,11 +56,12 @@ def _read_text(array: np.ndarray) -> Any:
 
 def planner_key(study: Any, data_sha256: str, run_dir: str | Path | None, which: str = "best"):
     """What a planner's trials depend on: the version, the study's settings, the data file's
-    SHA-256 and, for a model, its run and checkpoint (a shipped one by its manifest entry, a
-    run folder's by the checkpoint file's path, size and time); None: the oracle."""
+    SHA-256 and, for a model, its weights (`checkpoint_fingerprint`); run_dir None: the
+    oracle."""
     import dataclasses
 
-    from ropedyn import __version__, pretrained
+    from ropedyn import __version__
+    from ropedyn.training.run import checkpoint_fingerprint
 
     key: dict[str, Any] = {
         "version": __version__,
@@ -69,13 +70,7 @@ def planner_key(study: Any, data_sha256: str, run_dir: str | Path | None, which:
     }
     if run_dir is None:
         return key
-    if pretrained.is_pretrained(run_dir):
-        weights = {"pretrained": pretrained.entry(str(run_dir)[len(pretrained.PREFIX) :])}
-    else:
-        file = Path(run_dir) / "checkpoints" / f"{which}.pt"
-        found = file.stat()
-        weights = {"file": str(file.resolve()), "bytes": found.st_size, "mtime": found.st_mtime_ns}
-    return {**key, "run": str(run_dir), "weights": weights}
+    return {**key, "weights": checkpoint_fingerprint(run_dir, which)}
 
 
 class Journal:

@@ -240,6 +240,25 @@ def data_fingerprint(path: str | Path) -> dict[str, Any]:
     return {"data": str(path), "data_bytes": path.stat().st_size, "data_sha256": file_sha256(path)}
 
 
+def checkpoint_fingerprint(run_dir: str | Path, which: str = "best") -> dict[str, Any]:
+    """What names a run's weights without reading them: a shipped model's manifest entry (its
+    SHA-256), a run folder's checkpoint by its resolved path, size and modification time.
+    Results kept for a run (planned trials, evaluations) are reused only under the same one."""
+    from ropedyn import pretrained
+
+    if pretrained.is_pretrained(run_dir):
+        name = str(run_dir)[len(pretrained.PREFIX) :]
+        return {"run": str(run_dir), "pretrained": pretrained.entry(name)}
+    file = Path(run_dir) / "checkpoints" / f"{which}.pt"
+    found = file.stat()
+    return {
+        "run": str(run_dir),
+        "file": str(file.resolve()),
+        "bytes": found.st_size,
+        "mtime_ns": found.st_mtime_ns,
+    }
+
+
 def check_same_data(run_dir: str | Path, data_file: dict[str, Any]) -> None:
     """Raise RunFolderError when `data_file` (a data_fingerprint) is not the data file that
     RUN_DIR/config.json names: the same bytes, wherever they lie now.
