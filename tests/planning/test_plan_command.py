@@ -352,9 +352,9 @@ def test_a_plan_cut_short_resumes_from_its_kept_trials(
     kept.clear()
     assert main(plan_args(run_dir, data_file, out)) == 0
     assert kept == ["goal-3-0"]  # only what the first call had not finished
-    assert (
-        "planning with tiny-lld (4 trials kept from an interrupted call)" in capsys.readouterr().out
-    )
+    said = capsys.readouterr().out
+    assert "planning with tiny-lld (4 trials kept from an interrupted call)" in said
+    assert "  tiny-lld: 5 of 5 trials, " in said  # how far it has come, and at its end
     assert not (out / ".trials").exists()
     whole = json.loads((planned / "plan.json").read_text())
     resumed = json.loads((out / "plan.json").read_text())

@@ -9,6 +9,7 @@ experiment be.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -236,12 +237,46 @@ def run_study(
             if progress:
                 pop, kept = study.oracle_population, _kept(journals, "oracle")
                 progress(f"oracle: the simulator as the model, population {pop}{kept}")
-            result.oracle = run_oracle(result, data, loop, journals.get("oracle"))
+            ticking = _Ticking(journals.get("oracle"), "oracle", _trials(result), progress)
+            result.oracle = run_oracle(result, data, loop, ticking)
     for name, model in models.items():
         if progress:
             progress(f"planning with {name}{_kept(journals, name)}")
-        result.runs[name] = run_model(result, data, model, loop, journals.get(name))
+        ticking = _Ticking(journals.get(name), name, _trials(result), progress)
+        result.runs[name] = run_model(result, data, model, loop, ticking)
     return result
+
+
+def _trials(result: StudyResult) -> int:
+    """A planner's trials in the study: one-step trials and goal episodes."""
+    return len(result.frames) + sum(len(s) for s in result.goal_frames.values())
+
+
+class _Ticking:
+    """A planner's journal scope (or none) that also says how far the planner has come, at
+    most once every `every` seconds and at its last trial: a study can take an hour."""
+
+    def __init__(self, scope, name: str, total: int, progress, every: float = 60.0) -> None:
+        self.scope, self.name, self.total, self.progress = scope, name, total, progress
+        self.every, self.done = every, 0
+        self.start = self.said = time.monotonic()
+
+    def one_step(self, i: int, compute):
+        return self._tick(compute() if self.scope is None else self.scope.one_step(i, compute))
+
+    def episode(self, k: int, i: int, compute):
+        found = compute() if self.scope is None else self.scope.episode(k, i, compute)
+        return self._tick(found)
+
+    def _tick(self, value):
+        self.done += 1
+        now = time.monotonic()
+        if self.progress and (now - self.said >= self.every or self.done == self.total):
+            self.said = now
+            self.progress(
+                f"  {self.name}: {self.done} of {self.total} trials, {now - self.start:.0f} s"
+            )
+        return value
 
 
 def _kept(journals: dict, name: str) -> str:
