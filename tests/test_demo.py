@@ -59,7 +59,11 @@ def test_demo_runs_end_to_end(tmp_path, monkeypatch, capsys, tiny_reproduction_f
     argv += ["--epochs", "1", "--trials", "2", "--workers", "1", "--models", "lld", "--train"]
     argv += FAST_SIM
     assert main(argv) == 0
-    assert capsys.readouterr().out.count("exists, reused") == 2  # the two files
+    said = capsys.readouterr().out
+    assert said.count("exists, reused") == 2  # the two files
+    # the shipped model's trials are kept from the first call: only the new run is planned
+    assert "planning with pretrained-lld (" in said and "trials kept from an earlier call" in said
+    assert "planning with lld (" not in said
     metrics = json.loads((out / "evaluate" / "metrics.json").read_text())["runs"]["lld"]
     assert metrics["steps"] == list(range(1, 11))
     plan = json.loads((out / "plan" / "plan.json").read_text())

@@ -264,7 +264,7 @@ def test_plan_each_matches_plan_and_resumes(run_dir, data_file, tmp_path) -> Non
     assert not (out / "tiny-latent-H1.json").exists()
     plan()
     assert "plan tiny-bce-H1: done before, kept" in messages
-    assert "plan tiny-latent-H1: 2 trials kept from an interrupted call" in messages
+    assert "plan tiny-latent-H1: 2 trials kept from an earlier call" in messages
     again = json.loads((out / "tiny-latent-H1.json").read_text())
     assert again["closed_loop"] == entry["closed_loop"] and again["goals"] == entry["goals"]
     assert not list((out / ".trials").glob("*"))  # written: its kept trials removed
@@ -353,7 +353,7 @@ def test_a_plan_cut_short_resumes_from_its_kept_trials(
     assert main(plan_args(run_dir, data_file, out)) == 0
     assert kept == ["goal-3-0"]  # only what the first call had not finished
     said = capsys.readouterr().out
-    assert "planning with tiny-lld (4 trials kept from an interrupted call)" in said
+    assert "planning with tiny-lld (4 trials kept from an earlier call)" in said
     assert "  tiny-lld: 5 of 5 trials, " in said  # how far it has come, and at its end
     assert not (out / ".trials").exists()
     whole = json.loads((planned / "plan.json").read_text())

@@ -90,7 +90,7 @@ def plan_each(
         t0 = time.perf_counter()
         scope = journal.scope(label, planner_key(combo.study, sha, run_dir))
         if scope.kept:
-            log(f"plan {label}: {scope.kept} trials kept from an interrupted call")
+            log(f"plan {label}: {scope.kept} trials kept from an earlier call")
         combo.runs[label] = run_model(combo, data, model, loop, scope)
         entry = report.run_summary(combo, label, run_dir, config)
         entry.update(seconds=time.perf_counter() - t0, machine=machine_info(), **changes)

@@ -11,17 +11,16 @@ rest, and its result is the uninterrupted one's, bit for bit (timings aside).
     episode = scope.episode(k, i, lambda: ...)
 
 Each finished trial is one .npz file (`np.load(allow_pickle=False)`: arrays and JSON text,
-nothing unpickled), written atomically under a folder named by the scope and a digest of its
-key: the study's settings, the data file's SHA-256 and the checkpoint, so a trial of other
-settings or another model is never taken for this one. `ropedyn plan` removes the journal
-once its result set is published.
+nothing unpickled), written atomically under a folder named by a digest of its scope's key:
+the study's settings, the data file's SHA-256 and the weights, so a trial of other settings
+or another model is never taken for this one. `ropedyn plan` removes the journal once its
+result set is published; the demo keeps it, so that a second call plans only new models.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -80,10 +79,11 @@ class Journal:
         self.folder = Path(folder)
 
     def scope(self, name: str, key: dict[str, Any]) -> Scope:
-        """The trials of one planner (a model, or the oracle) under everything in `key`."""
+        """The trials of one planner (a model, or the oracle) under everything in `key`. The
+        folder is the key's digest alone: the same weights under another name (the demo's
+        shipped `lld`, named `pretrained-lld` beside one trained there) plan the same trials."""
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
-        safe = re.sub(r"[^A-Za-z0-9_.+-]", "_", name)
-        return Scope(self.folder / f"{safe}-{digest[:16]}")
+        return Scope(self.folder / digest[:24], name)
 
     def remove(self) -> None:
         """Forget every kept trial (after the study's results are written)."""
@@ -93,8 +93,8 @@ class Journal:
 class Scope:
     """One planner's kept trials; `kept` counts those found when it was opened."""
 
-    def __init__(self, folder: Path) -> None:
-        self.folder = folder
+    def __init__(self, folder: Path, name: str = "") -> None:
+        self.folder, self.name = folder, name
         self.kept = len(list(folder.glob("*.npz"))) if folder.is_dir() else 0
 
     def remove(self) -> None:

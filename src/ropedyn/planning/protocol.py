@@ -284,4 +284,4 @@ def _kept(journals: dict, name: str) -> str:
     scope = journals.get(name)
     if scope is None or not scope.kept:
         return ""
-    return f" ({scope.kept} trials kept from an interrupted call)"
+    return f" ({scope.kept} trials kept from an earlier call)"
