@@ -331,9 +331,9 @@ def test_a_plan_cut_short_resumes_from_its_kept_trials(
     planned, run_dir, data_file, tmp_path, monkeypatch, capsys
 ) -> None:
     """Each finished trial is kept under OUT/.trials/ at once; a call cut short (Ctrl-C right
-    after its fourth trial, a goal episode's, as a kill would leave it) and then made again
-    plans only the rest, says how many it kept, and writes what an unbroken call writes (the
-    `planned` fixture's). Published, the kept trials are removed."""
+    after its tenth trial, the model's first after the references', as a kill would leave it)
+    and then made again plans only the rest, says how many it kept, and writes what an
+    unbroken call writes (the `planned` fixture's). Published, the kept trials are removed."""
     from ropedyn.planning import journal
 
     keep, kept = journal.Scope._keep, []
@@ -341,19 +341,22 @@ def test_a_plan_cut_short_resumes_from_its_kept_trials(
     def cut(self, name, arrays):
         keep(self, name, arrays)
         kept.append(name)
-        if len(kept) == 4:
+        if len(kept) == 10:
             raise KeyboardInterrupt
 
     out = tmp_path / "cut"
     monkeypatch.setattr(journal.Scope, "_keep", cut)
     assert main(plan_args(run_dir, data_file, out)) == 130
-    assert kept == ["one-step-0", "one-step-1", "one-step-2", "goal-2-0"]
-    assert len(list((out / ".trials").glob("*/*.npz"))) == 4 and not (out / "plan.json").exists()
+    references = ["references-0", "references-1", "references-2"]
+    references += [f"goal-{r}-{k}-0" for k in (2, 3) for r in ("ground_truth", "random", "no_op")]
+    assert kept == [*references, "one-step-0"]
+    assert len(list((out / ".trials").glob("*/*.npz"))) == 10 and not (out / "plan.json").exists()
     kept.clear()
     assert main(plan_args(run_dir, data_file, out)) == 0
-    assert kept == ["goal-3-0"]  # only what the first call had not finished
+    assert kept == ["one-step-1", "one-step-2", "goal-2-0", "goal-3-0"]  # only the rest
     said = capsys.readouterr().out
-    assert "planning with tiny-lld (4 trials kept from an earlier call)" in said
+    assert "references: ground truth, random, no-op (9 trials kept from an earlier call)" in said
+    assert "planning with tiny-lld (1 trial kept from an earlier call)" in said
     assert "  tiny-lld: 5 of 5 trials, " in said  # how far it has come, and at its end
     assert not (out / ".trials").exists()
     whole = json.loads((planned / "plan.json").read_text())

@@ -137,8 +137,8 @@ def _journals(out: Path, study, data_path: str, runs: dict[str, str], which: str
     scopes = {
         name: journal.scope(name, planner_key(study, sha, r, which)) for name, r in runs.items()
     }
-    if study.oracle:
-        scopes["oracle"] = journal.scope("oracle", planner_key(study, sha, None))
+    for name in ("references", *(("oracle",) if study.oracle else ())):
+        scopes[name] = journal.scope(name, {**planner_key(study, sha, None), "planner": name})
     return scopes
 
 

@@ -305,6 +305,8 @@ def _plan(settings: DemoSettings, out: Path, runs: dict, data, data_path: Path, 
     # model, a demo cut short) plans only what it has not planned yet
     sha, journal = data_fingerprint(data_path)["data_sha256"], Journal(out / ".trials")
     journals = {n: journal.scope(n, planner_key(study, sha, run[2])) for n, run in runs.items()}
+    references = {**planner_key(study, sha, None), "planner": "references"}
+    journals["references"] = journal.scope("references", references)
     result = run_study(study, data, models, lambda m: log(f"plan: {m}"), journals)
     run_dirs = {name: run[2] for name, run in runs.items()}
     configs = {name: run[1] for name, run in runs.items()}

@@ -60,7 +60,8 @@ def plan_each(
     sha = data_fingerprint(data_path)["data_sha256"]
     start = time.perf_counter()
     log("plan: references (ground truth, random, no-op) on every trial ...")
-    run_references(result, data, loop)  # cheap next to planning, and deterministic
+    kept_refs = journal.scope("references", {**planner_key(study, sha, None), "planner": "refs"})
+    run_references(result, data, loop, kept_refs)
     refs = {
         "baselines": report.baselines_summary(result, data),
         "settings": report.settings(result, data_path, run_dirs, "best"),
@@ -68,6 +69,7 @@ def plan_each(
         "machine": machine_info(),
     }
     write_json_atomic(refs_path, refs)
+    kept_refs.remove()  # written
     summaries = {}
     for label, (run_dir, changes) in candidates.items():
         path = out / f"{label}.json"
@@ -90,7 +92,8 @@ def plan_each(
         t0 = time.perf_counter()
         scope = journal.scope(label, planner_key(combo.study, sha, run_dir))
         if scope.kept:
-            log(f"plan {label}: {scope.kept} trials kept from an earlier call")
+            trials = f"{scope.kept} trial{'s' * (scope.kept != 1)}"
+            log(f"plan {label}: {trials} kept from an earlier call")
         combo.runs[label] = run_model(combo, data, model, loop, scope)
         entry = report.run_summary(combo, label, run_dir, config)
         entry.update(seconds=time.perf_counter() - t0, machine=machine_info(), **changes)

@@ -30,10 +30,13 @@ import numpy as np
 
 from ropedyn.actions import IMAGE_SIZE
 from ropedyn.atomic import atomic_path
+from ropedyn.planning.closed_loop import Outcome
 from ropedyn.planning.goals import Episode
 
 OneStepTrial = tuple[dict[str, Any], np.ndarray, np.ndarray | None]
 """A one-step trial's trials.csv row, its predicted mask (50 x 50) and its simulated mask."""
+References = tuple[Outcome, list[Outcome], dict[str, float]]
+"""A one-step trial's references: the true action's outcome, the random draws', no-op's."""
 
 
 def _plain(value: Any) -> Any:
@@ -136,9 +139,36 @@ class Scope:
         )
         return row, prediction, simulated
 
-    def episode(self, k: int, i: int, compute: Callable[[], Episode]) -> Episode:
-        """Goal episode i at distance k: as kept, or `compute()`d and kept."""
-        name = f"goal-{k}-{i}"
+    def references(self, i: int, compute: Callable[[], References]) -> References:
+        """One-step trial i's references (`trials.run_baselines`): as kept, or computed."""
+        name = f"references-{i}"
+        z = self._load(name)
+        if z is not None:
+            scores, starts = _read_text(z["scores"]), np.cumsum([0, *z["lengths"]])
+            outcomes = [
+                Outcome(z["masks"][j], **score, actions=z["actions"][starts[j] : starts[j + 1]])
+                for j, score in enumerate(scores)
+            ]
+            return outcomes[0], outcomes[1:], _read_text(z["no_op"])
+        truth, random, no_op = compute()
+        outcomes = [truth, *random]
+        fields = ("iou", "chamfer_px", "centreline_m", "valid")
+        self._keep(
+            name,
+            {
+                "masks": np.stack([o.mask for o in outcomes]),
+                "actions": np.concatenate([np.asarray(o.actions) for o in outcomes]),
+                "lengths": np.asarray([len(o.actions) for o in outcomes]),
+                "scores": _text([{f: getattr(o, f) for f in fields} for o in outcomes]),
+                "no_op": _text(no_op),
+            },
+        )
+        return truth, random, no_op
+
+    def episode(self, k: int, i: int, compute: Callable[[], Episode], kind: str = "") -> Episode:
+        """Goal episode i at distance k (of the reference `kind`, for the references' scope):
+        as kept, or `compute()`d and kept."""
+        name = f"goal-{kind}{'-' if kind else ''}{k}-{i}"
         z = self._load(name)
         if z is not None:
             meta = _read_text(z["meta"])

@@ -125,31 +125,39 @@ def _goal_seed(study: PlanStudy, kind: int, k: int, i: int) -> int:
     return table1.trial_seed(study.seed, kind, i, k)
 
 
-def run_references(result: StudyResult, data: RopeData, loop: ClosedLoop) -> None:
-    """Ground truth, random and no-op on every trial (model-free, so run once for all runs)."""
+def run_references(result: StudyResult, data: RopeData, loop: ClosedLoop, journal=None) -> None:
+    """Ground truth, random and no-op on every trial (model-free, so run once for all runs);
+    journal: a `journal.Scope` that keeps each finished trial and gives back those it kept."""
     study = result.study
     result.baselines = table1.run_baselines(
-        loop, data, result.frames, study.seed, study.random_draws
+        loop, data, result.frames, study.seed, study.random_draws, journal
     )
-    refs: dict[str, dict[int, list[goals.Episode]]] = {"ground_truth": {}, "random": {}}
-    refs["no_op"] = {}
+
+    def truth(k: int, i: int, s: int):
+        return goals.replay_policy(data.actions[s : s + k]), min(k, study.max_actions)
+
+    def random(k: int, i: int, s: int):
+        rng = np.random.default_rng(_goal_seed(study, table1.GOAL_RANDOM, k, i))
+        return goals.random_policy(rng), study.max_actions
+
+    policies = {
+        "ground_truth": truth,
+        "random": random,
+        "no_op": lambda k, i, s: (None, study.max_actions),
+    }
+    refs: dict[str, dict[int, list[goals.Episode]]] = {name: {} for name in policies}
     for k, starts in result.goal_frames.items():
-        refs["ground_truth"][k], refs["random"][k], refs["no_op"][k] = [], [], []
+        for name in policies:
+            refs[name][k] = []
         for i, s in enumerate(starts):
-            truth = goals.replay_policy(data.actions[s : s + k])
-            n_truth = min(k, study.max_actions)
-            refs["ground_truth"][k].append(
-                goals.run_episode(loop, data, s, k, truth, n_truth, study.success_m)
-            )
-            rng = np.random.default_rng(_goal_seed(study, table1.GOAL_RANDOM, k, i))
-            refs["random"][k].append(
-                goals.run_episode(
-                    loop, data, s, k, goals.random_policy(rng), study.max_actions, study.success_m
-                )
-            )
-            refs["no_op"][k].append(
-                goals.run_episode(loop, data, s, k, None, study.max_actions, study.success_m)
-            )
+            for name, policy_of in policies.items():
+
+                def episode(k=k, i=i, s=s, policy_of=policy_of) -> goals.Episode:
+                    policy, actions = policy_of(k, i, s)
+                    return goals.run_episode(loop, data, s, k, policy, actions, study.success_m)
+
+                found = episode() if journal is None else journal.episode(k, i, episode, name)
+                refs[name][k].append(found)
     result.goal_baselines = refs
 
 
@@ -218,8 +226,8 @@ def run_study(
     """Every trial of `study` on `data` for each model in `models` (name -> model, eval mode).
 
     progress(message) is called before each stage, if given. journals: planner name (a
-    model's, or "oracle") -> `journal.Scope`, whose kept trials are taken as they are and
-    which keeps each new one, so that a study cut short resumes (`ropedyn plan`).
+    model's, "oracle" or "references") -> `journal.Scope`, whose kept trials are taken as
+    they are and which keeps each new one, so that a study cut short resumes (`ropedyn plan`).
     """
     journals = journals or {}
     frames, starts = choose_trials(study, data)
@@ -231,8 +239,8 @@ def run_study(
 
         loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
         if progress:
-            progress("references: ground truth, random, no-op")
-        run_references(result, data, loop)
+            progress(f"references: ground truth, random, no-op{_kept(journals, 'references')}")
+        run_references(result, data, loop, journals.get("references"))
         if study.oracle:
             if progress:
                 pop, kept = study.oracle_population, _kept(journals, "oracle")
@@ -284,4 +292,4 @@ def _kept(journals: dict, name: str) -> str:
     scope = journals.get(name)
     if scope is None or not scope.kept:
         return ""
-    return f" ({scope.kept} trials kept from an earlier call)"
+    return f" ({scope.kept} trial{'s' * (scope.kept != 1)} kept from an earlier call)"

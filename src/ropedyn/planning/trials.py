@@ -94,20 +94,36 @@ class Baselines:
 
 
 def run_baselines(
-    loop: ClosedLoop, data: RopeData, frames: np.ndarray, seed: int, draws: int = RANDOM_DRAWS
+    loop: ClosedLoop,
+    data: RopeData,
+    frames: np.ndarray,
+    seed: int,
+    draws: int = RANDOM_DRAWS,
+    journal: Any = None,
 ) -> Baselines:
-    """Replay the true action, `draws` random on-rope actions and no action from each frame."""
+    """Replay the true action, `draws` random on-rope actions and no action from each frame.
+    journal: a `journal.Scope` that keeps each trial's references, and gives back those kept."""
     if draws < 1:
         raise ValueError(f"random draws must be >= 1, got {draws}")
     out = Baselines()
     for i, t in enumerate(frames):
-        goal_mask, goal_line = data.masks[t + 1], data.centrelines[t + 1]
-        state = data.sim_states[t]
-        out.truth.append(loop.replay(state, data.actions[t : t + 1], goal_mask, goal_line))
-        rngs = [np.random.default_rng(trial_seed(seed, RANDOM, i, j)) for j in range(draws)]
-        out.random.append([loop.random(state, 1, r, goal_mask, goal_line) for r in rngs])
-        out.no_op.append(compare(data.masks[t], data.centrelines[t], goal_mask, goal_line))
+        compute = functools.partial(_references, loop, data, i, t, seed, draws)
+        truth, random, no_op = compute() if journal is None else journal.references(i, compute)
+        out.truth.append(truth)
+        out.random.append(random)
+        out.no_op.append(no_op)
     return out
+
+
+def _references(
+    loop: ClosedLoop, data: RopeData, i: int, t: int, seed: int, draws: int
+) -> tuple[Outcome, list[Outcome], dict[str, float]]:
+    goal_mask, goal_line = data.masks[t + 1], data.centrelines[t + 1]
+    state = data.sim_states[t]
+    truth = loop.replay(state, data.actions[t : t + 1], goal_mask, goal_line)
+    rngs = [np.random.default_rng(trial_seed(seed, RANDOM, i, j)) for j in range(draws)]
+    random = [loop.random(state, 1, r, goal_mask, goal_line) for r in rngs]
+    return truth, random, compare(data.masks[t], data.centrelines[t], goal_mask, goal_line)
 
 
 @dataclass
