@@ -58,8 +58,8 @@ def _read_text(array: np.ndarray) -> Any:
 
 def planner_key(study: Any, data_sha256: str, run_dir: str | Path | None, which: str = "best"):
     """What a planner's trials depend on: the version, the study's settings, the data file's
-    SHA-256 and, for a model, its weights (`checkpoint_fingerprint`); run_dir None: the
-    oracle."""
+    SHA-256 and, for a model, its weights (`checkpoint_fingerprint`); run_dir None: a planner
+    without weights (the oracle, the references), which the caller names in the key."""
     import dataclasses
 
     from ropedyn import __version__
