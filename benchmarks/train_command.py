@@ -21,8 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from machine import machine_info  # benchmarks/machine.py, beside this script
-from ropedyn.atomic import write_json_atomic
+from machine import machine_info, record  # benchmarks/machine.py, beside this script
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,9 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"{flags or '(defaults)'}: {seconds:.0f} s, {len(rows)} epochs")
         shutil.rmtree(run.parent, ignore_errors=True)
-    write_json_atomic(
-        out, {"model": args.model, "data": args.data, "runs": results, "machine": machine}
-    )
+    record(out, {"model": args.model, "data": args.data, "runs": results, "machine": machine})
     return 0
 
 

@@ -139,6 +139,46 @@ def budget_table() -> list[str]:
     return rows
 
 
+AGAIN = RESULTS / "batch"
+"""The 12-epoch default run trained again beside the larger batch, for its time alone."""
+
+
+def batch_table() -> list[str]:
+    """The chosen network (seed 0, 12 epochs) at each batch size trained, with the default's
+    run trained again beside them (the host's speed changes from one day to the next)."""
+    chosen = [
+        r
+        for r in _network_results()
+        if r["network"] == "transformer"
+        and r["seed"] == 0
+        and r["epochs"] == 12
+        and not r.get("masks_only")
+        and set(r.get("overrides") or {}) <= {"train.batch_size"}
+    ]
+    again = [json.loads(p.read_text()) for p in sorted(AGAIN.glob("*.json"))]
+    if not any(r.get("overrides") for r in chosen):
+        return ["(not run yet)"]
+    rows = [
+        "| batch | run | train s (threads) | s per epoch | validation error mm, last epoch | "
+        "rollout mm, step 1 | step 5 | step 10 | IoU at step 1 (copy) | machine |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    runs = [(r, "the default's") for r in chosen if not r.get("overrides")]
+    runs += [(r, "the default's, again beside the larger batch") for r in again]
+    runs += [(r, "candidate") for r in chosen if r.get("overrides")]
+    for r, what in runs:
+        batch = (r.get("overrides") or {}).get("train.batch_size", 64)
+        err, seconds = r["rollout"]["vertex_error_mm"], [h["seconds"] for h in r["history"]]
+        rows.append(
+            f"| {batch} | {what} | {r['train_seconds']:.0f} ({r['threads']}) | "
+            f"{min(seconds):.0f}-{max(seconds):.0f} | {r['history'][-1]['val_pred_mm']:.2f} | "
+            f"{err[0]:.2f} | {err[4]:.2f} | {err[9]:.2f} | {_iou_vs_copy(r['one_step'])} | "
+            f"{_machine(r['machine'])}, {r['machine']['date'][:16]} |"
+        )
+    rows += ["", f"Decided on {_file(chosen[0]['decided_on'])}."]
+    return rows
+
+
 def drawing_table() -> list[str]:
     r = _load(RESULTS / "drawing.json")
     if r is None:
@@ -466,6 +506,7 @@ def page() -> str:
         "PERCEPTION": perception_table(),
         "NETWORK": network_table(),
         "BUDGET": budget_table(),
+        "BATCH": batch_table(),
         "DRAWING": drawing_table(),
         "HORIZON": horizon_table(),
         "COPIES": copies_table(),

@@ -85,20 +85,23 @@ def test_each_run_is_kept_and_only_a_new_or_changed_one_is_evaluated_again(
     assert json.dumps(kept) == json.dumps(fresh)
     assert (out / "metrics.json").read_text() == (tmp_path / "fresh" / "metrics.json").read_text()
     computed.clear()
+    changed = {"max_windows": 3, "threshold": 0.4}
     best = lld / "checkpoints" / "best.pt"
     os.utime(best, ns=(best.stat().st_atime_ns, best.stat().st_mtime_ns + 1_000_000))
     evaluate_run_folders(both, camera_rope_file, out, settings)
     assert len(computed) == 1  # lld's weights are newer: evaluated again
     computed.clear()
-    evaluate_run_folders(
-        both, camera_rope_file, out, EvaluationSettings(3, "all", max_windows=3, threshold=0.4)
-    )
+    evaluate_run_folders(both, camera_rope_file, out, EvaluationSettings(3, "all", **changed))
     assert len(computed) == 2  # another threshold for both
     assert len(list((out / protocol.KEPT).glob("*.npz"))) == 2  # the others' files removed
     computed.clear()
     for path in (out / protocol.KEPT).glob("global-*.npz"):
         path.write_bytes(b"cut")
-    evaluate_run_folders(
-        both, camera_rope_file, out, EvaluationSettings(3, "all", max_windows=3, threshold=0.4)
-    )
+    evaluate_run_folders(both, camera_rope_file, out, EvaluationSettings(3, "all", **changed))
     assert len(computed) == 1  # the damaged one, not an error
+    computed.clear()
+    import ropedyn.training.run as run
+
+    monkeypatch.setattr(run, "code_fingerprint", lambda: "other code")
+    evaluate_run_folders(both, camera_rope_file, out, EvaluationSettings(3, "all", **changed))
+    assert len(computed) == 2  # results of other code are never reused

@@ -387,8 +387,8 @@ def evaluate_runs(
     first with the first ("vs_first"), so that two models' difference comes with its paired
     standard error. kept: a folder (`KEPT` in an output folder) where each run's entry, its
     per-window scores and its drawn predictions are kept, and from where a run evaluated again
-    alike (the same weights, data file, settings and threshold: `RunResults`) is taken instead
-    of computed; None keeps nothing."""
+    alike (the same weights, data file, settings, threshold and code: `RunResults`) is taken
+    instead of computed; None keeps nothing."""
     from ropedyn.evaluation.baselines import BASELINES
     from ropedyn.evaluation.calibration import read_threshold
 
@@ -489,15 +489,14 @@ def _data_digest(data_path: Any) -> dict[str, Any]:
 def _run_key(run_dir, settings, digest, indices, threshold) -> dict[str, Any] | None:
     """What one run's evaluation depends on, or None for a run whose weights cannot be named
     (`checkpoint_fingerprint`): such a run is always evaluated."""
-    from ropedyn import __version__
-    from ropedyn.training.run import checkpoint_fingerprint
+    from ropedyn.training.run import checkpoint_fingerprint, code_fingerprint
 
     try:
         weights = checkpoint_fingerprint(run_dir, settings.checkpoint)
     except (OSError, ValueError, TypeError):
         return None
     return {
-        "version": __version__,
+        "code": code_fingerprint(),
         "settings": asdict(settings),
         "data": digest,
         "windows": np.asarray(indices).tolist(),

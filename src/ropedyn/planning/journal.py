@@ -12,9 +12,10 @@ rest, and its result is the uninterrupted one's, bit for bit (timings aside).
 
 Each finished trial is one .npz file (`np.load(allow_pickle=False)`: arrays and JSON text,
 nothing unpickled), written atomically under a folder named by a digest of its scope's key:
-the study's settings, the data file's SHA-256 and the weights, so a trial of other settings
-or another model is never taken for this one. `ropedyn plan` removes the journal once its
-result set is published; the demo keeps it, so that a second call plans only new models.
+the study's settings, the data file's SHA-256, the weights and the code, so a trial of other
+settings, another model or other code is never taken for this one. `ropedyn plan` removes the
+journal once its result set is published; the demo keeps it, so that a second call plans
+only new models.
 """
 
 from __future__ import annotations
@@ -57,16 +58,15 @@ def _read_text(array: np.ndarray) -> Any:
 
 
 def planner_key(study: Any, data_sha256: str, run_dir: str | Path | None, which: str = "best"):
-    """What a planner's trials depend on: the version, the study's settings, the data file's
+    """What a planner's trials depend on: the code, the study's settings, the data file's
     SHA-256 and, for a model, its weights (`checkpoint_fingerprint`); run_dir None: a planner
     without weights (the oracle, the references), which the caller names in the key."""
     import dataclasses
 
-    from ropedyn import __version__
-    from ropedyn.training.run import checkpoint_fingerprint
+    from ropedyn.training.run import checkpoint_fingerprint, code_fingerprint
 
     key: dict[str, Any] = {
-        "version": __version__,
+        "code": code_fingerprint(),
         "study": dataclasses.asdict(study),
         "data_sha256": data_sha256,
     }

@@ -25,6 +25,7 @@ the same paths on every node.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import shutil
@@ -238,6 +239,22 @@ def data_fingerprint(path: str | Path) -> dict[str, Any]:
     """{"data": path, "data_bytes": size, "data_sha256": hex digest} of a data file."""
     path = Path(path)
     return {"data": str(path), "data_bytes": path.stat().st_size, "data_sha256": file_sha256(path)}
+
+
+@functools.cache
+def code_fingerprint() -> str:
+    """SHA-256 of the installed package's source (every .py file, by path and bytes): results
+    kept to be reused (planned trials, evaluations) are reused only by the code that made
+    them, so that a changed metric or model is never answered from an older result."""
+    import hashlib
+
+    import ropedyn
+
+    root = Path(ropedyn.__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
 
 
 def checkpoint_fingerprint(run_dir: str | Path, which: str = "best") -> dict[str, Any]:
