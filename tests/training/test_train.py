@@ -66,9 +66,10 @@ def test_a_run_cut_inside_an_epoch_resumes_at_its_batch(
     train(tiny_config, rope_file, tmp_path / "full")
     config = tiny_config.with_overrides({"train.checkpoint_minutes": 1e-9})
     original = Trainer._save_in_epoch
-    cuts = {  # the first in-epoch write; one inside a dynamics epoch (its latent cache)
-        "autoencoder": lambda stage, position: True,
-        "dynamics": lambda stage, position: stage == "dynamics" and position >= 16,
+    cuts = {  # the first in-epoch write; one inside the second dynamics epoch (its latent
+        # cache, and a best epoch before it whose weights must go forward, not the current)
+        "autoencoder": lambda trainer, stage: True,
+        "dynamics": lambda trainer, stage: stage == "dynamics" and trainer.epoch == 1,
     }
     for name, cut in cuts.items():
         run, saves = tmp_path / name, []
@@ -76,7 +77,7 @@ def test_a_run_cut_inside_an_epoch_resumes_at_its_batch(
         def stop(self, progress, seconds, saves=saves, cut=cut):
             original(self, progress, seconds)
             saves.append((self.stages[self.stage_index][0], progress["next"]))
-            if cut(*saves[-1]):
+            if cut(self, saves[-1][0]):
                 raise KeyboardInterrupt
 
         monkeypatch.setattr(Trainer, "_save_in_epoch", stop)
@@ -85,6 +86,11 @@ def test_a_run_cut_inside_an_epoch_resumes_at_its_batch(
         state = load_checkpoint(run / "checkpoints" / "last.pt")
         assert (state["stage"], state["in_epoch"]["next"]) == saves[-1]
         assert state["in_epoch"]["next"] > 0 and state["in_epoch"]["seconds"] > 0
+        if name == "dynamics":  # the best epoch's weights, not the ones moved on since
+            assert state["best_epoch"] == 1
+            best = load_checkpoint(run / "checkpoints" / "best.pt")["model"]
+            assert all(torch.equal(best[k], state["best_model"][k]) for k in best)
+            assert not all(torch.equal(best[k], state["model"][k]) for k in best)
         monkeypatch.setattr(Trainer, "_save_in_epoch", original)
         history = train(config, rope_file, run)  # the same call again resumes mid-epoch
         assert len(history) == 4

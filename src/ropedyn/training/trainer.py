@@ -175,8 +175,11 @@ class Trainer:
             "best_val": self.best_val,
             "best_terms": dict(self.best_terms),
             "best_epoch": self.best_epoch,
-            # the best weights only when they are not the current ones (the paper's are 460 MB)
-            "best_model": None if self._best_is_current() else self.best_state,
+            # the best weights only when they are not the current ones (the paper's are 460 MB);
+            # inside an epoch the current ones have moved on from the best epoch's
+            "best_model": (
+                None if self._best_is_current() and self.in_epoch is None else self.best_state
+            ),
             "bad_epochs": self.bad_epochs,
             "stopped_early": self.stopped_early,
             "rng": rng,
@@ -191,7 +194,7 @@ class Trainer:
         self.best_terms = dict(state.get("best_terms", {}))
         self.best_epoch, self.stopped_early = state["best_epoch"], state["stopped_early"]
         self.best_state = state["best_model"]
-        if self._best_is_current():
+        if self.best_state is None and self._best_is_current():
             self.best_state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
         self.history = list(state["history"])
         self.in_epoch = state.get("in_epoch")  # None: saved at an epoch's end
