@@ -71,6 +71,27 @@ def test_drawing_is_the_simulators_rasterisation() -> None:
     assert soft[~truth].max() < 0.99 and soft[truth].min() > 0.01
 
 
+def test_the_bounding_box_leaves_out_only_pixels_that_cannot_be_near(monkeypatch) -> None:
+    """The drawing looks at segments only for pixels near the rope's bounding box; looking at
+    every pixel gives the same coverage, soft and hard, bit for bit (ropes of every shape,
+    and one moved a quarter of a metre aside)."""
+    from ropedyn.models.centreline.geometry import point_segment_distance
+
+    config = CentrelineConfig()
+    drawer = Drawer(camera_of(config), config)
+    ropes = torch.from_numpy(hand_made_ropes(8)[..., :2]).float()
+    ropes = torch.cat([ropes, ropes[:1] + torch.tensor([0.25, 0.0])])  # shifted off the view
+    fast = {soft: drawer.coverage(ropes, soft) for soft in (True, False)}
+    assert fast[False].sum() > 0
+
+    def every_pixel(self, lines, a, c, limit):
+        return point_segment_distance(self.centres, a, c).amin(dim=-1)
+
+    monkeypatch.setattr(Drawer, "_centre_distances", every_pixel)
+    for soft in (True, False):
+        assert torch.equal(drawer.coverage(ropes, soft), fast[soft]), soft
+
+
 def test_camera_matches_the_simulators_and_mismatch_is_named() -> None:
     camera = camera_of(CentrelineConfig())
     from ropedyn.camera import Camera

@@ -67,7 +67,7 @@ class Drawer(torch.nn.Module):
     def _coverage(self, lines: Tensor, soft: bool) -> Tensor:
         a, c = lines[:, :-1], lines[:, 1:]
         near_limit = self.halfwidth + self.reach + (4 * SOFT_WIDTH if soft else 0.0)
-        d_centre = point_segment_distance(self.centres, a, c).amin(dim=-1)  # B x P
+        d_centre = self._centre_distances(lines, a, c, near_limit)  # B x P
         near = d_centre <= near_limit
         k = int(near.sum(dim=1).max().item()) if near.numel() else 0
         b, p = d_centre.shape
@@ -83,6 +83,25 @@ class Drawer(torch.nn.Module):
             covered = (d <= self.halfwidth).to(lines.dtype)
         frac = covered.mean(dim=-1) * near.gather(1, order).to(lines.dtype)
         return out.scatter(1, order, frac)
+
+    def _centre_distances(self, lines: Tensor, a: Tensor, c: Tensor, limit: float) -> Tensor:
+        """Each pixel centre's distance (B, P) to the centreline, exactly where it can be
+        within `limit`; inf where it cannot: farther than `limit` from the bounding box of
+        the rope's vertices, which holds the whole polyline (a rope covers a small part of
+        the image, so most pixels are left out before any segment is looked at)."""
+        low, high = lines.amin(dim=1), lines.amax(dim=1)  # B x 2
+        gap = (low[:, None] - self.centres[None]).clamp_min(0) + (
+            self.centres[None] - high[:, None]
+        ).clamp_min(0)  # B x P x 2: outside the box along x and y (one of the two is 0)
+        inside = gap.norm(dim=-1) <= limit
+        k = int(inside.sum(dim=1).max().item())
+        out = torch.full(inside.shape, float("inf"), dtype=lines.dtype, device=lines.device)
+        if k == 0:
+            return out
+        chosen = torch.topk(inside.to(torch.int8), k, dim=1).indices  # every candidate
+        d = point_segment_distance(self.centres[chosen], a, c).amin(dim=-1)  # B x k
+        d = torch.where(inside.gather(1, chosen), d, torch.full_like(d, float("inf")))
+        return out.scatter(1, chosen, d)
 
     def logits(self, lines: Tensor) -> Tensor:
         """Logits (B, 1, 50, 50) of the soft map: 0 where the coverage is the threshold."""
