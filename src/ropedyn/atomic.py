@@ -64,6 +64,40 @@ def file_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
+def json_sha256(value: object) -> str:
+    """The SHA-256 (hex) of a JSON value with sorted keys; what is not JSON counts as its str:
+    the digest of a key that names everything a kept result depends on."""
+    return hashlib.sha256(json.dumps(value, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def write_npz_atomic(path: str | Path, arrays: dict) -> Path:
+    """Write arrays as an uncompressed .npz to `path` atomically and to disk (fsync), making
+    its folder; returns the path."""
+    import numpy as np
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
+    return path
+
+
+def read_npz(path: str | Path) -> dict | None:
+    """The arrays of an .npz file (loaded with allow_pickle=False: nothing is unpickled), or
+    None when it is missing, cut or damaged, so that its content is made again."""
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # cut: BadZipFile
+        return None
+
+
 def move_into_place(source: str | Path, target: str | Path) -> None:
     """Rename a finished file over `target` in one step (a link at `target` is replaced, not
     followed); both must lie on one file system."""

@@ -232,7 +232,7 @@ def test_a_full_disk_keeps_the_shards_and_the_rerun_cleans_up(
 
 
 def test_a_shard_on_a_full_disk_leaves_no_temporary_file(tmp_path: Path, monkeypatch) -> None:
-    from ropedyn.sim.collect import _write_atomic_npz
+    from ropedyn.atomic import write_npz_atomic
 
     def full(fh, **arrays):
         fh.write(b"the first bytes of a shard")
@@ -241,7 +241,7 @@ def test_a_shard_on_a_full_disk_leaves_no_temporary_file(tmp_path: Path, monkeyp
     monkeypatch.setattr(np, "savez", full)
     shard = tmp_path / "episode_000000.npz"
     with pytest.raises(OSError, match="No space left on device") as caught:
-        _write_atomic_npz(shard, {"masks": np.zeros(3)})
+        write_npz_atomic(shard, {"masks": np.zeros(3)})
     assert caught.value.errno == errno.ENOSPC and caught.value.filename == str(shard)
     assert list(tmp_path.iterdir()) == []
 

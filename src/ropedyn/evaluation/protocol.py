@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ropedyn.atomic import atomic_path, write_text_atomic
+from ropedyn.atomic import atomic_path, json_sha256, read_npz, write_npz_atomic, write_text_atomic
 from ropedyn.evaluation.intervals import RESAMPLES, episode_intervals
 from ropedyn.evaluation.intervals import SEED as BOOTSTRAP_SEED
 
@@ -515,43 +515,35 @@ class RunResults:
         self.used: set[str] = set()
 
     def _path(self, name: str, key: dict[str, Any]) -> Path:
-        import hashlib
         import re
 
-        text = json.dumps(key, sort_keys=True, default=str).encode()
         safe = re.sub(r"[^A-Za-z0-9_.+-]", "_", name)
-        return self.folder / f"{safe}-{hashlib.sha256(text).hexdigest()[:16]}.npz"
+        return self.folder / f"{safe}-{json_sha256(key)[:16]}.npz"
 
     def get(self, name: str, key: dict[str, Any]):
-        """(entry, predictions, scores) kept for this run under this key, or None."""
+        """(entry, predictions, scores) kept for this run under this key, or None (none kept,
+        or a damaged file: evaluated again)."""
         path = self._path(name, key)
         self.used.add(path.name)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                entry = json.loads(str(z["entry"]))
-                scores = {
-                    m: torch.from_numpy(z[f"score_{m}"].copy())
-                    for m in json.loads(str(z["scores"]))
-                }
-                return entry, z["predictions"].copy(), scores
-        except FileNotFoundError:
+        z = read_npz(path)
+        if z is None:
             return None
-        except (OSError, ValueError, KeyError):  # damaged: evaluated again
-            path.unlink(missing_ok=True)
+        try:
+            scores = {m: torch.from_numpy(z[f"score_{m}"]) for m in json.loads(str(z["scores"]))}
+            return json.loads(str(z["entry"])), z["predictions"], scores
+        except (KeyError, ValueError):  # an array missing, or text that is not JSON
             return None
 
     def put(self, name: str, key: dict[str, Any], entry: dict, predictions, scores) -> None:
         path = self._path(name, key)
         self.used.add(path.name)
-        self.folder.mkdir(parents=True, exist_ok=True)
         arrays = {f"score_{m}": v.numpy() for m, v in scores.items()}
         arrays.update(
             entry=np.asarray(json.dumps(entry)),
             scores=np.asarray(json.dumps(list(scores))),
             predictions=np.asarray(predictions),
         )
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+        write_npz_atomic(path, arrays)
 
     def keep_only(self) -> None:
         """Remove what this evaluation did not use (other runs, settings or weights)."""

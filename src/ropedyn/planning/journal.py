@@ -20,7 +20,6 @@ only new models.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from collections.abc import Callable
@@ -30,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ropedyn.actions import IMAGE_SIZE
-from ropedyn.atomic import atomic_path
+from ropedyn.atomic import json_sha256, read_npz, write_npz_atomic
 from ropedyn.planning.closed_loop import Outcome
 from ropedyn.planning.goals import Episode
 
@@ -85,8 +84,7 @@ class Journal:
         """The trials of one planner (a model, or the oracle) under everything in `key`. The
         folder is the key's digest alone: the same weights under another name (the demo's
         shipped `lld`, named `pretrained-lld` beside one trained there) plan the same trials."""
-        digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
-        return Scope(self.folder / digest[:24], name)
+        return Scope(self.folder / json_sha256(key)[:24], name)
 
     def remove(self) -> None:
         """Forget every kept trial (after the study's results are written)."""
@@ -105,20 +103,10 @@ class Scope:
         shutil.rmtree(self.folder, ignore_errors=True)
 
     def _load(self, name: str) -> dict[str, np.ndarray] | None:
-        path = self.folder / f"{name}.npz"
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
-        except FileNotFoundError:
-            return None
-        except (OSError, ValueError, KeyError):  # cut or damaged: computed again
-            path.unlink(missing_ok=True)
-            return None
+        return read_npz(self.folder / f"{name}.npz")  # None: not kept, or damaged
 
     def _keep(self, name: str, arrays: dict[str, np.ndarray]) -> None:
-        self.folder.mkdir(parents=True, exist_ok=True)
-        with atomic_path(self.folder / f"{name}.npz") as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+        write_npz_atomic(self.folder / f"{name}.npz", arrays)
 
     def one_step(self, i: int, compute: Callable[[], OneStepTrial]) -> OneStepTrial:
         """One-step trial i: as kept, or `compute()`d and kept."""

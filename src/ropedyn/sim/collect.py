@@ -25,7 +25,6 @@ import signal
 import sys
 import threading
 import time
-import zipfile
 from collections.abc import Callable, Iterator
 from multiprocessing import get_context
 from pathlib import Path
@@ -34,7 +33,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 from tqdm import tqdm
 
-from ropedyn.atomic import atomic_path, remove_stale_temps, write_text_atomic
+from ropedyn.atomic import read_npz, remove_stale_temps, write_npz_atomic, write_text_atomic
 from ropedyn.lock import exclusive_lock
 from ropedyn.sim.config import SimConfig
 from ropedyn.sim.episodes import Episode, simulate_episode
@@ -60,21 +59,12 @@ def _shard_path(parts: Path, index: int) -> Path:
     return parts / f"episode_{index:06d}.npz"
 
 
-def _write_atomic_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
 def _read_shard(path: Path) -> Episode | None:
     """A finished shard, or None when it is missing or unreadable (it is then simulated again)."""
-    if not path.exists():
-        return None
+    arrays = read_npz(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
-            return Episode.from_arrays(z)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):  # truncated -> BadZipFile
+        return None if arrays is None else Episode.from_arrays(arrays)
+    except KeyError:  # an array missing
         return None
 
 
@@ -120,7 +110,7 @@ def _watch_parent(parent: int, interval_s: float = 0.5) -> None:
 def _episode_job(job: tuple[int, int, str]) -> int:
     seed, index, parts = job
     episode = simulate_episode(_WORKER_SIM, seed, index)
-    _write_atomic_npz(_shard_path(Path(parts), index), episode.to_arrays())
+    write_npz_atomic(_shard_path(Path(parts), index), episode.to_arrays())
     return episode.n_transitions
 
 
@@ -232,7 +222,7 @@ class _RaySource:
                 f"a Ray worker simulates with {versions}, this machine with {self._versions}; "
                 "install the same ropedyn and mujoco on every node of the cluster"
             )
-        _write_atomic_npz(_shard_path(self._parts, index), arrays)
+        write_npz_atomic(_shard_path(self._parts, index), arrays)
         return len(arrays["masks"]) - 1
 
     def cancel(self) -> None:
