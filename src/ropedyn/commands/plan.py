@@ -130,16 +130,11 @@ of a call that was cut short takes them (`ropedyn.planning.journal`)."""
 
 def _journals(out: Path, study, data_path: str, runs: dict[str, str], which: str) -> dict:
     """Planner name -> its journal scope, keyed by everything its trials depend on."""
-    from ropedyn.planning.journal import planner_key
+    from ropedyn.planning.journal import study_scopes
     from ropedyn.training.run import data_fingerprint
 
-    journal, sha = Journal(out / JOURNAL), data_fingerprint(data_path)["data_sha256"]
-    scopes = {
-        name: journal.scope(name, planner_key(study, sha, r, which)) for name, r in runs.items()
-    }
-    for name in ("references", *(("oracle",) if study.oracle else ())):
-        scopes[name] = journal.scope(name, {**planner_key(study, sha, None), "planner": name})
-    return scopes
+    sha = data_fingerprint(data_path)["data_sha256"]
+    return study_scopes(Journal(out / JOURNAL), study, sha, runs, which)
 
 
 def _plan(args: argparse.Namespace, names: list[str], out: Path, staging: Path) -> int:

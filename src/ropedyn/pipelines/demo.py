@@ -288,7 +288,7 @@ def _evaluate(out: Path, runs: dict, data, data_path: Path, log) -> dict:
 
 def _plan(settings: DemoSettings, out: Path, runs: dict, data, data_path: Path, log) -> dict:
     from ropedyn.planning import report
-    from ropedyn.planning.journal import Journal, planner_key
+    from ropedyn.planning.journal import Journal, study_scopes
     from ropedyn.planning.protocol import PlanStudy, run_study
     from ropedyn.results import ResultSet
     from ropedyn.training.run import data_fingerprint
@@ -303,12 +303,10 @@ def _plan(settings: DemoSettings, out: Path, runs: dict, data, data_path: Path, 
     models = {name: run[0] for name, run in runs.items()}
     # each model's trials stay in OUT/.trials: a second call (--train beside the shipped
     # model, a demo cut short) plans only what it has not planned yet
-    sha, journal = data_fingerprint(data_path)["data_sha256"], Journal(out / ".trials")
-    journals = {n: journal.scope(n, planner_key(study, sha, run[2])) for n, run in runs.items()}
-    references = {**planner_key(study, sha, None), "planner": "references"}
-    journals["references"] = journal.scope("references", references)
-    result = run_study(study, data, models, lambda m: log(f"plan: {m}"), journals)
     run_dirs = {name: run[2] for name, run in runs.items()}
+    sha = data_fingerprint(data_path)["data_sha256"]
+    journals = study_scopes(Journal(out / ".trials"), study, sha, run_dirs)
+    result = run_study(study, data, models, lambda m: log(f"plan: {m}"), journals)
     configs = {name: run[1] for name, run in runs.items()}
     plan = report.build_report(result, data, data_path, run_dirs, configs, "best")
     with ResultSet(out, "plan") as results:

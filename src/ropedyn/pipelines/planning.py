@@ -60,7 +60,7 @@ def plan_each(
     sha = data_fingerprint(data_path)["data_sha256"]
     start = time.perf_counter()
     log("plan: references (ground truth, random, no-op) on every trial ...")
-    kept_refs = journal.scope("references", {**planner_key(study, sha, None), "planner": "refs"})
+    kept_refs = journal.scope("references", planner_key(study, sha, planner="references"))
     run_references(result, data, loop, kept_refs)
     refs = {
         "baselines": report.baselines_summary(result, data),

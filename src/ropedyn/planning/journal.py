@@ -56,10 +56,16 @@ def _read_text(array: np.ndarray) -> Any:
     return json.loads(str(array))
 
 
-def planner_key(study: Any, data_sha256: str, run_dir: str | Path | None, which: str = "best"):
+def planner_key(
+    study: Any,
+    data_sha256: str,
+    run_dir: str | Path | None = None,
+    which: str = "best",
+    planner: str = "",
+) -> dict[str, Any]:
     """What a planner's trials depend on: the code, the study's settings, the data file's
-    SHA-256 and, for a model, its weights (`checkpoint_fingerprint`); run_dir None: a planner
-    without weights (the oracle, the references), which the caller names in the key."""
+    SHA-256 and, for a model, its weights (`checkpoint_fingerprint`); without a run, the
+    `planner` without weights that it is ("references", "oracle")."""
     import dataclasses
 
     from ropedyn.training.run import checkpoint_fingerprint, code_fingerprint
@@ -70,8 +76,22 @@ def planner_key(study: Any, data_sha256: str, run_dir: str | Path | None, which:
         "data_sha256": data_sha256,
     }
     if run_dir is None:
-        return key
+        return {**key, "planner": planner}
     return {**key, "weights": checkpoint_fingerprint(run_dir, which)}
+
+
+def study_scopes(
+    journal: Journal, study: Any, data_sha256: str, runs: dict, which: str = "best"
+) -> dict[str, Scope]:
+    """Every planner's scope in a study (`protocol.run_study`'s journals): each model's (name
+    -> its run folder or 'pretrained:NAME'), the references', and the oracle's when the study
+    plans with it."""
+    scopes = {
+        n: journal.scope(n, planner_key(study, data_sha256, r, which)) for n, r in runs.items()
+    }
+    for name in ("references", *(("oracle",) if study.oracle else ())):
+        scopes[name] = journal.scope(name, planner_key(study, data_sha256, planner=name))
+    return scopes
 
 
 class Journal:

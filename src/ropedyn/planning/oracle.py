@@ -16,7 +16,6 @@ as elites, as in Algorithm 1) and its iterations are capped (`ORACLE_MAX_ITERATI
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -31,7 +30,14 @@ from ropedyn.planning.cem import CEMConfig, CEMOptimizer
 from ropedyn.planning.closed_loop import ClosedLoop, centreline_distance_m
 from ropedyn.planning.goals import IDLE
 from ropedyn.planning.rope_cost import GraspOnRope
-from ropedyn.planning.trials import ONE_STEP, OneStep, add_replay, one_step_row, trial_seed
+from ropedyn.planning.trials import (
+    ONE_STEP,
+    OneStep,
+    add_replay,
+    kept_one_step,
+    one_step_row,
+    trial_seed,
+)
 
 if TYPE_CHECKING:
     from ropedyn.sim.rope import RopeSim
@@ -160,14 +166,9 @@ def run_oracle_one_step(
 ) -> OneStep:
     """`trials.run_one_step` for the oracle: the same rows, with the oracle's exact prediction
     (the simulated mask) in place of a model's; journal as there."""
-    out = OneStep()
-    for i, t in enumerate(frames):
-        compute = functools.partial(_oracle_trial, oracle, data, i, t, seed, loop)
-        row, prediction, simulated = compute() if journal is None else journal.one_step(i, compute)
-        out.rows.append(row)
-        out.predictions.append(prediction)
-        out.simulated.append(simulated)
-    return out
+    return kept_one_step(
+        frames, lambda i, t: _oracle_trial(oracle, data, i, t, seed, loop), journal
+    )
 
 
 def _oracle_trial(

@@ -186,9 +186,17 @@ def run_one_step(
 ) -> OneStep:
     """Plan x(t) -> x(t+1) for each frame t; score it, and execute it when `loop` is given.
     journal: a `journal.Scope` that keeps each finished trial, and gives back those it kept."""
+    return kept_one_step(
+        frames, lambda i, t: _one_step_trial(planner, data, i, t, seed, loop), journal
+    )
+
+
+def kept_one_step(frames: np.ndarray, trial, journal: Any = None) -> OneStep:
+    """Every one-step trial of a planner: trial(i, t) -> (row, predicted mask, simulated
+    mask or None) for each frame t, or what `journal` kept of trial i."""
     out = OneStep()
     for i, t in enumerate(frames):
-        compute = functools.partial(_one_step_trial, planner, data, i, t, seed, loop)
+        compute = functools.partial(trial, i, t)
         row, prediction, simulated = compute() if journal is None else journal.one_step(i, compute)
         out.rows.append(row)
         out.predictions.append(prediction)
