@@ -221,14 +221,12 @@ def model_entry(
     keep: np.ndarray,
     copy_scores: dict[str, torch.Tensor] | None = None,
     threshold: float = 0.5,
-    first: tuple[str, dict[str, torch.Tensor]] | None = None,
     episodes: np.ndarray | None = None,
     calibrated_copy_scores: dict[str, torch.Tensor] | None = None,
 ) -> tuple[dict[str, Any], np.ndarray, dict[str, torch.Tensor]]:
     """One model's metrics.json entry (steps, per-step metrics, reconstruction, latent units;
     with copy_scores, `copy`'s per-window scores on the same windows, also "vs_copy", the
-    `paired_difference`; with first, (name, per-window scores) of another run on the same
-    windows, also "vs_first": {"run": name, **paired_difference}; no run_dir or model name)
+    `paired_difference`; no "vs_first", which `evaluate_runs` adds, and no run_dir or name)
     over windows[indices], its predictions of the windows at positions `keep` of `indices`:
     C x k x 50 x 50, and its per-window scores (metric -> N x k). Its predicted and
     reconstructed pixels are rope above `threshold`. episodes: each window's episode (N,),
@@ -249,8 +247,6 @@ def model_entry(
         entry["vs_copy"] = paired_difference(scores, copy_scores, episodes)
     if calibrated_copy_scores is not None:
         entry["vs_copy_calibrated"] = paired_difference(scores, calibrated_copy_scores, episodes)
-    if first is not None:
-        entry["vs_first"] = {"run": first[0], **paired_difference(scores, first[1], episodes)}
     return entry, pred[:, :, 0].numpy(), scores
 
 
