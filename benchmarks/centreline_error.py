@@ -17,14 +17,16 @@ were measured on.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from machine import machine_info, record  # benchmarks/machine.py, beside this script
+from machine import (  # benchmarks/machine.py, beside this script
+    machine_info,
+    median_ms_per_item,
+    record,
+)
 from ropedyn.camera import Camera
 from ropedyn.data.format import load_dataset
 from ropedyn.evaluation import centreline as metric
@@ -38,13 +40,10 @@ def per_sample_ms(
     masks: torch.Tensor, lines, camera, height, reps: int
 ) -> tuple[float, np.ndarray]:
     """Median milliseconds per sample over `reps` calls, and the errors."""
-    errors = metric.centreline_error_m(masks, lines, camera, height).numpy()  # warm-up
-    times = []
-    for _ in range(reps):
-        start = time.perf_counter()
-        metric.centreline_error_m(masks, lines, camera, height)
-        times.append(time.perf_counter() - start)
-    return 1000 * statistics.median(times) / len(masks), errors
+    ms, errors = median_ms_per_item(
+        lambda: metric.centreline_error_m(masks, lines, camera, height), len(masks), reps
+    )
+    return ms, errors.numpy()
 
 
 def main() -> None:

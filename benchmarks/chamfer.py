@@ -16,14 +16,16 @@ with the machine they were measured on.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from machine import machine_info, record  # benchmarks/machine.py, beside this script
+from machine import (  # benchmarks/machine.py, beside this script
+    machine_info,
+    median_ms_per_item,
+    record,
+)
 from ropedyn.data.format import load_dataset
 from ropedyn.evaluation import metrics
 
@@ -44,13 +46,7 @@ def every_pixel_chamfer(pred: torch.Tensor, target: torch.Tensor) -> torch.Tenso
 
 def per_pair_ms(fn, pred, target, reps: int) -> tuple[float, torch.Tensor]:
     """Median milliseconds per pair over `reps` calls, and the values."""
-    values = fn(pred, target)  # warm-up
-    times = []
-    for _ in range(reps):
-        start = time.perf_counter()
-        fn(pred, target)
-        times.append(time.perf_counter() - start)
-    return 1000 * statistics.median(times) / len(pred), values
+    return median_ms_per_item(lambda: fn(pred, target), len(pred), reps)
 
 
 def main() -> None:

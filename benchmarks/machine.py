@@ -6,7 +6,7 @@ from pathlib import Path
 from ropedyn.atomic import write_json_atomic
 from ropedyn.machine import machine_info
 
-__all__ = ["machine_info", "record", "speed_probe"]
+__all__ = ["machine_info", "median_ms_per_item", "record", "speed_probe"]
 
 
 def record(path: str | Path, figures: object) -> Path:
@@ -44,3 +44,18 @@ def speed_probe() -> dict[str, float]:
         total += i
     loop = time.perf_counter() - start
     return {"matmul_512_x200_s": round(matmul, 3), "python_loop_3m_s": round(loop, 3)}
+
+
+def median_ms_per_item(call, items: int, reps: int):
+    """(median milliseconds per item over `reps` timed calls of `call()`, which handles
+    `items` items at once, and what the first, untimed warm-up call returned)."""
+    import statistics
+    import time
+
+    result = call()
+    times = []
+    for _ in range(reps):
+        start = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - start)
+    return 1000 * statistics.median(times) / items, result
