@@ -21,7 +21,7 @@ from ropedyn.errors import CommandError, SettingError
 from ropedyn.models.base import MODES
 from ropedyn.planning import goals
 from ropedyn.planning.cem import CEMConfig
-from ropedyn.planning.journal import Journal
+from ropedyn.planning.journal import FOLDER, Journal
 from ropedyn.planning.oracle import ORACLE_MAX_ITERATIONS, ORACLE_POPULATION
 from ropedyn.planning.rope_cost import COSTS, DEFAULT_COST
 from ropedyn.planning.trials import RANDOM_DRAWS
@@ -119,13 +119,9 @@ def run(args: argparse.Namespace) -> int:
     options.check_out_folder(out)
     with ResultSet(out, "plan") as results:  # one writer; the set published at the end
         code = _plan(args, names, out, results.staging)
-    Journal(out / JOURNAL).remove()  # published: the kept trials have served
+    # published: the trials kept for a rerun of a call cut short have served
+    Journal(out / FOLDER).remove()
     return code
-
-
-JOURNAL = ".trials"
-"""OUT/.trials/: each finished trial of a call, until its result set is published; a rerun
-of a call that was cut short takes them (`ropedyn.planning.journal`)."""
 
 
 def _journals(out: Path, study, data_path: str, runs: dict[str, str], which: str) -> dict:
@@ -134,7 +130,7 @@ def _journals(out: Path, study, data_path: str, runs: dict[str, str], which: str
     from ropedyn.training.run import data_fingerprint
 
     sha = data_fingerprint(data_path)["data_sha256"]
-    return study_scopes(Journal(out / JOURNAL), study, sha, runs, which)
+    return study_scopes(Journal(out / FOLDER), study, sha, runs, which)
 
 
 def _plan(args: argparse.Namespace, names: list[str], out: Path, staging: Path) -> int:

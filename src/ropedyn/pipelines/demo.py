@@ -288,7 +288,7 @@ def _evaluate(out: Path, runs: dict, data, data_path: Path, log) -> dict:
 
 def _plan(settings: DemoSettings, out: Path, runs: dict, data, data_path: Path, log) -> dict:
     from ropedyn.planning import report
-    from ropedyn.planning.journal import Journal, study_scopes
+    from ropedyn.planning.journal import FOLDER, Journal, study_scopes
     from ropedyn.planning.protocol import PlanStudy, run_study
     from ropedyn.results import ResultSet
     from ropedyn.training.run import data_fingerprint
@@ -305,7 +305,7 @@ def _plan(settings: DemoSettings, out: Path, runs: dict, data, data_path: Path, 
     # model, a demo cut short) plans only what it has not planned yet
     run_dirs = {name: run[2] for name, run in runs.items()}
     sha = data_fingerprint(data_path)["data_sha256"]
-    journals = study_scopes(Journal(out / ".trials"), study, sha, run_dirs)
+    journals = study_scopes(Journal(out / FOLDER), study, sha, run_dirs)
     result = run_study(study, data, models, lambda m: log(f"plan: {m}"), journals)
     configs = {name: run[1] for name, run in runs.items()}
     plan = report.build_report(result, data, data_path, run_dirs, configs, "best")

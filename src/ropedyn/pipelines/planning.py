@@ -38,7 +38,7 @@ def plan_each(
     done and read back instead of planned again when it exists; a candidate cut short keeps
     its finished trials in OUT/.trials/ (`ropedyn.planning.journal`) for the next call."""
     from ropedyn.planning.closed_loop import ClosedLoop
-    from ropedyn.planning.journal import Journal, planner_key
+    from ropedyn.planning.journal import FOLDER, Journal, planner_key
     from ropedyn.planning.protocol import run_references
     from ropedyn.sim.config import SimConfig
     from ropedyn.sim.rope import RopeSim
@@ -56,7 +56,7 @@ def plan_each(
     result = StudyResult(study, frames, starts, data.episode_of_frame())
     loop = ClosedLoop(RopeSim(SimConfig.from_dict(data.settings["sim"])))
     run_dirs = {label: run_dir for label, (run_dir, _) in candidates.items()}
-    journal = Journal(out / ".trials")  # each finished trial of a candidate being planned
+    journal = Journal(out / FOLDER)  # each finished trial of a candidate being planned
     sha = data_fingerprint(data_path)["data_sha256"]
     start = time.perf_counter()
     log("plan: references (ground truth, random, no-op) on every trial ...")

@@ -5,7 +5,7 @@ planner from the study's seed and the trial's index (`trials.trial_seed`) and re
 simulator's exact state. So a study cut short can keep every finished trial and run only the
 rest, and its result is the uninterrupted one's, bit for bit (timings aside).
 
-    journal = Journal(OUT / ".trials")
+    journal = Journal(OUT / FOLDER)
     scope = journal.scope("lld", key)          # key: everything the trials depend on
     row, prediction, simulated = scope.one_step(i, lambda: ...)   # kept, or computed and kept
     episode = scope.episode(k, i, lambda: ...)
@@ -32,6 +32,9 @@ from ropedyn.actions import IMAGE_SIZE
 from ropedyn.atomic import json_sha256, read_npz, write_npz_atomic
 from ropedyn.planning.closed_loop import Outcome
 from ropedyn.planning.goals import Episode
+
+FOLDER = ".trials"
+"""The journal's folder in an output folder: OUT/.trials/."""
 
 OneStepTrial = tuple[dict[str, Any], np.ndarray, np.ndarray | None]
 """A one-step trial's trials.csv row, its predicted mask (50 x 50) and its simulated mask."""
