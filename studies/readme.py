@@ -38,14 +38,16 @@ PAPER = ROOT / "results" / "paper-preset"
 
 
 FAIR_RUNS = ("e2c-s0", "e2c++-s0")
+WARP_RUN = "lld-warp-s0"
 
 
 def other_plans() -> dict[str, dict]:
     """Runs planned apart on the sealed file's trials: {run name: its plan.json}; of the fair
-    baselines, those planned so far (docs/studies/fair-baselines-planning.md names the rest)."""
+    baselines and `lld-warp`, those planned so far (docs/studies/fair-baselines-planning.md
+    names the rest)."""
     plans = {
         name: _load(FAIR / f"plan-sealed-{name}" / "plan.json")
-        for name in FAIR_RUNS
+        for name in (*FAIR_RUNS, WARP_RUN)
         if (FAIR / f"plan-sealed-{name}" / "plan.json").is_file()
     }
     if (PAPER / "plan-sealed" / "plan.json").is_file():
@@ -131,6 +133,12 @@ def planning_words(plan: dict, oracle: dict | None, others: dict[str, dict]) -> 
             "on the development file "
             "([docs/studies/fair-baselines-planning.md](docs/studies/fair-baselines-planning.md))"
             + (f"; {', '.join(missing)} is not planned yet" if missing else "")
+        )
+    if WARP_RUN in others:
+        cost = others[WARP_RUN]["settings"]["cost"]
+        parts.append(
+            f"`{WARP_RUN}` is `lld` that moves x(t) instead of redrawing it, trained for a CPU's "
+            f"budget, with cost `{cost}`, chosen the same way"
         )
     if "paper" in others:
         parts.append(

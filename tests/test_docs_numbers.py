@@ -10,7 +10,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("study", ["centreline", "oracle", "copy_calibrated", "paper_preset"])
+@pytest.mark.parametrize(
+    "study", ["centreline", "oracle", "copy_calibrated", "paper_preset", "fair_baselines"]
+)
 def test_study_pages_are_generated_from_the_results(study) -> None:
     script = ROOT / "studies" / study / "report.py"
     done = subprocess.run(

@@ -496,6 +496,137 @@ def copies_table() -> list[str]:
     return out
 
 
+CHECK_SEED = 4711
+"""The second held-out file's seed, one that no issue or study names: read only for the
+targets' check, after every choice (`check2k.h5`)."""
+RIVALS = ("lld", "lld-warp-s0", "copy")
+"""What the model must beat at every step, in both modes."""
+BETTER = {"iou": max, "chamfer_px": min, "centreline_m_all": min}
+
+
+def _files() -> dict[str, str]:
+    """Folder suffix -> the column's heading, for the files evaluated so far."""
+    return {
+        suffix: heading
+        for suffix, heading in (
+            ("sealed", "`sealed2k.h5` (seed 2026)"),
+            ("check", f"`check2k.h5` (seed {CHECK_SEED})"),
+        )
+        if (SEALED / f"evaluate-{suffix}-image" / "metrics.json").is_file()
+    }
+
+
+def _met(ok: bool, by: str = "") -> str:
+    return "met" if ok else "**missed**" + (f" by {by}" if by else "")
+
+
+def _every_step(suffix: str) -> str:
+    """Whether `centreline` beats each rival at every step, metric and mode."""
+    lost, compared, absent = [], 0, set()
+    for mode in ("image", "latent"):
+        m = _load(SEALED / f"evaluate-{suffix}-{mode}" / "metrics.json")
+        if m is None:
+            return "-"
+        entries = {**m["runs"], **m["baselines"]}
+        ours = entries["centreline"]
+        for rival in RIVALS:
+            if rival not in entries:
+                absent.add(rival)
+                continue
+            for key, better in BETTER.items():
+                for step, (a, b) in enumerate(
+                    zip(ours[key]["mean"], entries[rival][key]["mean"], strict=True)
+                ):
+                    compared += 1
+                    if better(a, b) != a or a == b:
+                        lost.append(f"{rival} {key} step {step + 1} ({mode})")
+    said = f"{compared - len(lost)} of {compared} (rival, metric, step, mode) better"
+    if lost:
+        said += ": not " + ", ".join(lost)
+    if absent:
+        said += f"; {', '.join(sorted(absent))} not evaluated"
+    return f"{_met(not lost and not absent)}: {said}"
+
+
+def _target_cells(suffix: str) -> dict[str, str]:
+    cells: dict[str, str] = {}
+    seen = _load(SEALED / f"perception-{suffix}.json")
+    if seen is not None:
+        mm = seen["classical"]["vertex_error_mm"]
+        cells["perception"] = f"{mm:.2f} mm: {_met(mm <= 10, f'{mm - 10:.2f} mm')}"
+        cells["perception, stretch"] = f"{mm:.2f} mm: {_met(mm <= 6, f'{mm - 6:.2f} mm')}"
+    image = _load(SEALED / f"evaluate-{suffix}-image" / "metrics.json")
+    one = image["runs"]["centreline"]["iou"]["mean"][0]
+    cells["step-1 IoU"] = f"{one:.3f}: {_met(one >= 0.60, f'{0.60 - one:.3f}')}"
+    cells["step-1 IoU, stretch"] = f"{one:.3f}: {_met(one >= 0.689, f'{0.689 - one:.3f}')}"
+    cells["every step"] = _every_step(suffix)
+    halves = []
+    for mode in ("image", "latent"):
+        m = _load(SEALED / f"evaluate-{suffix}-{mode}" / "metrics.json")
+        if m is None:
+            continue
+        ours = m["runs"]["centreline"]["centreline_m_all"]["mean"][9]
+        lld = m["runs"]["lld"]["centreline_m_all"]["mean"][9]
+        halves.append((mode, ours / lld, 100 * ours, 100 * lld))
+    cells["half of lld's"] = "; ".join(
+        f"{mode} {a:.2f} against {b:.2f} cm, {ratio:.2f} of it: "
+        + _met(ratio <= 0.5, f"{ratio - 0.5:.2f} of lld's")
+        for mode, ratio, a, b in halves
+    )
+    plan = _load(SEALED / f"plan-{suffix}" / "plan.json")
+    if plan is not None:
+        r = plan["runs"]["centreline"]
+        iou = r["closed_loop"]["iou"]["mean"]
+        cells["one-step IoU"] = f"{iou:.3f}: {_met(iou >= 0.65, f'{0.65 - iou:.3f}')}"
+        g = r["goals"]["5"]
+        rate, trials = g["success_rate"], g["trials"]
+        enough = trials >= 50
+        cells["five-step goals"] = f"{rate:.2f} of {trials}: " + _met(
+            rate >= 0.80 and enough, f"{0.80 - rate:.2f}" if enough else "too few trials"
+        )
+        oracle = _load(ROOT / "results" / "oracle" / f"plan-{suffix}" / "plan.json")
+        if oracle is not None:
+            o = oracle["baselines"]["oracle"]["goals"]["5"]
+            gap = o["success_rate"] - rate
+            cells["within the oracle"] = (
+                f"oracle {o['success_rate']:.2f} of {o['trials']}, {100 * gap:.0f} points "
+                f"apart: {_met(gap <= 0.10, f'{100 * gap - 10:.0f} points')}"
+            )
+    return cells
+
+
+TARGET_ROWS = (
+    ("perception", "perception: mean vertex error at most 10 mm"),
+    ("perception, stretch", "stretch: 6 mm"),
+    ("step-1 IoU", "prediction: step-1 IoU at least 0.60 (image mode)"),
+    ("step-1 IoU, stretch", "stretch: 0.689 (x(t) moved by the true motion)"),
+    (
+        "every step",
+        "better than `lld`, `lld-warp` and `copy` at every step 1-10 in IoU, Chamfer "
+        "and centreline error, in both modes",
+    ),
+    ("half of lld's", "ten-step centreline error at most half of `lld`'s"),
+    ("one-step IoU", "planning: one-step closed-loop IoU at least 0.65"),
+    ("five-step goals", "five-step goals reached in at least 80% of at least 50 trials"),
+    ("within the oracle", "within 10 points of the oracle's five-step success"),
+)
+
+
+def targets_table() -> list[str]:
+    """The model's targets, measured on the sealed file and on the second held-out file."""
+    files = _files()
+    if not files:
+        return ["(not run yet)"]
+    cells = {suffix: _target_cells(suffix) for suffix in files}
+    out = [
+        "| target | " + " | ".join(files.values()) + " |",
+        "|---|" + "---|" * len(files),
+    ]
+    for key, text in TARGET_ROWS:
+        out.append(f"| {text} | " + " | ".join(cells[s].get(key, "-") for s in files) + " |")
+    return out
+
+
 def _stat(stat: dict, digits: int = 3) -> str:
     return _with_ci(stat["mean"], stat, digits)
 
@@ -512,6 +643,7 @@ def page() -> str:
         "COPIES": copies_table(),
         "SEALED": sealed_tables(),
         "COST": cost_lines(),
+        "TARGETS": targets_table(),
     }
     for key, lines in blocks.items():
         text = text.replace("{{" + key + "}}", "\n".join(lines))

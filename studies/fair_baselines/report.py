@@ -1,11 +1,12 @@
-"""Write docs/studies/fair-baselines-planning.md: the fair E2C and E2C++ planned, each with the
-cost that planned it best on the development file, on the sealed file's trials.
+"""Write docs/studies/fair-baselines-planning.md: the compared models that the shipped set does
+not plan (the fair E2C and E2C++, `lld-warp`), each with the cost that planned it best on the
+development file, on the sealed file's trials.
 
     python studies/fair_baselines/report.py [--check]
 
 Every number on the page comes from these files; nothing is typed:
 
-    results/plan-study/e2c-fair/NAME-COST-H1.json        the development file: chooses the cost
+    results/plan-study/DEV/NAME-COST-H1.json             the development file: chooses the cost
     results/fair-baselines/plan-sealed-NAME/plan.json    the sealed file, the chosen cost
     results/centreline/plan-sealed/plan.json             the shipped models, the same trials
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import functools
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -22,17 +24,64 @@ sys.path.insert(0, str(ROOT / "studies"))
 from generated import write_or_check  # noqa: E402  (the studies' page writer)
 
 PAGE = ROOT / "docs" / "studies" / "fair-baselines-planning.md"
-DEV = ROOT / "results" / "plan-study" / "e2c-fair"
+STUDY = ROOT / "results" / "plan-study"
 SEALED = ROOT / "results" / "fair-baselines"
 SHIPPED = ROOT / "results" / "centreline" / "plan-sealed" / "plan.json"
-MODELS = ("e2c-s0", "e2c++-s0")
+ORACLE = ROOT / "results" / "oracle" / "plan-sealed" / "plan.json"
 COSTS = ("latent", "bce")
+
+
+@dataclass(frozen=True)
+class Compared:
+    """A model planned apart: where its development-file study lies and how it was trained."""
+
+    dev: str
+    """Its folder under results/plan-study/."""
+    trained: str
+    """How it was trained, for the page's budget paragraph."""
+
+
+E2C_TRAINING = (
+    "5 joint epochs from the default's autoencoder (`ropedyn train --model e2c|e2c++ --preset "
+    "default --set train.order=joint --set train.window=1 --set train.epochs_joint=5 --set "
+    "train.patience=0 --set train.lr=3e-4 --init-autoencoder pretrained:default --seed 0 "
+    "--threads 1`)"
+)
+MODELS = {
+    "e2c-s0": Compared("e2c-fair", E2C_TRAINING),
+    "e2c++-s0": Compared("e2c-fair", E2C_TRAINING),
+    "lld-warp-s0": Compared(
+        "lld-warp-fair",
+        "the `default` preset's dynamics stage cut to its first 6 of 16 epochs, on the default's "
+        "autoencoder (`ropedyn train --model lld-warp --preset default --init-autoencoder "
+        "pretrained:default --set train.epochs_dynamics=6 --seed 0 --threads 1`), a budget "
+        "of this CPU: with the default's 4 rigid copies of every episode each epoch is five "
+        "passes over the training file",
+    ),
+}
+
+
+def _dev(name: str) -> Path:
+    return STUDY / MODELS[name].dev
 
 
 def planned() -> tuple[str, ...]:
     """The models planned so far: those with their sealed plan.json (the page names the others
     as not planned yet)."""
     return tuple(m for m in MODELS if (SEALED / f"plan-sealed-{m}" / "plan.json").is_file())
+
+
+def dev_settings() -> dict:
+    """The development study's settings, the same for every model planned (checked): the
+    page states them once."""
+    settings = [_load(_dev(n) / "baselines.json")["settings"] for n in planned()]
+    keys = ("trials", "goal_trials", "seed", "frames", "goal_frames")
+    first = settings[0]
+    for s in settings[1:]:
+        same_file = Path(s["data"]).name == Path(first["data"]).name
+        if not same_file or any(s[k] != first[k] for k in keys):
+            raise SystemExit("the models' development studies ran on different trials")
+    return first
 
 
 @functools.cache  # the page reads some files from several places
@@ -52,7 +101,7 @@ def choice_key(r: dict) -> tuple[float, float]:
 def chosen_costs() -> dict[str, str]:
     """Each model's cost: the best `choice_key` on the development file."""
     return {
-        name: max(COSTS, key=lambda c: choice_key(_load(DEV / f"{name}-{c}-H1.json")))
+        name: max(COSTS, key=lambda c: choice_key(_load(_dev(name) / f"{name}-{c}-H1.json")))
         for name in planned()
     }
 
@@ -88,7 +137,7 @@ def dev_table() -> list[str]:
     chosen = chosen_costs()
     for name in planned():
         for cost in COSTS:
-            r = _load(DEV / f"{name}-{cost}-H1.json")
+            r = _load(_dev(name) / f"{name}-{cost}-H1.json")
             mark = " (chosen)" if chosen[name] == cost else ""
             rows.append(
                 f"| `{name}` | `{cost}`{mark} | {_iou(r['closed_loop'])} | "
@@ -106,6 +155,17 @@ def sealed_entries() -> dict[str, dict]:
     }
     for name, plan in sealed_plans().items():
         entries[f"`{name}`, cost `{plan['settings']['cost']}`"] = plan["runs"][name]
+    if (
+        ORACLE.is_file()
+    ):  # the same one-step trials, its own 10 goals per k (docs/studies/oracle.md)
+        oracle = _load(ORACLE)
+        if oracle["settings"]["frames"] != shipped["settings"]["frames"]:
+            raise SystemExit("the oracle was planned on other one-step trials than the models")
+        goals = oracle["settings"]["goal_trials"]
+        population = oracle["settings"]["oracle_population"]
+        entries[f"`oracle` (N = {population}, {max(goals.values())} goals per k)"] = oracle[
+            "baselines"
+        ]["oracle"]
     entries.update({f"`{n}`": b for n, b in shipped["baselines"].items()})
     return entries
 
@@ -157,21 +217,44 @@ def verdict() -> str:
     return "; ".join(words) + "."
 
 
+def _listed(names) -> str:
+    quoted = [f"`{n}`" for n in names]
+    return quoted[0] if len(quoted) == 1 else ", ".join(quoted[:-1]) + " and " + quoted[-1]
+
+
 def page() -> str:
-    some = _load(DEV / f"{MODELS[0]}-{COSTS[0]}-H1.json")
-    dev = _load(DEV / "baselines.json")["settings"]
+    first = planned()[0]
+    some = _load(_dev(first) / f"{first}-{COSTS[0]}-H1.json")
+    dev = dev_settings()
     sealed = next(iter(sealed_plans().values()))["settings"]
+    budgets: dict[str, list[str]] = {}
+    for name in planned():
+        budgets.setdefault(MODELS[name].trained, []).append(name)
+    trained = "; ".join(f"{_listed(names)}: {how}" for how, names in budgets.items())
+    folders = {MODELS[n].dev: [] for n in planned()}
+    for name in planned():
+        folders[MODELS[name].dev].append(name)
+    studies = "; ".join(
+        "`python studies/planning/planning.py --data test2k.h5 --split all "
+        + " ".join(f"--run {n}=runs/{n}" for n in names)
+        + f" --costs {' '.join(COSTS)} --horizons 1 --trials {dev['trials']} --goal-trials "
+        f"{max(dev['goal_trials'].values())} --seed 0 --out results/plan-study/{folder}`"
+        for folder, names in folders.items()
+    )
     lines = [
-        "# The fair E2C and E2C++, planned",
+        "# The compared models, planned apart",
         "",
         "**Question.** `e2c-s0` and `e2c++-s0` are E2C and E2C++ trained as their paper says "
         "on the `default` preset's autoencoder, the same latent size and the same data "
-        "([e2c-fairness.md](e2c-fairness.md)). They had been evaluated but never planned. "
+        "([e2c-fairness.md](e2c-fairness.md)); `lld-warp-s0` is `lld` with a next-mask head "
+        "that moves x(t) instead of redrawing it ([lld-warp.md](lld-warp.md)), on the same "
+        "autoencoder. None of them is shipped, so the shipped set's plan does not hold them. "
         "Which planning cost suits each, and how do they plan beside `lld`?",
         "",
         f"**Data and roles.** The cost of each is chosen on the development file "
         f"`{Path(dev['data']).name}` (seed 1): {dev['trials']} one-step trials and "
-        f"{max(dev['goal_trials'].values())} goal trials per k, seed {dev['seed']}, by the mean "
+        f"{max(dev['goal_trials'].values())} goal trials per k, seed {dev['seed']}, the same "
+        "trials for every model, by the mean "
         "success rate over k = 3 and 5, then the one-step IoU; so few trials tell only large "
         "differences apart (a rate of 10 trials moves in steps of 0.1). Then each is planned "
         "once with its "
@@ -179,18 +262,12 @@ def page() -> str:
         f"trials and {max(sealed['goal_trials'].values())} goals per k, the very trials of "
         "the shipped models ([centreline.md](centreline.md)).",
         "",
-        f"**Budget, machine, seed.** Each model trained 5 joint epochs from the default's "
-        f"autoencoder (`ropedyn train --model e2c|e2c++ --preset default --set "
-        "train.order=joint --set train.window=1 --set train.epochs_joint=5 --set "
-        "train.patience=0 --set train.lr=3e-4 --init-autoencoder pretrained:default --seed 0 "
-        f"--threads 1`); {some['machine']['cpu']}, {some['machine']['cores_available']} cores, "
-        "one thread per job, beside one or two other one-thread jobs; seed 0.",
+        f"**Budget, machine, seed.** {trained}. {some['machine']['cpu']}, "
+        f"{some['machine']['cores_available']} cores, one thread per job, beside one or two "
+        "other one-thread jobs; seed 0.",
         "",
-        "**Rerun.** `python studies/planning/planning.py --data test2k.h5 --split all --run "
-        "e2c-s0=runs/e2c-s0 --run e2c++-s0=runs/e2c++-s0 --costs latent bce --horizons 1 "
-        f"--trials {dev['trials']} --goal-trials {max(dev['goal_trials'].values())} --seed 0 "
-        "--out results/plan-study/e2c-fair`, then for "
-        "each model `ropedyn plan --runs runs/NAME --data sealed2k.h5 --split all "
+        f"**Rerun.** {studies}; then for "
+        "each model `ropedyn plan --runs runs/NAME --names NAME --data sealed2k.h5 --split all "
         "--goal-trials 50 --threads 1 --cost COST --out results/fair-baselines/plan-sealed-NAME` "
         "and `python studies/fair_baselines/report.py`.",
         "",
@@ -214,8 +291,7 @@ def page() -> str:
     waiting = [f"`{m}`" for m in MODELS if m not in planned()]
     if waiting:
         lines += [
-            f"Not planned yet: {', '.join(waiting)}. Its training (the same command) stopped "
-            "before its five epochs for lack of time and resumes where it stopped; then the "
+            f"Not planned yet: {', '.join(waiting)}: its training has not finished; then the "
             "commands above plan it.",
             "",
         ]
