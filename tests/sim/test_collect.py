@@ -269,10 +269,13 @@ def running(pid: int) -> bool:
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 def test_workers_stop_when_the_parent_is_killed(tmp_path: Path) -> None:
-    """SIGKILL of the main process alone (not its group): its workers stop within a second."""
+    """SIGKILL of the main process alone (not its group): its workers stop long before their
+    first episode would end. Each episode is 200 drags, 20 s or more of simulation, so a worker
+    left to itself would go on for at least that long; one that is told stops within the
+    10 s allowed for a loaded machine (usually within a tenth of a second)."""
     args = simulate_args(tmp_path / "orphans.h5")
     args[args.index("--transitions") + 1] = "400"
-    args[args.index("--max-episode-actions") + 1] = "60"  # seconds per episode
+    args[args.index("--max-episode-actions") + 1] = "200"
     args[args.index("--workers") + 1] = "2"
     proc = subprocess.Popen(
         [sys.executable, "-m", "ropedyn.cli", *args],
@@ -294,7 +297,7 @@ def test_workers_stop_when_the_parent_is_killed(tmp_path: Path) -> None:
         time.sleep(1.0)  # the workers are simulating their first episodes
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
-        deadline = time.monotonic() + 3
+        deadline = time.monotonic() + 10
         while any(running(pid) for pid in workers) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not [pid for pid in workers if running(pid)], "workers outlived their parent"
