@@ -13,6 +13,7 @@ Every number on the page comes from these files; nothing is typed:
 
 from __future__ import annotations
 
+import csv
 import functools
 import json
 import sys
@@ -217,6 +218,30 @@ def verdict() -> str:
     return "; ".join(words) + "."
 
 
+def training_curve(name: str) -> str:
+    """In words, from the run's metrics.csv kept beside its sealed plan (where it was kept):
+    each epoch's validation total and seconds, and the epoch whose weights were planned."""
+    path = SEALED / f"{name}-metrics.csv"
+    if not path.is_file():
+        return ""
+    with path.open() as f:
+        rows = [r for r in csv.DictReader(f) if r["stage"] == "dynamics"]
+    totals = [float(r["val_total"]) for r in rows]
+    seconds = [float(r["seconds"]) for r in rows]
+    best = totals.index(min(totals)) + 1
+    where = (
+        "the last, so the loss was still falling when the budget ended"
+        if best == len(totals)
+        else f"of {len(totals)}"
+    )
+    return (
+        f" `{name}`'s dynamics epochs (`{path.relative_to(ROOT)}`) took "
+        f"{min(seconds):.0f}-{max(seconds):.0f} s each; validation total by epoch "
+        + ", ".join(f"{t:,.0f}" for t in totals)
+        + f"; the planned weights are epoch {best}'s, {where}."
+    )
+
+
 def _listed(names) -> str:
     quoted = [f"`{n}`" for n in names]
     return quoted[0] if len(quoted) == 1 else ", ".join(quoted[:-1]) + " and " + quoted[-1]
@@ -230,7 +255,8 @@ def page() -> str:
     budgets: dict[str, list[str]] = {}
     for name in planned():
         budgets.setdefault(MODELS[name].trained, []).append(name)
-    trained = "; ".join(f"{_listed(names)}: {how}" for how, names in budgets.items())
+    trained = "; ".join(f"{_listed(names)}: {how}" for how, names in budgets.items()) + "."
+    trained += "".join(training_curve(name) for name in planned())
     folders = {MODELS[n].dev: [] for n in planned()}
     for name in planned():
         folders[MODELS[name].dev].append(name)
@@ -262,7 +288,7 @@ def page() -> str:
         f"trials and {max(sealed['goal_trials'].values())} goals per k, the very trials of "
         "the shipped models ([centreline.md](centreline.md)).",
         "",
-        f"**Budget, machine, seed.** {trained}. {some['machine']['cpu']}, "
+        f"**Budget, machine, seed.** {trained} {some['machine']['cpu']}, "
         f"{some['machine']['cores_available']} cores, one thread per job, beside one or two "
         "other one-thread jobs; seed 0.",
         "",
