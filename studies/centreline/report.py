@@ -588,9 +588,7 @@ def _target_cells(suffix: str) -> dict[str, str]:
         if oracle is not None:
             o = oracle["baselines"]["oracle"]["goals"]["5"]
             gap = o["success_rate"] - rate
-            apart = (
-                f"{100 * gap:.0f} points below it" if gap >= 0 else f"{-100 * gap:.0f} above it"
-            )
+            apart = f"{100 * gap:.0f} points below it" if gap >= 0 else f"{-100 * gap:.0f} above it"
             cells["within the oracle"] = (
                 f"oracle {o['success_rate']:.2f} of {o['trials']}, the model {apart}: "
                 + _met(gap <= 0.10, f"{100 * gap - 10:.0f} points")
