@@ -355,6 +355,17 @@ def _plan_cells(name: str, r: dict, ks, intervals: dict | None = None) -> list[s
     return cells
 
 
+def _probe(bench: dict) -> str:
+    """The host's speed when a benchmark ran (benchmarks/machine.py's speed probe)."""
+    p = bench.get("speed_probe")
+    if p is None:
+        return "the host's speed not recorded"
+    return (
+        f"host speed probe: 200 products of 512 x 512 matrices in {p['matmul_512_x200_s']:.2f} s "
+        f"on one thread"
+    )
+
+
 def cost_lines() -> list[str]:
     """Training and planning cost of the shipped model, from the study and the benchmark."""
     out = []
@@ -368,8 +379,17 @@ def cost_lines() -> list[str]:
                 f"`benchmarks/results/train_centreline.json`): {r['wall_s']:.0f} s in all, "
                 f"{r['epochs']} epochs of {min(r['epoch_seconds']):.0f}-"
                 f"{max(r['epoch_seconds']):.0f} s, the mask threshold's calibration included; "
-                f"{_machine(bench_train['machine'])}. "
+                f"{_machine(bench_train['machine'])}, {_probe(bench_train)}. "
                 "Target: at most 10 minutes: " + ("met." if r["wall_s"] <= 600 else "missed.")
+            )
+        earlier = _load(ROOT / "benchmarks" / "results" / "train_centreline_earlier.json")
+        if earlier is not None:
+            r = earlier["runs"][0]
+            out.append(
+                f"- The same benchmark on an earlier, slower hour of the host "
+                f"(`benchmarks/results/train_centreline_earlier.json`, {r['flags']}): "
+                f"{r['wall_s']:.0f} s, {_probe(earlier)}; so whether the 10 minutes are met "
+                "depends on the hour, and the host's speed is recorded beside each figure."
             )
     study = _load(RESULTS / "dynamics_network-transformer-s0.json")
     if study is not None and bench_train is None:
