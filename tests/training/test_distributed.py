@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import faulthandler
 import multiprocessing
 import multiprocessing.forkserver
 import os
@@ -69,6 +70,9 @@ def rank_main(argv: list[str], logs: str) -> int:
         os.close(file)
     from ropedyn.cli import main
 
+    # a rank that hangs writes every thread's stack to its stderr log and exits before the
+    # test's own alarm, so that a failure says where it stopped
+    faulthandler.dump_traceback_later(LOSS_TIMEOUT_S - 30, exit=True)
     try:
         return main(argv)
     finally:
@@ -114,6 +118,9 @@ def launch(tmp_path_factory: pytest.TempPathFactory):
         signal.alarm(LOSS_TIMEOUT_S)
         try:
             status = elastic_launch(config, rank_main)(["train", *args, *TRAIN_FLAGS], str(logs))
+        except TimeoutError as err:  # with where each rank stopped (rank_main's stack dumps)
+            tails = {f.name: f.read_text()[-4000:] for f in sorted(logs.glob("*.stderr"))}
+            raise TimeoutError(f"{err}; the ranks' stderr: {tails}") from None
         finally:
             signal.alarm(0)
             for sig, handler in handlers.items():
