@@ -521,7 +521,8 @@ CHECK_SEED = 4711
 targets' check, after every choice (`check2k.h5`)."""
 RIVALS = ("lld", "lld-warp-s0", "copy")
 """What the model must beat at every step, in both modes."""
-BETTER = {"iou": max, "chamfer_px": min, "centreline_m_all": min}
+HIGHER_IS_BETTER = {"iou": True, "chamfer_px": False, "centreline_m_all": False}
+"""The metrics compared step by step, and which way each is better."""
 
 
 def _files() -> dict[str, str]:
@@ -540,25 +541,23 @@ def _met(ok: bool, by: str = "") -> str:
     return "met" if ok else "**missed**" + (f" by {by}" if by else "")
 
 
-def _every_step(suffix: str) -> str:
-    """Whether `centreline` beats each rival at every step, metric and mode."""
+def _every_step(metrics: dict[str, dict]) -> str:
+    """Whether `centreline` is strictly better than each rival at every step, metric and mode
+    (metrics: mode -> its metrics.json)."""
     lost, compared, absent = [], 0, set()
-    for mode in ("image", "latent"):
-        m = _load(SEALED / f"evaluate-{suffix}-{mode}" / "metrics.json")
-        if m is None:
-            return "-"
+    for mode, m in metrics.items():
         entries = {**m["runs"], **m["baselines"]}
         ours = entries["centreline"]
         for rival in RIVALS:
             if rival not in entries:
                 absent.add(rival)
                 continue
-            for key, better in BETTER.items():
+            for key, higher in HIGHER_IS_BETTER.items():
                 for step, (a, b) in enumerate(
                     zip(ours[key]["mean"], entries[rival][key]["mean"], strict=True)
                 ):
                     compared += 1
-                    if better(a, b) != a or a == b:
+                    if not (a > b if higher else a < b):
                         lost.append(f"{rival} {key} step {step + 1} ({mode})")
     said = f"{compared - len(lost)} of {compared} (rival, metric, step, mode) better"
     if lost:
@@ -575,16 +574,17 @@ def _target_cells(suffix: str) -> dict[str, str]:
         mm = seen["classical"]["vertex_error_mm"]
         cells["perception"] = f"{mm:.2f} mm: {_met(mm <= 10, f'{mm - 10:.2f} mm')}"
         cells["perception, stretch"] = f"{mm:.2f} mm: {_met(mm <= 6, f'{mm - 6:.2f} mm')}"
-    image = _load(SEALED / f"evaluate-{suffix}-image" / "metrics.json")
-    one = image["runs"]["centreline"]["iou"]["mean"][0]
+    metrics = {
+        mode: m
+        for mode in ("image", "latent")
+        if (m := _load(SEALED / f"evaluate-{suffix}-{mode}" / "metrics.json")) is not None
+    }
+    one = metrics["image"]["runs"]["centreline"]["iou"]["mean"][0]
     cells["step-1 IoU"] = f"{one:.3f}: {_met(one >= 0.60, f'{0.60 - one:.3f}')}"
     cells["step-1 IoU, stretch"] = f"{one:.3f}: {_met(one >= 0.689, f'{0.689 - one:.3f}')}"
-    cells["every step"] = _every_step(suffix)
+    cells["every step"] = _every_step(metrics) if len(metrics) == 2 else "-"
     halves = []
-    for mode in ("image", "latent"):
-        m = _load(SEALED / f"evaluate-{suffix}-{mode}" / "metrics.json")
-        if m is None:
-            continue
+    for mode, m in metrics.items():
         ours = m["runs"]["centreline"]["centreline_m_all"]["mean"][9]
         lld = m["runs"]["lld"]["centreline_m_all"]["mean"][9]
         halves.append((mode, ours / lld, 100 * ours, 100 * lld))

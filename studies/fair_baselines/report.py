@@ -156,9 +156,8 @@ def sealed_entries() -> dict[str, dict]:
     }
     for name, plan in sealed_plans().items():
         entries[f"`{name}`, cost `{plan['settings']['cost']}`"] = plan["runs"][name]
-    if (
-        ORACLE.is_file()
-    ):  # the same one-step trials, its own 10 goals per k (docs/studies/oracle.md)
+    # the oracle: the same one-step trials, its own goals per k (docs/studies/oracle.md)
+    if ORACLE.is_file():
         oracle = _load(ORACLE)
         if oracle["settings"]["frames"] != shipped["settings"]["frames"]:
             raise SystemExit("the oracle was planned on other one-step trials than the models")
@@ -242,6 +241,14 @@ def training_curve(name: str) -> str:
     )
 
 
+def _grouped(field: str) -> dict[str, list[str]]:
+    """The planned models by one field of their `Compared` (its value -> the names, in order)."""
+    groups: dict[str, list[str]] = {}
+    for name in planned():
+        groups.setdefault(getattr(MODELS[name], field), []).append(name)
+    return groups
+
+
 def _listed(names) -> str:
     quoted = [f"`{n}`" for n in names]
     return quoted[0] if len(quoted) == 1 else ", ".join(quoted[:-1]) + " and " + quoted[-1]
@@ -252,20 +259,14 @@ def page() -> str:
     some = _load(_dev(first) / f"{first}-{COSTS[0]}-H1.json")
     dev = dev_settings()
     sealed = next(iter(sealed_plans().values()))["settings"]
-    budgets: dict[str, list[str]] = {}
-    for name in planned():
-        budgets.setdefault(MODELS[name].trained, []).append(name)
-    trained = "; ".join(f"{_listed(names)}: {how}" for how, names in budgets.items()) + "."
-    trained += "".join(training_curve(name) for name in planned())
-    folders = {MODELS[n].dev: [] for n in planned()}
-    for name in planned():
-        folders[MODELS[name].dev].append(name)
+    trained = "; ".join(f"{_listed(names)}: {how}" for how, names in _grouped("trained").items())
+    trained += "." + "".join(training_curve(name) for name in planned())
     studies = "; ".join(
         "`python studies/planning/planning.py --data test2k.h5 --split all "
         + " ".join(f"--run {n}=runs/{n}" for n in names)
         + f" --costs {' '.join(COSTS)} --horizons 1 --trials {dev['trials']} --goal-trials "
         f"{max(dev['goal_trials'].values())} --seed 0 --out results/plan-study/{folder}`"
-        for folder, names in folders.items()
+        for folder, names in _grouped("dev").items()
     )
     lines = [
         "# The compared models, planned apart",
